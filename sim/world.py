@@ -581,12 +581,19 @@ class World:
     def _renderer(self, key: str, w: int, h: int) -> mujoco.Renderer:
         r = self._renderers.get(key)
         if r is None:
-            r = mujoco.Renderer(self.model, height=h, width=w)
+            vis = self.model.vis.global_
+            size = vis.offwidth, vis.offheight
+            # a renderer's framebuffer is sized from the model when it is made
+            vis.offwidth, vis.offheight = max(w, size[0]), max(h, size[1])
+            try:
+                r = mujoco.Renderer(self.model, height=h, width=w)
+            finally:
+                vis.offwidth, vis.offheight = size
             fl = r.scene.flags
             fl[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(self.task.scene.shadows)
             fl[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             fl[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            if key == "seg":
+            if key.startswith("seg"):
                 r.enable_segmentation_rendering()
             self._renderers[key] = r
         return r
@@ -606,11 +613,17 @@ class World:
         r.update_scene(self.data, camera="overview", scene_option=self._vopt)
         return r.render()
 
-    def segmentation(self, side: str) -> dict[str, np.ndarray]:
+    def segmentation(self, side: str, *, supersample: int = 1) -> dict[str, np.ndarray]:
         """Per-object masks (H, W) bool from MuJoCo's segmentation rendering: ``peg``, ``hole``
-        (the fixture's red parts), ``fixture`` (all of it, including the dark lining)."""
+        (the fixture's red parts), ``fixture`` (all of it, including the dark lining).
+
+        supersample k renders (k H, k W) masks of the same view: pixel (i, j) there covers
+        ((i + 0.5) / k - 0.5, (j + 0.5) / k - 0.5) in image pixels (for sub-pixel truth)."""
         cam = self._side(side)
-        r = self._renderer("seg", *self._size)
+        if not isinstance(supersample, int) or not 1 <= supersample <= 8:
+            raise ValueError(f"supersample must be an integer in 1..8, got {supersample!r}")
+        w, h = self._size
+        r = self._renderer(f"seg{supersample}", supersample * w, supersample * h)
         r.update_scene(self.data, camera=cam, scene_option=self._vopt)
         seg = r.render()
         ids, types = seg[..., 0], seg[..., 1]

@@ -14,7 +14,13 @@ import numpy as np
 
 from qpservo.perception.candidates import object_candidates
 from qpservo.perception.segmentation import ObjectMask, segment
-from qpservo.perception.semantic import SemanticError, hole_points, peg_points, plane_conic
+from qpservo.perception.semantic import (
+    HolePlane,
+    SemanticError,
+    hole_plane,
+    hole_points,
+    peg_points,
+)
 
 VIEWS = ("left", "right")
 
@@ -30,7 +36,7 @@ class ViewObservation:
     candidates: dict[str, np.ndarray]
     semantic: dict[str, dict[str, np.ndarray]]
     errors: dict[str, str] = field(default_factory=dict)
-    plane: np.ndarray | None = None  # plane_conic (2, 2) of the hole opening
+    plane: HolePlane | None = None  # the hole's top plane (semantic.hole_plane)
 
 
 @dataclass(frozen=True)
@@ -78,7 +84,7 @@ def observe_view(task: Any, image: np.ndarray, view: str) -> ViewObservation:
             mask=masks["hole"].mask,
             occlusion_margin_px=settings.occlusion_margin_px,
         )
-        plane = plane_conic(masks["hole"].inner[0])
+        plane = hole_plane(masks["hole"].inner[0], task.hole.shape)
     except (SemanticError, np.linalg.LinAlgError) as exc:
         errors["hole"] = str(exc)
     try:

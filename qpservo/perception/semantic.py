@@ -212,16 +212,18 @@ def peg_geometry(
     contour: np.ndarray,
     shape: str,
     *,
-    plane: np.ndarray | None = None,
+    plane: HolePlane | None = None,
     image_size: tuple[int, int] | None = None,
 ) -> PegGeometry:
     """Semantic points of a peg from its outer contour (N, 2) [px] and its shape name.
 
-    plane: optional ``plane_conic`` (2, 2) of this view (the hole opening's ellipse): a
-    cylinder's bottom-ellipse height is regularised towards the same foreshortening (the
-    arc alone fixes it poorly), and a square peg showing a single bottom edge (seen
-    face-on) gets its centre half a side behind that edge.
+    plane: optional ``hole_plane`` of this view. With a polygonal opening's homography a
+    polygonal peg's bottom face is fitted under full perspective (``_fit_polygon_projective``);
+    otherwise the opening's ellipse regularises a cylinder's bottom-ellipse height (the
+    arc alone fixes it poorly) and a polygon's affine fit, and a square peg showing a
+    single bottom edge (seen face-on) gets its centre half a side behind that edge.
     """
+    conic = plane.conic if plane is not None else None
     if len(contour) < 20:
         raise SemanticError(f"peg contour too small ({len(contour)} points)")
     (left, left_low), (right, right_low) = _side_lines(contour, image_size=image_size)
@@ -260,10 +262,10 @@ def peg_geometry(
         keep = ss > ss.max() - 1.1 * w
         ts, ss = ts[keep], ss[keep]
         prior = None
-        if plane is not None:
+        if conic is not None:
             # same foreshortening as the hole's opening: b / w = (a^T Q a)^-1/2 / (n^T Q^-1 n)^1/2
-            w_h = np.sqrt(n_axis @ np.linalg.inv(plane) @ n_axis)
-            b_h = 1.0 / np.sqrt(axis.direction @ plane @ axis.direction)
+            w_h = np.sqrt(n_axis @ np.linalg.inv(conic) @ n_axis)
+            b_h = 1.0 / np.sqrt(axis.direction @ conic @ axis.direction)
             prior = (b_h / w_h) * w
         for _ in range(3):  # least squares with outlier rejection (and the prior on b)
             a = np.column_stack([np.ones(len(ts)), np.sqrt(np.clip(1 - ts**2, 0, 1))])
@@ -289,39 +291,19 @@ def peg_geometry(
         n_sides = {"square": 4, "hexagon": 6}.get(shape)
         if n_sides is None:
             raise SemanticError(f"unknown peg shape {shape!r} (cylinder, square, hexagon)")
-        verts = _bottom_vertices(
-            contour, left, right, left_low, right_low, axis, max_vertices=n_sides // 2 + 1
-        )
-        pts["peg_bottom_left"], pts["peg_bottom_right"] = verts[0], verts[-1]
-        chain = _chain_between(contour, left_low, right_low, axis)
-        inner = (np.abs(left.distance(chain)) > 1.5) & (np.abs(right.distance(chain)) > 1.5)
-        by_corners, corner_cost = None, np.inf
-        if len(verts) >= 3 and np.count_nonzero(inner) >= 4:
-            hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
-            by_corners, corner_cost = _regular_polygon_center(
-                verts, n_sides, chain[inner], hull, return_cost=True
-            )
-        fitted = None
-        if corner_cost >= CORNER_FIT_PX and plane is not None and np.count_nonzero(inner) >= 8:
-            fitted = _fit_polygon_with_plane(chain[inner], n_sides, plane, left, right, verts)
-        if by_corners is not None and (
-            fitted is None
-            or corner_cost < CORNER_FIT_PX
-            or np.hypot(*(by_corners - fitted)) <= CORNER_AGREE_PX
-        ):
-            # the corners alone are unbiased; the plane-regularised fit guards them
-            pts["peg_bottom_center"] = by_corners
-        elif fitted is not None:
-            pts["peg_bottom_center"] = fitted
-        elif len(verts) == 2 and n_sides == 4 and plane is not None:
-            # one edge seen face-on: the centre is half a side behind its midpoint
-            off = 0.5 * quarter_turn(plane) @ (verts[1] - verts[0])
-            if off[1] > 0:  # behind = up in the image
-                off = -off
-            pts["peg_bottom_center"] = verts.mean(axis=0) + off
+        arc = _chain_between(contour, left_low, right_low, axis)
+        fit = None
+        if plane is not None and plane.homography is not None:
+            bottom = arc[(np.abs(left.distance(arc)) > 1.0) & (np.abs(right.distance(arc)) > 1.0)]
+            if len(bottom) >= 8:
+                fit = _fit_polygon_projective(bottom, n_sides, plane.homography, left, right, axis)
+        if fit is not None:
+            pts["peg_bottom_center"], corners = fit
+            pts["peg_bottom_left"], pts["peg_bottom_right"] = corners
         else:
-            hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
-            pts["peg_bottom_center"] = _regular_polygon_center(verts, n_sides, chain[inner], hull)
+            _polygon_center_affine(
+                contour, arc, left, right, left_low, right_low, axis, n_sides, conic, pts
+            )
         ks = int(np.argmax(s))
         on_axis = np.abs(t) < 2.0
         if on_axis.any():
@@ -332,6 +314,55 @@ def peg_geometry(
     s_all = (contour - axis.point) @ axis.direction
     pts["peg_axis_top"] = axis.point + s_all.min() * axis.direction
     return PegGeometry(left=left, right=right, axis=axis, points=pts)
+
+
+def _polygon_center_affine(
+    contour: np.ndarray,
+    chain: np.ndarray,
+    left: Line,
+    right: Line,
+    left_low: np.ndarray,
+    right_low: np.ndarray,
+    axis: Line,
+    n_sides: int,
+    conic: np.ndarray | None,
+    pts: dict[str, np.ndarray],
+) -> None:
+    """Polygonal peg without the opening's homography (affine image model): the bottom
+    corners, then the centre from the corners or a plane-regularised fit; fills
+    ``pts`` (peg_bottom_left/right/center)."""
+    verts = _bottom_vertices(
+        contour, left, right, left_low, right_low, axis, max_vertices=n_sides // 2 + 1
+    )
+    pts["peg_bottom_left"], pts["peg_bottom_right"] = verts[0], verts[-1]
+    inner = (np.abs(left.distance(chain)) > 1.5) & (np.abs(right.distance(chain)) > 1.5)
+    by_corners, corner_cost = None, np.inf
+    if len(verts) >= 3 and np.count_nonzero(inner) >= 4:
+        hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
+        by_corners, corner_cost = _regular_polygon_center(
+            verts, n_sides, chain[inner], hull, return_cost=True
+        )
+    fitted = None
+    if corner_cost >= CORNER_FIT_PX and conic is not None and np.count_nonzero(inner) >= 8:
+        fitted = _fit_polygon_with_plane(chain[inner], n_sides, conic, left, right, verts)
+    if by_corners is not None and (
+        fitted is None
+        or corner_cost < CORNER_FIT_PX
+        or np.hypot(*(by_corners - fitted)) <= CORNER_AGREE_PX
+    ):
+        # the corners alone are unbiased; the plane-regularised fit guards them
+        pts["peg_bottom_center"] = by_corners
+    elif fitted is not None:
+        pts["peg_bottom_center"] = fitted
+    elif len(verts) == 2 and n_sides == 4 and conic is not None:
+        # one edge seen face-on: the centre is half a side behind its midpoint
+        off = 0.5 * quarter_turn(conic) @ (verts[1] - verts[0])
+        if off[1] > 0:  # behind = up in the image
+            off = -off
+        pts["peg_bottom_center"] = verts.mean(axis=0) + off
+    else:
+        hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
+        pts["peg_bottom_center"] = _regular_polygon_center(verts, n_sides, chain[inner], hull)
 
 
 def _chain_between(contour: np.ndarray, a: np.ndarray, b: np.ndarray, axis: Line) -> np.ndarray:
@@ -590,6 +621,137 @@ def diagonals_intersection(verts: np.ndarray) -> np.ndarray:
     return x
 
 
+PROJECTIVE_TOUCH_PX = 1.0  # the fitted bottom polygon must touch both side lines this well
+PROJECTIVE_SPREAD_PX = 0.75  # ... and explain the bottom outline this well (median)
+PROJECTIVE_MAX_POINTS = 64  # outline points used by the fit (evenly subsampled)
+
+
+@dataclass(frozen=True)
+class HolePlane:
+    """The hole fixture's top plane as one view sees it.
+
+    conic: ``plane_conic`` (2, 2), the opening's ellipse (its foreshortening);
+    homography: ``plane_homography`` (3, 3) for a polygonal opening, else None."""
+
+    conic: np.ndarray
+    homography: np.ndarray | None = None
+
+
+def hole_plane(rim: np.ndarray, shape: str) -> HolePlane:
+    """HolePlane from the opening's rim contour (M, 2) [px] and the hole's shape name."""
+    n_sides = {"square": 4, "hexagon": 6}.get(shape)
+    homography = None
+    if n_sides is not None:
+        try:
+            homography = plane_homography(rim, n_sides)
+        except SemanticError:
+            homography = None
+    return HolePlane(plane_conic(rim), homography)
+
+
+def _unit_polygon(n_sides: int) -> np.ndarray:
+    ang = 2 * np.pi * np.arange(n_sides) / n_sides
+    return np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _apply_h(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    q = np.c_[pts, np.ones(len(pts))] @ h.T
+    return q[:, :2] / q[:, 2:]
+
+
+def plane_homography(hole_inner: np.ndarray, n_sides: int) -> np.ndarray:
+    """Homography (3, 3) from the hole's top plane to the image, the plane in units of
+    the opening's circumradius about its centre, fitted to a polygonal opening's rim
+    contour (M, 2) [px] (corners first, then the whole rim); raises SemanticError.
+
+    Every horizontal plane's image is this homography composed with a planar
+    similarity: parallel planes share the vanishing line, and the homology between
+    their images only scales and shifts the plane's coordinates. That makes the fit of
+    the peg's bottom face (``_fit_polygon_projective``) exact under perspective."""
+    from scipy.optimize import least_squares
+
+    verts = closed_polygon_vertices(hole_inner, n_sides)
+    unit = _unit_polygon(n_sides)
+    h, _ = cv2.findHomography(unit, verts, 0)
+    if h is None or abs(h[2, 2]) < 1e-12:
+        raise SemanticError("degenerate hole opening: no homography to its corners")
+    closed = np.vstack([unit, unit[:1]])
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        return _polyline_distance(hole_inner, _apply_h(np.append(x, 1.0).reshape(3, 3), closed))
+
+    r = least_squares(resid, (h / h[2, 2]).ravel()[:8], loss="soft_l1", f_scale=1.0, x_scale="jac")
+    return np.append(r.x, 1.0).reshape(3, 3)
+
+
+def _fit_polygon_projective(
+    chain: np.ndarray,
+    n_sides: int,
+    homography: np.ndarray,
+    left: Line,
+    right: Line,
+    axis: Line,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None:
+    """Centre image of a polygonal peg's bottom face under full perspective.
+
+    The face is homography(c + sigma R(psi) unit n-gon) (see ``plane_homography``):
+    four numbers, fitted so that both side lines touch the polygon and the polygon's
+    boundary between its two touching corners, on the lower side, explains the visible
+    bottom outline ``chain`` (N, 2) [px] (robust loss). Returns (centre (2,), (left
+    corner, right corner)) [px], or None when the fit does not explain the silhouette."""
+    from scipy.optimize import least_squares
+
+    if len(chain) > PROJECTIVE_MAX_POINTS:
+        chain = chain[np.linspace(0, len(chain) - 1, PROJECTIVE_MAX_POINTS).round().astype(int)]
+    unit = _unit_polygon(n_sides)
+    nl = np.array([-left.direction[1], left.direction[0]])
+    nr = np.array([-right.direction[1], right.direction[0]])
+    nl = nl * np.sign((right.point - left.point) @ nl)  # both normals point inwards
+    nr = nr * np.sign((left.point - right.point) @ nr)
+
+    def polygon(x: np.ndarray) -> np.ndarray:
+        cu, cv, sig, psi = x
+        c, s = np.cos(psi), np.sin(psi)
+        return _apply_h(homography, sig * unit @ np.array([[c, s], [-s, c]]) + [cu, cv])
+
+    def lower_arc(q: np.ndarray) -> tuple[np.ndarray, float, float]:
+        dl, dr = (q - left.point) @ nl, (q - right.point) @ nr
+        il, ir = int(np.argmin(dl)), int(np.argmin(dr))
+        n = len(q)
+        a1 = q[np.arange(il, il + (ir - il) % n + 1) % n]
+        a2 = q[np.arange(ir, ir + (il - ir) % n + 1) % n]
+        # left corner first
+        lower = a1 if (a1 @ axis.direction).mean() >= (a2 @ axis.direction).mean() else a2[::-1]
+        return lower, dl[il], dr[ir]
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        arc, dl, dr = lower_arc(polygon(x))
+        d = _polyline_distance(chain, arc) / CONTOUR_SIGMA_PX
+        return np.concatenate([d, [dl / 0.3, dr / 0.3]])
+
+    c0 = _apply_h(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
+    width = abs((right.point - left.point) @ nl)
+    best = None
+    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 6, endpoint=False):
+        x0 = np.array([c0[0], c0[1], 1.0, psi0])
+        x0[2] = width / max(float(np.ptp(polygon(x0) @ nl)), 1e-9)  # scale: the side lines' gap
+        try:
+            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=60)
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return None
+    q = polygon(best.x)
+    arc, dl, dr = lower_arc(q)
+    if max(abs(dl), abs(dr)) > PROJECTIVE_TOUCH_PX:
+        return None
+    if np.median(_polyline_distance(chain, arc)) > PROJECTIVE_SPREAD_PX:
+        return None
+    return _apply_h(homography, best.x[None, :2])[0], (arc[0], arc[-1])
+
+
 def plane_conic(hole_inner: np.ndarray) -> np.ndarray:
     """Shape of a horizontal circle's image near the hole: the (2, 2) matrix Q of the
     ellipse fitted to the opening's rim, x^T Q x = 1 about its centre [1/px^2].
@@ -619,7 +781,7 @@ def peg_points(
     contour: np.ndarray,
     shape: str,
     *,
-    plane: np.ndarray | None = None,
+    plane: HolePlane | None = None,
     image_size: tuple[int, int] | None = None,
 ) -> dict[str, np.ndarray]:
     """Named semantic points of a peg (see DESCRIPTIONS), each (2,) [px].

@@ -27,7 +27,13 @@ import cv2
 import numpy as np
 
 from qpservo.perception.segmentation import SegmentationError, contours_of, segment_object
-from qpservo.perception.semantic import SemanticError, hole_points, peg_points, plane_conic
+from qpservo.perception.semantic import (
+    HolePlane,
+    SemanticError,
+    hole_plane,
+    hole_points,
+    peg_points,
+)
 
 Status = Literal["reanchored", "tracked", "carried", "held", "reacquired", "lost"]
 OBJECTS = ("peg", "hole")
@@ -127,7 +133,7 @@ def measure_semantic(
     *,
     near: np.ndarray | None = None,
     roi_half_px: int | None = None,
-    plane: np.ndarray | None = None,
+    plane: HolePlane | None = None,
     rim: np.ndarray | None = None,
 ) -> np.ndarray:
     """The object's semantic point in one image, (2,) [px] (SegmentationError/SemanticError).
@@ -171,8 +177,8 @@ class StereoTracker:
     ``StereoTracker(task, selection, images)`` starts at the selection's points on the
     images the selection was made on; ``update(images)`` -> {view: {obj: TrackState}};
     ``points()`` -> {view: (4,) [u_peg, v_peg, u_hole, v_hole]}. ``mode`` defaults to
-    ``task.perception.tracking``; ``planes`` ({view: plane_conic}) default to the hole
-    opening's ellipse in the first images.
+    ``task.perception.tracking``; ``planes`` ({view: HolePlane}) default to the hole
+    opening's plane in the first images (``semantic.hole_plane``).
     """
 
     def __init__(
@@ -182,7 +188,7 @@ class StereoTracker:
         images: dict,
         *,
         mode: str | None = None,
-        planes: dict[str, np.ndarray | None] | None = None,
+        planes: dict[str, HolePlane | None] | None = None,
     ):
         self.task = task
         self.settings = task.perception
@@ -206,12 +212,12 @@ class StereoTracker:
                 self.rims[v] = inner[0] if inner else None
             except SegmentationError:
                 self.rims[v] = None
-        if planes is None:  # the opening's foreshortening (see semantic.plane_conic)
+        if planes is None:  # the opening's plane (see semantic.hole_plane)
             planes = {}
             for v in VIEWS:
                 try:
                     rim = self.rims[v]
-                    planes[v] = None if rim is None else plane_conic(rim)
+                    planes[v] = None if rim is None else hole_plane(rim, task.hole.shape)
                 except SemanticError:
                     planes[v] = None
         self.planes = planes

@@ -8,9 +8,9 @@ from qpservo.perception.segmentation import segment
 from qpservo.perception.semantic import (
     SemanticError,
     diagonals_intersection,
+    hole_plane,
     hole_points,
     peg_points,
-    plane_conic,
 )
 from qpservo.settings import PerceptionSettings
 
@@ -20,7 +20,7 @@ S = PerceptionSettings()
 def measure(scene, cam):
     img, exact, truth = render(scene, cam)
     seg = segment(img, S)
-    q = plane_conic(seg["hole"].inner[0])
+    q = hole_plane(seg["hole"].inner[0], scene.shape)
     peg = peg_points(seg["peg"].outer, scene.shape, plane=q, image_size=(640, 480))
     hole = hole_points(
         seg["hole"].inner, scene.shape, occluder=seg["peg"].mask, mask=seg["hole"].mask

@@ -14,7 +14,7 @@ from simrun import servo_frames  # noqa: E402
 
 from qpservo.perception.observe import observe  # noqa: E402
 from qpservo.perception.segmentation import contours_of, iou  # noqa: E402
-from qpservo.perception.semantic import hole_points, peg_points, plane_conic  # noqa: E402
+from qpservo.perception.semantic import hole_plane, hole_points, peg_points  # noqa: E402
 from qpservo.perception.tracking import StereoTracker  # noqa: E402
 from qpservo.selectors import GeometricSelector  # noqa: E402
 from qpservo.task import Task  # noqa: E402
@@ -29,7 +29,7 @@ def exact_semantic(task, seg, size):
     for v in VIEWS:
         outer, _ = contours_of(seg[v]["peg"])
         _, inner = contours_of(seg[v]["hole"])
-        q = plane_conic(inner[0])
+        q = hole_plane(inner[0], task.hole.shape)
         peg = peg_points(outer, task.peg.shape, plane=q, image_size=size)["peg_bottom_center"]
         hole = hole_points(inner, task.hole.shape)["hole_top_center"]
         out[v] = (peg, hole)

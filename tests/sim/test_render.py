@@ -55,3 +55,22 @@ def test_appearance_peg_green_fixture_red_opening_dark(world):
     rest = img[~(seg["peg"] | seg["fixture"])]
     chroma = rest.max(axis=1) - rest.min(axis=1)
     assert np.percentile(chroma, 99) < 30
+
+
+def test_supersampled_segmentation_is_the_same_view_at_finer_pixels(world):
+    one = world.segmentation("left")
+    four = world.segmentation("left", supersample=4)
+    assert four["peg"].shape == (4 * 480, 4 * 640)
+    for name in ("peg", "hole"):
+        cover = four[name].reshape(480, 4, 640, 4).mean(axis=(1, 3))  # coverage per pixel
+        both = (cover > 0.5) & one[name]
+        union = (cover > 0.5) | one[name]
+        assert both.sum() / union.sum() > 0.97, name
+        assert abs(cover.sum() - one[name].sum()) < 0.02 * one[name].sum(), name
+        # the marker convention: fine pixel (i, j) sits at ((i + 0.5) / 4 - 0.5, ...) [px]
+        vs, us = np.nonzero(four[name])
+        vs1, us1 = np.nonzero(one[name])
+        c4 = np.array([(us + 0.5).mean() / 4 - 0.5, (vs + 0.5).mean() / 4 - 0.5])
+        assert np.hypot(*(c4 - [us1.mean(), vs1.mean()])) < 0.3, name
+    with pytest.raises(ValueError, match="supersample"):
+        world.segmentation("left", supersample=0)
