@@ -31,12 +31,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "perception"))  # simrun: the scripted servo run
 
-from simrun import servo_frames  # noqa: E402
+from simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
 
 from qpservo.perception.candidates import object_candidates  # noqa: E402
 from qpservo.perception.observe import observe  # noqa: E402
-from qpservo.perception.segmentation import contours_of, iou, segment  # noqa: E402
-from qpservo.perception.semantic import hole_plane, hole_points, peg_points  # noqa: E402
+from qpservo.perception.segmentation import iou, segment  # noqa: E402
 from qpservo.perception.tracking import LKTracker, StereoTracker, to_gray  # noqa: E402
 from qpservo.selectors import GeometricSelector  # noqa: E402
 from qpservo.task import Task  # noqa: E402
@@ -46,17 +45,7 @@ PAIRS = ("cylinder", "square", "hexagon")
 LIGHTS = (1.0, 0.55, 1.5)
 
 
-def exact_points(task, seg, size):
-    out = {}
-    for v in VIEWS:
-        outer, _ = contours_of(seg[v]["peg"])
-        _, inner = contours_of(seg[v]["hole"])
-        q = hole_plane(inner[0], task.hole.shape)
-        out[v] = {
-            "peg": peg_points(outer, task.peg.shape, plane=q, image_size=size)["peg_bottom_center"],
-            "hole": hole_points(inner, task.hole.shape)["hole_top_center"],
-        }
-    return out
+SUPERSAMPLE = 4  # the reference segmentation is rendered this much finer
 
 
 def timeit(fn, n):
@@ -86,6 +75,7 @@ def static_sweep(trials, lights):
         for trial in trials:
             w = sw.open_world(task, seed=trial, trial=trial)
             seg = {v: w.segmentation(v) for v in VIEWS}
+            fine = {v: w.segmentation(v, supersample=SUPERSAMPLE) for v in VIEWS}
             truth = w.truth()
             base = w.model.light_diffuse.copy()
             for light in lights:
@@ -94,7 +84,8 @@ def static_sweep(trials, lights):
                 size = images["left"].shape[1::-1]
                 obs = observe(task, images)
                 sel = GeometricSelector().select(task, None, observation=obs)
-                ref = exact_points(task, seg, size)
+                ref = exact_semantic(task, fine, size, supersample=SUPERSAMPLE)
+                ref1 = exact_semantic(task, seg, size)
                 for v in VIEWS:
                     row = {"pair": name, "trial": trial, "light": light, "view": v}
                     for o in ("peg", "hole"):
@@ -102,6 +93,7 @@ def static_sweep(trials, lights):
                         true_px = truth.peg_px[v] if o == "peg" else truth.hole_px[v]
                         row[f"iou_{o}"] = iou(obs[v].masks[o].mask, seg[v][o])
                         row[f"{o}_vs_exact_px"] = float(np.hypot(*(p - ref[v][o])))
+                        row[f"{o}_vs_exact1x_px"] = float(np.hypot(*(p - ref1[v][o])))
                         row[f"{o}_vs_true_px"] = float(np.hypot(*(p - true_px)))
                         row[f"exact_{o}_vs_true_px"] = float(np.hypot(*(ref[v][o] - true_px)))
                         row[f"n_candidates_{o}"] = len(obs[v].candidates[o])
@@ -176,8 +168,11 @@ def servo_runs(seconds, seg_every):
             sel = GeometricSelector().select(task, None, observation=obs)
             planes = {v: obs[v].plane for v in VIEWS}
             tr = StereoTracker(task, sel, images, mode=mode, planes=planes)
+            fine0 = {v: w.segmentation(v, supersample=SUPERSAMPLE) for v in VIEWS}
+            ref_planes = exact_planes(task, fine0, supersample=SUPERSAMPLE)
             err_exact, err_true, hole_err, times, status = [], [], [], [], {}
-            for _k, imgs, seg, truth in servo_frames(w, seconds, seg_every=seg_every):
+            frames = servo_frames(w, seconds, seg_every=seg_every, supersample=SUPERSAMPLE)
+            for _k, imgs, seg, truth in frames:
                 t0 = time.perf_counter()
                 states = tr.update(imgs)
                 times.append(1e3 * (time.perf_counter() - t0))
@@ -189,7 +184,9 @@ def servo_runs(seconds, seg_every):
                     hole_err.append(float(np.hypot(*(tr.uv[v]["hole"] - truth.hole_px[v]))))
                 if seg is not None:
                     try:
-                        ref = exact_points(task, seg, (640, 480))
+                        ref = exact_semantic(
+                            task, seg, (640, 480), supersample=SUPERSAMPLE, planes=ref_planes
+                        )
                     except Exception:  # noqa: BLE001 - exact reference not measurable
                         continue
                     for v in VIEWS:
@@ -220,7 +217,9 @@ def summarize(rows):
             "min_iou_peg": min(x["iou_peg"] for x in r),
             "min_iou_hole": min(x["iou_hole"] for x in r),
             "peg_vs_exact_px": stats([x["peg_vs_exact_px"] for x in r]),
+            "peg_vs_exact1x_px": stats([x["peg_vs_exact1x_px"] for x in r]),
             "hole_vs_exact_px": stats([x["hole_vs_exact_px"] for x in r]),
+            "exact_peg_vs_true_px": stats([x["exact_peg_vs_true_px"] for x in r]),
             "peg_vs_true_px": stats([x["peg_vs_true_px"] for x in r]),
             "hole_vs_true_px": stats([x["hole_vs_true_px"] for x in r]),
             "candidates_peg_range": [
@@ -256,27 +255,32 @@ def main(argv=None):
     )
     print(
         f"{'pair':9} {'IoU peg':>8} {'IoU hole':>8} | {'peg vs exact (med/max)':>22} "
-        f"{'hole vs exact':>14} | {'peg vs true':>12} {'hole vs true':>12} | cand peg/hole"
+        f"{'(1x)':>10} {'hole vs exact':>14} | {'peg vs true':>12} {'hole vs true':>12} "
+        f"{'exact vs true':>13} | cand peg/hole"
     )
     for name, s in summ.items():
         print(
             f"{name:9} {s['min_iou_peg']:8.3f} {s['min_iou_hole']:8.3f} | "
             f"{s['peg_vs_exact_px']['median']:10.2f} / {s['peg_vs_exact_px']['max']:5.2f} px "
-            f"{s['hole_vs_exact_px']['median']:5.2f}/{s['hole_vs_exact_px']['max']:4.2f} | "
-            f"{s['peg_vs_true_px']['median']:4.2f}/{s['peg_vs_true_px']['max']:4.2f} "
-            f"{s['hole_vs_true_px']['median']:6.2f}/{s['hole_vs_true_px']['max']:4.2f} | "
+            f"{s['peg_vs_exact1x_px']['median']:5.2f}/{s['peg_vs_exact1x_px']['max']:4.2f} "
+            f"{s['hole_vs_exact_px']['median']:9.2f}/{s['hole_vs_exact_px']['max']:4.2f} | "
+            f"{s['peg_vs_true_px']['median']:7.2f}/{s['peg_vs_true_px']['max']:4.2f} "
+            f"{s['hole_vs_true_px']['median']:7.2f}/{s['hole_vs_true_px']['max']:4.2f} "
+            f"{s['exact_peg_vs_true_px']['median']:8.2f}/{s['exact_peg_vs_true_px']['max']:4.2f} | "
             f"{s['candidates_peg_range']}/{s['candidates_hole_range']}"
         )
     print(
-        "(IoU: minimum over views; errors in px: median/max; 'exact' = same semantic point "
-        "on MuJoCo's segmentation render, 'true' = projection of the 3D point)\n"
+        f"(IoU: minimum over views; errors in px: median/max; 'exact' = same semantic point "
+        f"on MuJoCo's segmentation render at {SUPERSAMPLE}x resolution ('1x': at the image's "
+        "own, whose binary pixels alone move the point by a few tenths), 'true' = projection "
+        "of the 3D point; 'exact vs true' = the definition's own error)\n"
     )
     print("Per-frame times [ms]:")
     for k, v in tim.items():
         print(f"  {k:32} {v:8.2f}")
     print(
         f"\n{seconds:g} s servo runs (trial 1), peg point error [px] vs the per-frame semantic "
-        "point on the exact segmentation render:"
+        f"point on the exact segmentation render ({SUPERSAMPLE}x):"
     )
     print(
         f"{'pair':9} {'mode':9} {'median':>7} {'p90':>6} {'max':>6} {'final':>6} | "

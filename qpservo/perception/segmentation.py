@@ -98,6 +98,36 @@ def contours_of(mask: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     )
 
 
+def outward_normals(contour: np.ndarray, *, inward: float = 1.0, k: int = 3) -> np.ndarray:
+    """Unit normals (N, 2) of a closed contour (N, 2) pointing out of the region
+    (``inward`` +1 for an outer contour, -1 for a hole's contour), from the chord over
+    2 k neighbours."""
+    c = contour.astype(np.float64)
+    tang = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
+    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-9)
+    normal = np.column_stack([tang[:, 1], -tang[:, 0]])  # one side; fix the sign below
+    area2 = np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1])
+    if area2 < 0:
+        normal = -normal
+    return normal * inward
+
+
+def boundary_contours(mask: np.ndarray, *, supersample: int = 1) -> tuple[np.ndarray, list]:
+    """``contours_of`` a bool mask, moved from the boundary pixels' centres onto the
+    mask's edge (half a pixel outwards) and, for a mask rendered ``supersample`` times
+    finer, scaled to image pixels (fine pixel i sits at (i + 0.5) / k - 0.5). The
+    sub-pixel outline of an exact segmentation render, to measure perception against."""
+    outer, inner = contours_of(mask)
+    k = float(supersample)
+
+    def place(c: np.ndarray, inward: float) -> np.ndarray:
+        if len(c) >= 8:
+            c = c + 0.5 * outward_normals(c, inward=inward)
+        return (c + 0.5) / k - 0.5
+
+    return place(outer, 1.0), [place(c, -1.0) for c in inner]
+
+
 def colour_score(image: np.ndarray, name: str) -> np.ndarray:
     """A channel that is linear in a pixel's coverage by the object (anti-aliased edges
     mix colours linearly): G - (R+B)/2 for the green peg, R - (G+B)/2 for the red
@@ -107,8 +137,54 @@ def colour_score(image: np.ndarray, name: str) -> np.ndarray:
     return g - 0.5 * (r + b) if name == "peg" else r - 0.5 * (g + b)
 
 
+def coverage_profiles(image: np.ndarray, pts: np.ndarray) -> np.ndarray | None:
+    """Object coverage along sampled profiles: pts (N, K, 2) [px], inside first, outside
+    last -> (N, K) in about [0, 1], or None where a profile cannot be unmixed (NaN rows).
+
+    Each sample's colour is unmixed as ``alpha * k * c_in + (1 - alpha) * c_out``: c_in is
+    the object's colour direction just inside, c_out the colour just outside, and the
+    brightness k is free, so the shading that darkens a curved object towards its
+    silhouette (a cylinder's limbs) does not move the edge, as it does for a fixed
+    colour threshold."""
+    mx = pts[..., 0].astype(np.float32)
+    my = pts[..., 1].astype(np.float32)
+    rgb = np.stack(
+        [
+            cv2.remap(
+                np.ascontiguousarray(image[..., ch]).astype(np.float32),
+                mx,
+                my,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            for ch in range(3)
+        ],
+        axis=-1,
+    )  # (N, K, 3)
+    c_in = rgb[:, 1:4].mean(axis=1)
+    c_out = rgb[:, -4:-2].mean(axis=1)
+    a = np.stack([c_in, -c_out], axis=2)  # (N, 3, 2): [k alpha, alpha] -> colour - c_out
+    ata = np.einsum("nci,ncj->nij", a, a)
+    det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] ** 2
+    scale = (ata[:, 0, 0] * ata[:, 1, 1]) + 1e-9
+    inv = np.stack(
+        [np.stack([ata[:, 1, 1], -ata[:, 0, 1]], -1), np.stack([-ata[:, 1, 0], ata[:, 0, 0]], -1)],
+        axis=1,
+    ) / np.where(det > 0, det, np.inf)[:, None, None]
+    rhs = np.einsum("nci,nkc->nki", a, rgb - c_out[:, None, :])  # (N, K, 2)
+    sol = np.einsum("nij,nkj->nki", inv, rhs)
+    alpha = sol[..., 1]
+    alpha[det / scale < 0.05] = np.nan  # inside and outside colours (nearly) parallel
+    return alpha
+
+
 def refine_contour(
-    contour: np.ndarray, score: np.ndarray, *, reach_px: float = 3.0, inward: float = 1.0
+    contour: np.ndarray,
+    score: np.ndarray,
+    *,
+    reach_px: float = 3.0,
+    inward: float = 1.0,
+    image: np.ndarray | None = None,
 ) -> np.ndarray:
     """Sub-pixel edge positions of a pixel contour (N, 2) of a closed region.
 
@@ -117,18 +193,10 @@ def refine_contour(
     and outside levels (50 % coverage). ``inward`` is +1 for an outer contour (region
     inside), -1 for a hole's contour. Points whose profile has no clear step keep their
     pixel position shifted half a pixel outwards (the pixel-centre bias of a mask)."""
-    n = len(contour)
-    if n < 8:
+    if len(contour) < 8:
         return contour.copy()
     c = contour.astype(np.float64)
-    k = 3
-    tang = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
-    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-9)
-    normal = np.column_stack([tang[:, 1], -tang[:, 0]])  # one side; fix the sign below
-    area2 = np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1])
-    if area2 < 0:
-        normal = -normal
-    normal *= inward  # now pointing out of the region
+    normal = outward_normals(c, inward=inward)
     offs = np.linspace(-reach_px, reach_px, int(4 * reach_px) + 1)
     pts = c[:, None, :] + offs[None, :, None] * normal[:, None, :]
     mx = pts[..., 0].astype(np.float32)
@@ -136,14 +204,18 @@ def refine_contour(
     prof = cv2.remap(score, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     inside = prof[:, :3].mean(axis=1)
     outside = prof[:, -3:].mean(axis=1)
-    step = inside - outside
-    mid = 0.5 * (inside + outside)
+    edge = np.abs(inside - outside) > 20.0  # a clear colour step across the contour
+    prof = prof - 0.5 * (inside + outside)[:, None]  # > 0 inside, < 0 outside (or reversed)
+    prof *= np.sign(inside - outside)[:, None]
+    if image is not None:
+        cov = coverage_profiles(image, pts)
+        ok = np.isfinite(cov).all(axis=1)
+        prof[ok] = cov[ok] - 0.5
     out = c + 0.5 * normal
-    for i in np.nonzero(np.abs(step) > 20.0)[0]:
-        p = prof[i] - mid[i]
-        sgn = np.sign(step[i])
-        # first crossing from inside (positive side) to outside
-        idx = np.nonzero((sgn * p[:-1] >= 0) & (sgn * p[1:] < 0))[0]
+    for i in np.nonzero(edge)[0]:
+        p = prof[i]
+        # the crossing from inside to outside nearest the pixel contour
+        idx = np.nonzero((p[:-1] >= 0) & (p[1:] < 0))[0]
         if len(idx) == 0:
             continue
         j = idx[np.argmin(np.abs(offs[idx]))]
@@ -169,11 +241,13 @@ def segment_object(
             f"< min_area_px={settings.min_area_px}); check perception.{name}_hsv in the task "
             f"file and that the object is in view"
         )
-    outer, inner = contours_of(mask)
     if settings.subpixel_contours:
+        outer, inner = contours_of(mask)
         score = colour_score(image, name)
-        outer = refine_contour(outer, score, inward=1.0)
-        inner = [refine_contour(c, score, inward=-1.0) for c in inner]
+        outer = refine_contour(outer, score, inward=1.0, image=image)
+        inner = [refine_contour(c, score, inward=-1.0, image=image) for c in inner]
+    else:
+        outer, inner = boundary_contours(mask)
     return ObjectMask(name=name, mask=mask, outer=outer, inner=inner, area_px=area)
 
 

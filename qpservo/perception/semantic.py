@@ -41,7 +41,7 @@ CONTOUR_SIGMA_PX = 0.35  # noise of a binary mask's contour [px]
 CORNER_FIT_PX = 0.8  # corner polygon explains the outline this well (mean distance) [px]
 CORNER_AGREE_PX = 2.5  # corner-based and plane-fitted polygon centres must agree this well
 STRETCH_SIGMA = 0.3  # prior on a polygon's foreshortening relative to the hole's
-PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
+PRIOR_REL_SIGMA = 0.05  # bottom-face vs opening foreshortening mismatch (relative)
 HOLE_POINT = "hole_top_center"
 
 DESCRIPTIONS = {
@@ -175,6 +175,7 @@ class PegGeometry:
     right: Line
     axis: Line
     points: dict[str, np.ndarray]
+    face: np.ndarray | None = None  # projective bottom-face fit (c_x, c_y, sigma, psi), if any
 
 
 def _axis_of(left: Line, right: Line, v_levels: tuple[float, float]) -> Line:
@@ -214,6 +215,7 @@ def peg_geometry(
     *,
     plane: HolePlane | None = None,
     image_size: tuple[int, int] | None = None,
+    face_hint: np.ndarray | None = None,
 ) -> PegGeometry:
     """Semantic points of a peg from its outer contour (N, 2) [px] and its shape name.
 
@@ -222,6 +224,8 @@ def peg_geometry(
     otherwise the opening's ellipse regularises a cylinder's bottom-ellipse height (the
     arc alone fixes it poorly) and a polygon's affine fit, and a square peg showing a
     single bottom edge (seen face-on) gets its centre half a side behind that edge.
+    face_hint: the ``face`` of the previous frame's PegGeometry, to start the projective
+    fit from (a tracker's warm start; the fit falls back to a full search).
     """
     conic = plane.conic if plane is not None else None
     if len(contour) < 20:
@@ -234,6 +238,7 @@ def peg_geometry(
     if len(chain) < 6:
         raise SemanticError("peg silhouette has no visible bottom edge")
     pts: dict[str, np.ndarray] = {}
+    face = None
     if shape == "cylinder":
         # bottom arc: s = s_c + b * sqrt(1 - (t/w)^2), least squares in (s_c, b), with t
         # and w measured across the (converging) side lines at each point's level
@@ -296,9 +301,11 @@ def peg_geometry(
         if plane is not None and plane.homography is not None:
             bottom = arc[(np.abs(left.distance(arc)) > 1.0) & (np.abs(right.distance(arc)) > 1.0)]
             if len(bottom) >= 8:
-                fit = _fit_polygon_projective(bottom, n_sides, plane.homography, left, right, axis)
+                fit = _fit_polygon_projective(
+                    bottom, n_sides, plane.homography, left, right, axis, hint=face_hint
+                )
         if fit is not None:
-            pts["peg_bottom_center"], corners = fit
+            pts["peg_bottom_center"], corners, face = fit
             pts["peg_bottom_left"], pts["peg_bottom_right"] = corners
         else:
             _polygon_center_affine(
@@ -313,7 +320,7 @@ def peg_geometry(
             pts["peg_lowest"] = chain[ks]
     s_all = (contour - axis.point) @ axis.direction
     pts["peg_axis_top"] = axis.point + s_all.min() * axis.direction
-    return PegGeometry(left=left, right=right, axis=axis, points=pts)
+    return PegGeometry(left=left, right=right, axis=axis, points=pts, face=face)
 
 
 def _polygon_center_affine(
@@ -520,13 +527,11 @@ def _fit_polygon_with_plane(
 
 def _polyline_distance(pts: np.ndarray, verts: np.ndarray) -> np.ndarray:
     """Distance of each point (N, 2) to the open polyline through verts (K, 2)."""
-    best = np.full(len(pts), np.inf)
-    for p, q in zip(verts[:-1], verts[1:], strict=True):
-        d = q - p
-        L2 = max(d @ d, 1e-12)
-        t = np.clip((pts - p) @ d / L2, 0, 1)
-        best = np.minimum(best, np.hypot(*(pts - p - t[:, None] * d).T))
-    return best
+    p, d = verts[:-1], np.diff(verts, axis=0)  # (K-1, 2) segment starts and vectors
+    rel = pts[:, None, :] - p[None]  # (N, K-1, 2)
+    t = np.clip((rel * d).sum(axis=2) / np.maximum((d * d).sum(axis=1), 1e-12), 0, 1)
+    off = rel - t[..., None] * d
+    return np.sqrt((off * off).sum(axis=2).min(axis=1))
 
 
 def _regular_polygon_center(
@@ -691,14 +696,18 @@ def _fit_polygon_projective(
     left: Line,
     right: Line,
     axis: Line,
-) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None:
+    *,
+    hint: np.ndarray | None = None,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray] | None:
     """Centre image of a polygonal peg's bottom face under full perspective.
 
     The face is homography(c + sigma R(psi) unit n-gon) (see ``plane_homography``):
     four numbers, fitted so that both side lines touch the polygon and the polygon's
     boundary between its two touching corners, on the lower side, explains the visible
-    bottom outline ``chain`` (N, 2) [px] (robust loss). Returns (centre (2,), (left
-    corner, right corner)) [px], or None when the fit does not explain the silhouette."""
+    bottom outline ``chain`` (N, 2) [px] (robust loss). ``hint``: a previous solution
+    to start from; otherwise (or when it fails) six rotations are tried briefly and the
+    best one is refined. Returns (centre (2,), (left corner, right corner)) [px] and the
+    solution (4,), or None when the fit does not explain the silhouette."""
     from scipy.optimize import least_squares
 
     if len(chain) > PROJECTIVE_MAX_POINTS:
@@ -729,27 +738,37 @@ def _fit_polygon_projective(
         d = _polyline_distance(chain, arc) / CONTOUR_SIGMA_PX
         return np.concatenate([d, [dl / 0.3, dr / 0.3]])
 
-    c0 = _apply_h(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
-    width = abs((right.point - left.point) @ nl)
-    best = None
-    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 6, endpoint=False):
-        x0 = np.array([c0[0], c0[1], 1.0, psi0])
-        x0[2] = width / max(float(np.ptp(polygon(x0) @ nl)), 1e-9)  # scale: the side lines' gap
+    def accept(x: np.ndarray) -> bool:
+        arc, dl, dr = lower_arc(polygon(x))
+        return (
+            max(abs(dl), abs(dr)) <= PROJECTIVE_TOUCH_PX
+            and np.median(_polyline_distance(chain, arc)) <= PROJECTIVE_SPREAD_PX
+        )
+
+    def fit(x0: np.ndarray, nfev: int):
         try:
-            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=60)
+            return least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=nfev)
         except ValueError:
-            continue
-        if best is None or r.cost < best.cost:
-            best = r
-    if best is None:
-        return None
-    q = polygon(best.x)
-    arc, dl, dr = lower_arc(q)
-    if max(abs(dl), abs(dr)) > PROJECTIVE_TOUCH_PX:
-        return None
-    if np.median(_polyline_distance(chain, arc)) > PROJECTIVE_SPREAD_PX:
-        return None
-    return _apply_h(homography, best.x[None, :2])[0], (arc[0], arc[-1])
+            return None
+
+    best = fit(np.asarray(hint, float), 40) if hint is not None else None
+    if best is None or not accept(best.x):
+        c0 = _apply_h(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
+        width = abs((right.point - left.point) @ nl)
+        tries = []
+        for psi0 in np.linspace(0, 2 * np.pi / n_sides, 6, endpoint=False):
+            x0 = np.array([c0[0], c0[1], 1.0, psi0])
+            x0[2] = width / max(float(np.ptp(polygon(x0) @ nl)), 1e-9)  # scale: the sides' gap
+            r = fit(x0, 12)
+            if r is not None:
+                tries.append(r)
+        if not tries:
+            return None
+        best = fit(min(tries, key=lambda r: r.cost).x, 60)
+        if best is None or not accept(best.x):
+            return None
+    arc, _, _ = lower_arc(polygon(best.x))
+    return _apply_h(homography, best.x[None, :2])[0], (arc[0], arc[-1]), best.x.copy()
 
 
 def plane_conic(hole_inner: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from qpservo.perception.semantic import (
     SemanticError,
     hole_plane,
     hole_points,
-    peg_points,
+    peg_geometry,
 )
 
 Status = Literal["reanchored", "tracked", "carried", "held", "reacquired", "lost"]
@@ -135,11 +135,13 @@ def measure_semantic(
     roi_half_px: int | None = None,
     plane: HolePlane | None = None,
     rim: np.ndarray | None = None,
+    memo: dict | None = None,
 ) -> np.ndarray:
     """The object's semantic point in one image, (2,) [px] (SegmentationError/SemanticError).
 
     With ``near`` and ``roi_half_px`` only a window around ``near`` is segmented (faster;
-    the window must contain the whole object)."""
+    the window must contain the whole object). ``memo``: a dict the caller keeps per view
+    and object between frames; the peg's bottom-face fit starts from the last one there."""
     st = task.perception
     x0 = y0 = 0
     img = image
@@ -151,11 +153,16 @@ def measure_semantic(
         m = segment_object(img, "peg", st)
         if m.mask[0].any() or m.mask[-1].any() or m.mask[:, 0].any() or m.mask[:, -1].any():
             if img is not image:  # touches the window: measure on the full image
-                return measure_semantic(image, obj, task, plane=plane, rim=rim)
+                return measure_semantic(image, obj, task, plane=plane, rim=rim, memo=memo)
         size = (image.shape[1], image.shape[0])
         _check_peg_bottom_visible(m.outer + off, rim)
-        pts = peg_points(m.outer + off, task.peg.shape, plane=plane, image_size=size)
-        return pts["peg_bottom_center"]
+        hint = memo.get("face") if memo is not None else None
+        geo = peg_geometry(
+            m.outer + off, task.peg.shape, plane=plane, image_size=size, face_hint=hint
+        )
+        if memo is not None:
+            memo["face"] = geo.face
+        return geo.points["peg_bottom_center"]
     m = segment_object(img, "hole", st)
     try:
         peg = segment_object(img, "peg", st).mask
@@ -221,6 +228,7 @@ class StereoTracker:
                 except SemanticError:
                     planes[v] = None
         self.planes = planes
+        self._memo: dict[str, dict[str, dict]] = {v: {o: {} for o in OBJECTS} for v in VIEWS}
         self.frames = 0
         self.losses = 0
         self.last: dict[str, dict[str, TrackState]] = {}
@@ -291,6 +299,7 @@ class StereoTracker:
             roi_half_px=self._roi_half[v][o],
             plane=self.planes.get(v),
             rim=self.rims.get(v),
+            memo=self._memo[v][o],
         )
 
     def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:

@@ -26,9 +26,9 @@ class PerceptionSettings(Section):
     morph_kernel_px: int = Field(3, ge=1, description="opening/closing kernel size [px]")
     min_area_px: int = Field(200, ge=1, description="smallest accepted object area [px^2]")
     subpixel_contours: bool = Field(
-        False,
-        description="refine mask contours to the anti-aliased colour edge (sub-pixel); "
-        "measured: less contour noise, no better semantic points on the sim renders",
+        True,
+        description="refine mask contours to the anti-aliased edge (sub-pixel coverage, "
+        "unmixed from the colours inside and outside); off: the binary mask's edge",
     )
     # AKAZE candidates
     akaze_threshold: float = Field(1e-4, gt=0, description="AKAZE detector response threshold")

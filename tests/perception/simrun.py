@@ -11,11 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from qpservo.perception.segmentation import boundary_contours
+from qpservo.perception.semantic import hole_plane, hole_points, peg_points
+
 VIEWS = ("left", "right")
 
 
-def servo_frames(world, seconds: float, *, hover_m: float = 0.03, seg_every: int = 0):
-    """Yield (k, images, segs or None, truth) for ``seconds`` at the control rate."""
+def servo_frames(
+    world, seconds: float, *, hover_m: float = 0.03, seg_every: int = 0, supersample: int = 1
+):
+    """Yield (k, images, segs or None, truth) for ``seconds`` at the control rate; segs
+    (every ``seg_every`` frames) are rendered ``supersample`` times finer."""
     dt = world.control_period_s
     q = world.joint_positions()
     p_tcp0, r0 = world.nominal_peg_pose(q)
@@ -33,5 +39,32 @@ def servo_frames(world, seconds: float, *, hover_m: float = 0.03, seg_every: int
         images = dict(zip(VIEWS, world.capture(), strict=True))
         segs = None
         if seg_every and k % seg_every == 0:
-            segs = {v: world.segmentation(v) for v in VIEWS}
+            segs = {v: world.segmentation(v, supersample=supersample) for v in VIEWS}
         yield k, images, segs, world.truth()
+
+
+def exact_planes(task, seg, *, supersample: int = 1) -> dict:
+    """The hole plane of each view from an exact segmentation render (the hole unoccluded)."""
+    return {
+        v: hole_plane(
+            boundary_contours(seg[v]["hole"], supersample=supersample)[1][0], task.hole.shape
+        )
+        for v in VIEWS
+    }
+
+
+def exact_semantic(task, seg, size, *, supersample: int = 1, planes=None) -> dict:
+    """{view: {'peg': (2,), 'hole': (2,)}}: the semantic points on an exact segmentation
+    render ``seg`` ({view: masks}, rendered ``supersample`` times finer) by the functions
+    perception uses, from the masks' sub-pixel edges. The hole plane is ``planes`` (the
+    hole is static: pass the first frame's) or this render's."""
+    out = {}
+    for v in VIEWS:
+        outer, _ = boundary_contours(seg[v]["peg"], supersample=supersample)
+        _, inner = boundary_contours(seg[v]["hole"] | seg[v]["peg"], supersample=supersample)
+        q = planes[v] if planes else hole_plane(inner[0], task.hole.shape)
+        out[v] = {
+            "peg": peg_points(outer, task.peg.shape, plane=q, image_size=size)["peg_bottom_center"],
+            "hole": hole_points(inner, task.hole.shape)["hole_top_center"],
+        }
+    return out

@@ -10,30 +10,16 @@ import pytest
 
 sim_world = pytest.importorskip("sim.world")
 
-from simrun import servo_frames  # noqa: E402
+from simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
 
 from qpservo.perception.observe import observe  # noqa: E402
-from qpservo.perception.segmentation import contours_of, iou  # noqa: E402
-from qpservo.perception.semantic import hole_plane, hole_points, peg_points  # noqa: E402
+from qpservo.perception.segmentation import iou  # noqa: E402
 from qpservo.perception.tracking import StereoTracker  # noqa: E402
 from qpservo.selectors import GeometricSelector  # noqa: E402
 from qpservo.task import Task  # noqa: E402
 
 VIEWS = ("left", "right")
 LIGHTS = (1.0, 0.55, 1.5)  # scale of every light's diffuse intensity
-
-
-def exact_semantic(task, seg, size):
-    """The same semantic points computed on the exact segmentation masks."""
-    out = {}
-    for v in VIEWS:
-        outer, _ = contours_of(seg[v]["peg"])
-        _, inner = contours_of(seg[v]["hole"])
-        q = hole_plane(inner[0], task.hole.shape)
-        peg = peg_points(outer, task.peg.shape, plane=q, image_size=size)["peg_bottom_center"]
-        hole = hole_points(inner, task.hole.shape)["hole_top_center"]
-        out[v] = (peg, hole)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -44,18 +30,19 @@ def renders():
         for trial in (1, 2, 3):
             w = sim_world.open_world(task, seed=trial, trial=trial)
             seg = {v: w.segmentation(v) for v in VIEWS}
+            fine = {v: w.segmentation(v, supersample=4) for v in VIEWS}
             base = w.model.light_diffuse.copy()
             for light in LIGHTS:
                 w.model.light_diffuse[:] = base * light
                 images = dict(zip(VIEWS, w.capture(), strict=True))
-                data.append((name, trial, light, task, images, seg, w.truth()))
+                data.append((name, trial, light, task, images, seg, fine, w.truth()))
             w.model.light_diffuse[:] = base
     return data
 
 
 def test_segmentation_iou_above_095(renders):
     worst = 1.0
-    for name, trial, light, task, images, seg, _ in renders:
+    for name, trial, light, task, images, seg, _, _ in renders:
         obs = observe(task, images)
         for v in VIEWS:
             for o in ("peg", "hole"):
@@ -67,15 +54,15 @@ def test_segmentation_iou_above_095(renders):
 
 def test_geometric_choice_within_2px_of_the_exact_semantic_point(renders):
     errs = []
-    for name, trial, light, task, images, seg, truth in renders:
+    for name, trial, light, task, images, _, fine, truth in renders:
         sel = GeometricSelector().select(task, images)
-        ref = exact_semantic(task, seg, images["left"].shape[1::-1])
+        ref = exact_semantic(task, fine, images["left"].shape[1::-1], supersample=4)
         for v in VIEWS:
             assert sel.peg[v].chosen.semantic == "peg_bottom_center"
             assert sel.hole[v].chosen.semantic == "hole_top_center"
             assert "bottom face" in sel.peg[v].chosen.description
-            for k, o in enumerate(("peg", "hole")):
-                e = float(np.hypot(*(sel.point(o, v) - ref[v][k])))
+            for o in ("peg", "hole"):
+                e = float(np.hypot(*(sel.point(o, v) - ref[v][o])))
                 errs.append(e)
                 assert e < 2.0, (name, trial, light, v, o, e)
             # and near the true projections of the 3D points (the definition's bias)
@@ -84,23 +71,32 @@ def test_geometric_choice_within_2px_of_the_exact_semantic_point(renders):
     assert np.median(errs) < 0.6
 
 
-def test_reanchoring_over_a_10s_servo_run():
-    task = Task.from_yaml("tasks/cylinder.yaml")
+# worst frame of re-anchored tracking vs the exact (4x) render's point [px], as measured
+# by benchmarks/perception_bench.py with a margin for other trials and machines
+REANCHOR_MAX_PX = {"cylinder": 0.75, "square": 0.6, "hexagon": 0.6}
+
+
+@pytest.mark.parametrize("name", ["cylinder", "square", "hexagon"])
+def test_reanchoring_over_a_10s_servo_run(name):
+    task = Task.from_yaml(f"tasks/{name}.yaml")
     w = sim_world.open_world(task, seed=1, trial=1)
     images = dict(zip(VIEWS, w.capture(), strict=True))
     obs = observe(task, images)
     sel = GeometricSelector().select(task, None, observation=obs)
     planes = {v: obs[v].plane for v in VIEWS}
     tr = StereoTracker(task, sel, images, mode="reanchor", planes=planes)
+    ref_planes = exact_planes(
+        task, {v: w.segmentation(v, supersample=4) for v in VIEWS}, supersample=4
+    )
     errs, moved = [], []
-    for _k, images, seg, truth in servo_frames(w, 10.0, seg_every=10):
+    for _k, images, seg, truth in servo_frames(w, 10.0, seg_every=10, supersample=4):
         tr.update(images)
         if seg is None:
             continue
-        ref = exact_semantic(task, seg, (640, 480))
+        ref = exact_semantic(task, seg, (640, 480), supersample=4, planes=ref_planes)
         for v in VIEWS:
-            errs.append(float(np.hypot(*(tr.uv[v]["peg"] - ref[v][0]))))
+            errs.append(float(np.hypot(*(tr.uv[v]["peg"] - ref[v]["peg"]))))
             moved.append(float(np.hypot(*(truth.peg_px[v] - sel.point("peg", v)))))
     assert max(moved) > 50, "the peg moved across the image"
     errs = np.array(errs)
-    assert np.median(errs) < 0.5 and np.percentile(errs, 90) < 0.8 and errs.max() < 1.5, errs
+    assert np.median(errs) < 0.35 and errs.max() < REANCHOR_MAX_PX[name], errs
