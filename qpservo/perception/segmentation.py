@@ -119,110 +119,90 @@ def boundary_contours(mask: np.ndarray, *, supersample: int = 1) -> tuple[np.nda
     sub-pixel outline of an exact segmentation render, to measure perception against."""
     outer, inner = contours_of(mask)
     k = float(supersample)
-
-    def place(c: np.ndarray, inward: float) -> np.ndarray:
-        if len(c) >= 8:
-            c = c + 0.5 * outward_normals(c, inward=inward)
-        return (c + 0.5) / k - 0.5
-
-    return place(outer, 1.0), [place(c, -1.0) for c in inner]
+    return (_on_edge(outer, 1.0) + 0.5) / k - 0.5, [
+        (_on_edge(c, -1.0) + 0.5) / k - 0.5 for c in inner
+    ]
 
 
-def colour_score(image: np.ndarray, name: str) -> np.ndarray:
-    """A channel that is linear in a pixel's coverage by the object (anti-aliased edges
-    mix colours linearly): G - (R+B)/2 for the green peg, R - (G+B)/2 for the red
-    fixture. (H, W) float32."""
-    im = image.astype(np.float32)
-    r, g, b = im[..., 0], im[..., 1], im[..., 2]
-    return g - 0.5 * (r + b) if name == "peg" else r - 0.5 * (g + b)
+def _on_edge(contour: np.ndarray, inward: float) -> np.ndarray:
+    """A mask contour through boundary pixels' centres moved half a pixel outwards."""
+    if len(contour) < 8:
+        return contour.astype(np.float64)
+    return contour + 0.5 * outward_normals(contour, inward=inward)
 
 
-def coverage_profiles(image: np.ndarray, pts: np.ndarray) -> np.ndarray | None:
-    """Object coverage along sampled profiles: pts (N, K, 2) [px], inside first, outside
-    last -> (N, K) in about [0, 1], or None where a profile cannot be unmixed (NaN rows).
+SCORE_WEIGHTS = {  # per RGB channel: a colour-excess channel linear in coverage
+    "peg": np.array([-0.5, 1.0, -0.5]),  # G - (R+B)/2: the green peg
+    "hole": np.array([1.0, -0.5, -0.5]),  # R - (G+B)/2: the red fixture
+}
 
-    Each sample's colour is unmixed as ``alpha * k * c_in + (1 - alpha) * c_out``: c_in is
-    the object's colour direction just inside, c_out the colour just outside, and the
-    brightness k is free, so the shading that darkens a curved object towards its
-    silhouette (a cylinder's limbs) does not move the edge, as it does for a fixed
-    colour threshold."""
-    mx = pts[..., 0].astype(np.float32)
-    my = pts[..., 1].astype(np.float32)
-    rgb = np.stack(
-        [
-            cv2.remap(
-                np.ascontiguousarray(image[..., ch]).astype(np.float32),
-                mx,
-                my,
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
-            for ch in range(3)
-        ],
-        axis=-1,
-    )  # (N, K, 3)
+
+def _coverage(rgb: np.ndarray) -> np.ndarray:
+    """Object coverage of colour profiles rgb (N, K, 3), inside first, outside last ->
+    (N, K), about 0..1, NaN rows where the colours inside and outside cannot be told
+    apart this way.
+
+    Each sample is unmixed as ``alpha * k * c_in + (1 - alpha) * c_out``: c_in is the
+    object's colour just inside, c_out the colour just outside, and the brightness k is
+    free, so the shading that darkens a curved object towards its silhouette (a
+    cylinder's limbs) does not move the edge, as it does for a fixed colour threshold."""
     c_in = rgb[:, 1:4].mean(axis=1)
     c_out = rgb[:, -4:-2].mean(axis=1)
-    a = np.stack([c_in, -c_out], axis=2)  # (N, 3, 2): [k alpha, alpha] -> colour - c_out
+    a = np.stack([c_in, -c_out], axis=2)  # (N, 3, 2): (k alpha, alpha) -> colour - c_out
     ata = np.einsum("nci,ncj->nij", a, a)
     det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] ** 2
-    scale = (ata[:, 0, 0] * ata[:, 1, 1]) + 1e-9
-    inv = np.stack(
-        [np.stack([ata[:, 1, 1], -ata[:, 0, 1]], -1), np.stack([-ata[:, 1, 0], ata[:, 0, 0]], -1)],
-        axis=1,
-    ) / np.where(det > 0, det, np.inf)[:, None, None]
     rhs = np.einsum("nci,nkc->nki", a, rgb - c_out[:, None, :])  # (N, K, 2)
-    sol = np.einsum("nij,nkj->nki", inv, rhs)
-    alpha = sol[..., 1]
-    alpha[det / scale < 0.05] = np.nan  # inside and outside colours (nearly) parallel
+    with np.errstate(invalid="ignore", divide="ignore"):
+        alpha = (ata[:, 0, 0, None] * rhs[..., 1] - ata[:, 0, 1, None] * rhs[..., 0]) / det[:, None]
+    parallel = det < 0.05 * ata[:, 0, 0] * ata[:, 1, 1] + 1e-9
+    alpha[parallel] = np.nan
     return alpha
 
 
 def refine_contour(
     contour: np.ndarray,
-    score: np.ndarray,
+    image: np.ndarray,
+    name: str,
     *,
     reach_px: float = 3.0,
     inward: float = 1.0,
-    image: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Sub-pixel edge positions of a pixel contour (N, 2) of a closed region.
+    """Sub-pixel edge positions of a pixel contour (N, 2) of object ``name``'s region in
+    an RGB image.
 
-    Along each point's normal the ``score`` profile is sampled from ``reach_px`` inside
-    to ``reach_px`` outside; the edge is where it crosses the midpoint of its inside
-    and outside levels (50 % coverage). ``inward`` is +1 for an outer contour (region
-    inside), -1 for a hole's contour. Points whose profile has no clear step keep their
-    pixel position shifted half a pixel outwards (the pixel-centre bias of a mask)."""
+    Along each point's normal the colours are sampled from ``reach_px`` inside to
+    ``reach_px`` outside; where the object's colour score steps across the contour, the
+    edge is where the coverage (``_coverage``; the score's midpoint when the colours
+    cannot be unmixed) crosses 50 %. ``inward`` is +1 for an outer contour (region
+    inside), -1 for a hole's contour. Points without a clear step keep their pixel
+    position shifted half a pixel outwards (a mask's contour runs through pixel centres)."""
     if len(contour) < 8:
         return contour.copy()
     c = contour.astype(np.float64)
     normal = outward_normals(c, inward=inward)
     offs = np.linspace(-reach_px, reach_px, int(4 * reach_px) + 1)
-    pts = c[:, None, :] + offs[None, :, None] * normal[:, None, :]
-    mx = pts[..., 0].astype(np.float32)
-    my = pts[..., 1].astype(np.float32)
-    prof = cv2.remap(score, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    pts = (c[:, None, :] + offs[None, :, None] * normal[:, None, :]).astype(np.float32)
+    rgb = cv2.remap(
+        image, pts[..., 0], pts[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).astype(np.float64)  # (N, K, 3)
+    prof = rgb @ SCORE_WEIGHTS[name]
     inside = prof[:, :3].mean(axis=1)
     outside = prof[:, -3:].mean(axis=1)
     edge = np.abs(inside - outside) > 20.0  # a clear colour step across the contour
-    prof = prof - 0.5 * (inside + outside)[:, None]  # > 0 inside, < 0 outside (or reversed)
-    prof *= np.sign(inside - outside)[:, None]
-    if image is not None:
-        cov = coverage_profiles(image, pts)
-        ok = np.isfinite(cov).all(axis=1)
-        prof[ok] = cov[ok] - 0.5
+    prof = (prof - 0.5 * (inside + outside)[:, None]) * np.sign(inside - outside)[:, None]
+    cov = _coverage(rgb)
+    unmixed = np.isfinite(cov).all(axis=1)
+    prof[unmixed] = cov[unmixed] - 0.5  # > 0 inside, < 0 outside
+    # the crossing from inside to outside nearest the pixel contour, per point
+    cross = (prof[:, :-1] >= 0) & (prof[:, 1:] < 0)
+    j = np.argmin(np.where(cross, np.abs(offs[:-1]), np.inf), axis=1)
+    rows = np.arange(len(c))
+    p0, p1 = prof[rows, j], prof[rows, j + 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        off = offs[j] + p0 / (p0 - p1) * (offs[1] - offs[0])
+    ok = edge & cross[rows, j] & (np.abs(off) <= 1.5)
     out = c + 0.5 * normal
-    for i in np.nonzero(edge)[0]:
-        p = prof[i]
-        # the crossing from inside to outside nearest the pixel contour
-        idx = np.nonzero((p[:-1] >= 0) & (p[1:] < 0))[0]
-        if len(idx) == 0:
-            continue
-        j = idx[np.argmin(np.abs(offs[idx]))]
-        t = p[j] / (p[j] - p[j + 1])
-        off = offs[j] + t * (offs[j + 1] - offs[j])
-        if abs(off) <= 1.5:
-            out[i] = c[i] + off * normal[i]
+    out[ok] = c[ok] + off[ok, None] * normal[ok]
     return out
 
 
@@ -241,13 +221,17 @@ def segment_object(
             f"< min_area_px={settings.min_area_px}); check perception.{name}_hsv in the task "
             f"file and that the object is in view"
         )
-    if settings.subpixel_contours:
-        outer, inner = contours_of(mask)
-        score = colour_score(image, name)
-        outer = refine_contour(outer, score, inward=1.0, image=image)
-        inner = [refine_contour(c, score, inward=-1.0, image=image) for c in inner]
+    outer, inner = contours_of(mask)
+    # sub-pixel where the semantic points need it: the peg's outline, the opening's rim
+    sub = settings.subpixel_contours
+    if sub and name == "peg":
+        outer = refine_contour(outer, image, name, inward=1.0)
     else:
-        outer, inner = boundary_contours(mask)
+        outer = _on_edge(outer, 1.0)
+    if sub and name == "hole":
+        inner = [refine_contour(c, image, name, inward=-1.0) for c in inner]
+    else:
+        inner = [_on_edge(c, -1.0) for c in inner]
     return ObjectMask(name=name, mask=mask, outer=outer, inner=inner, area_px=area)
 
 

@@ -125,6 +125,8 @@ def _side_lines(
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
         if tilt > max_tilt_deg or length < min_len_frac * height:
             continue
+        if _support(contour, p, q) < 0.7:
+            continue  # a hull edge bridging a notch (an occluding finger), not a side
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, _fit_line(np.array([p, q]))))
     best = None
@@ -158,13 +160,43 @@ def _side_lines(
         sp, sq = sorted(((p - rough.point) @ rough.direction, (q - rough.point) @ rough.direction))
         sel = (np.abs(rough.distance(contour)) < 1.5) & (s > sp + 2) & (s < sq - 2)
         pts = contour[sel] if np.count_nonzero(sel) >= 4 else np.array([p, q])
-        line = _fit_line(pts)
+        line = _grow_from_bottom(pts, rough) if len(pts) >= 16 else _fit_line(pts)
         # rough bottom corner: a little above the edge's lower end, so the bottom arc starts
         # on the side line and the corner is found by intersection
         low_end = p if p[1] > q[1] else q
         s_low = (low_end - line.point) @ line.direction
         lines.append((line, line.point + (s_low - 6.0) * line.direction))
     return lines[0], lines[1]
+
+
+def _grow_from_bottom(pts: np.ndarray, rough: Line, *, tol: float = 0.6) -> Line:
+    """Line through a side's contour points (N, 2), grown upwards from its lowest part:
+    the top of a side may be an occluding finger's edge a pixel or two off the side's
+    line, and the lower end, next to the bottom face, matters most."""
+    order = np.argsort(-((pts - rough.point) @ rough.direction))  # lowest first
+    pts = pts[order]
+    n0 = max(8, len(pts) // 3)
+    line = _fit_line(pts[:n0])
+    d = np.abs(line.distance(pts))
+    bad = np.nonzero(d[n0:] > tol)[0]
+    # stop at the first of three consecutive points off the line
+    runs = [b for b in bad if {b, b + 1, b + 2} <= set(bad)]
+    end = n0 + (runs[0] if runs else len(pts) - n0)
+    return _fit_line(pts[:end])
+
+
+def _support(contour: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float = 1.0) -> float:
+    """Fraction of the segment p-q (in 1 px bins along it) with a contour point (N, 2)
+    within ``tol`` px."""
+    d = q - p
+    length = float(np.hypot(*d))
+    if length < 1e-9:
+        return 0.0
+    t = (contour - p) @ d / length
+    off = np.abs((contour - p) @ np.array([-d[1], d[0]]) / length)
+    near = (off <= tol) & (t >= 0) & (t <= length)
+    bins = np.unique(np.floor(t[near]).astype(int))
+    return len(bins) / max(1, int(np.ceil(length)))
 
 
 @dataclass(frozen=True)
@@ -527,6 +559,8 @@ def _fit_polygon_with_plane(
 
 def _polyline_distance(pts: np.ndarray, verts: np.ndarray) -> np.ndarray:
     """Distance of each point (N, 2) to the open polyline through verts (K, 2)."""
+    if len(verts) < 2:
+        return np.full(len(pts), np.inf)
     p, d = verts[:-1], np.diff(verts, axis=0)  # (K-1, 2) segment starts and vectors
     rel = pts[:, None, :] - p[None]  # (N, K-1, 2)
     t = np.clip((rel * d).sum(axis=2) / np.maximum((d * d).sum(axis=1), 1e-12), 0, 1)
@@ -628,7 +662,7 @@ def diagonals_intersection(verts: np.ndarray) -> np.ndarray:
 
 PROJECTIVE_TOUCH_PX = 1.0  # the fitted bottom polygon must touch both side lines this well
 PROJECTIVE_SPREAD_PX = 0.75  # ... and explain the bottom outline this well (median)
-PROJECTIVE_MAX_POINTS = 64  # outline points used by the fit (evenly subsampled)
+PROJECTIVE_MAX_POINTS = 40  # outline points used by the fit (evenly subsampled)
 
 
 @dataclass(frozen=True)
@@ -689,6 +723,40 @@ def plane_homography(hole_inner: np.ndarray, n_sides: int) -> np.ndarray:
     return np.append(r.x, 1.0).reshape(3, 3)
 
 
+@dataclass(frozen=True)
+class _Solution:
+    x: np.ndarray
+
+
+def _refine_robust(resid, x0: np.ndarray, *, iters: int = 6, f_scale: float = 3.0, tol=1e-4):
+    """A few Levenberg-Marquardt steps on a soft-l1 loss (re-weighted least squares,
+    forward-difference Jacobian) from a good start, until a step is below ``tol`` (in
+    the units of x); None if it diverges."""
+
+    def cost(rr: np.ndarray) -> float:
+        return float(np.sum(np.sqrt(1 + (rr / f_scale) ** 2) - 1))
+
+    x, lam = x0.copy(), 1e-3
+    r = resid(x)
+    for _ in range(iters):
+        w = (1 + (r / f_scale) ** 2) ** -0.25  # square root of the soft-l1 IRLS weight
+        h = 1e-6 * np.maximum(1.0, np.abs(x))
+        jac = np.column_stack(
+            [(resid(x + hi * e) - r) / hi for hi, e in zip(h, np.eye(len(x)), strict=True)]
+        )
+        jw, rw = jac * w[:, None], r * w
+        a = jw.T @ jw
+        step = np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), -(jw.T @ rw))
+        r_new = resid(x + step)
+        if cost(r_new) <= cost(r):
+            x, r, lam = x + step, r_new, lam * 0.3
+            if np.abs(step).max() < tol:
+                break
+        else:
+            lam *= 10
+    return x if np.all(np.isfinite(x)) else None
+
+
 def _fit_polygon_projective(
     chain: np.ndarray,
     n_sides: int,
@@ -747,11 +815,16 @@ def _fit_polygon_projective(
 
     def fit(x0: np.ndarray, nfev: int):
         try:
-            return least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=nfev)
+            return least_squares(
+                resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=nfev, xtol=1e-5, ftol=1e-5
+            )
         except ValueError:
             return None
 
-    best = fit(np.asarray(hint, float), 40) if hint is not None else None
+    best = None
+    if hint is not None:  # warm start: a few damped Gauss-Newton steps
+        x = _refine_robust(resid, np.asarray(hint, float))
+        best = None if x is None else _Solution(x)
     if best is None or not accept(best.x):
         c0 = _apply_h(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
         width = abs((right.point - left.point) @ nl)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpservo.perception.segmentation import boundary_contours
-from qpservo.perception.semantic import hole_plane, hole_points, peg_points
+from qpservo.perception.semantic import SemanticError, hole_plane, hole_points, peg_points
 
 VIEWS = ("left", "right")
 
@@ -54,7 +54,7 @@ def exact_planes(task, seg, *, supersample: int = 1) -> dict:
 
 
 def exact_semantic(task, seg, size, *, supersample: int = 1, planes=None) -> dict:
-    """{view: {'peg': (2,), 'hole': (2,)}}: the semantic points on an exact segmentation
+    """{view: {'peg': (2,), 'hole': (2,) or None}}: the semantic points on an exact segmentation
     render ``seg`` ({view: masks}, rendered ``supersample`` times finer) by the functions
     perception uses, from the masks' sub-pixel edges. The hole plane is ``planes`` (the
     hole is static: pass the first frame's) or this render's."""
@@ -63,8 +63,12 @@ def exact_semantic(task, seg, size, *, supersample: int = 1, planes=None) -> dic
         outer, _ = boundary_contours(seg[v]["peg"], supersample=supersample)
         _, inner = boundary_contours(seg[v]["hole"] | seg[v]["peg"], supersample=supersample)
         q = planes[v] if planes else hole_plane(inner[0], task.hole.shape)
+        try:  # (not measurable while the peg hides part of a polygonal rim)
+            hole = hole_points(inner, task.hole.shape)["hole_top_center"]
+        except SemanticError:
+            hole = None
         out[v] = {
             "peg": peg_points(outer, task.peg.shape, plane=q, image_size=size)["peg_bottom_center"],
-            "hole": hole_points(inner, task.hole.shape)["hole_top_center"],
+            "hole": hole,
         }
     return out

@@ -74,7 +74,7 @@ def test_format_is_the_papers():
 
 
 def test_subpixel_refinement_finds_a_straight_anti_aliased_edge():
-    from qpservo.perception.segmentation import colour_score, refine_contour
+    from qpservo.perception.segmentation import refine_contour
 
     # a green half-plane with its edge at u = 100.3 (exact coverage, linear mixing)
     w, h, edge = 200, 60, 100.3
@@ -87,6 +87,6 @@ def test_subpixel_refinement_finds_a_straight_anti_aliased_edge():
     c, _ = contours_of(mask)
     right = np.abs(c[:, 0] - c[:, 0].max()) < 0.5
     right &= (c[:, 1] > 10) & (c[:, 1] < h - 10)
-    r = refine_contour(c, colour_score(img, "peg"))
+    r = refine_contour(c, img, "peg")
     assert abs(c[right, 0].mean() - edge) > 0.25  # the pixel contour is off
     assert abs(r[right, 0].mean() - edge) < 0.1  # the refined one is on the edge

@@ -1,11 +1,13 @@
 """Semantic points against the true projections of the synthetic renderer."""
 
+import cv2
 import numpy as np
 import pytest
 from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.segmentation import segment
 from qpservo.perception.semantic import (
+    HolePlane,
     SemanticError,
     diagonals_intersection,
     hole_plane,
@@ -83,3 +85,47 @@ def test_a_blob_is_not_a_peg():
     c = np.array([[100 + 30 * np.cos(a), 100 + 30 * np.sin(a)] for a in np.linspace(0, 6.28, 200)])
     with pytest.raises(SemanticError):
         peg_points(c, "square")
+
+
+def _dense_outline(poly: np.ndarray, step: float = 0.2) -> np.ndarray:
+    """Points every ``step`` px along a closed polygon (K, 2): an ideal, exact contour."""
+    out = []
+    for p, q in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        n = max(2, int(np.ceil(np.hypot(*(q - p)) / step)))
+        out.append(p + np.linspace(0, 1, n, endpoint=False)[:, None] * (q - p))
+    return np.vstack(out)
+
+
+@pytest.mark.parametrize("shape", ["square", "hexagon"])
+@pytest.mark.parametrize("yaw", [0.0, 0.2, 0.45, 0.7])
+def test_projective_bottom_face_fit_is_exact_on_ideal_outlines(shape, yaw):
+    # outlines straight from the pinhole projection (no pixels): the homography of the
+    # hole's plane and the fit of the peg's bottom polygon must reproduce the projection
+    # of the bottom-face centre (the affine model, without the homography, is checked loosely)
+    from synth import outline
+
+    sc = Scene(shape=shape, peg_yaw=yaw, hole_yaw=yaw / 3, peg_size=0.03, peg_bottom_z=0.09)
+    for cam in (LEFT, RIGHT):
+        rim3 = np.column_stack(
+            [
+                outline(shape, sc.hole_size, sc.hole_yaw),
+                np.full({"square": 4, "hexagon": 6}[shape], sc.fixture_h),
+            ]
+        )
+        rim = _dense_outline(cam.project(rim3))
+        plane = hole_plane(rim, shape)
+        assert plane.homography is not None
+        # the homography maps the opening's centre onto its projection
+        hc = plane.homography @ [0, 0, 1.0]
+        assert np.hypot(*(hc[:2] / hc[2] - cam.project(np.array([[0, 0, sc.fixture_h]]))[0])) < 0.02
+        sec = outline(shape, sc.peg_size, sc.peg_yaw) + np.array(sc.peg_xy)
+        bottom = np.column_stack([sec, np.full(len(sec), sc.peg_bottom_z)])
+        prism = np.vstack([bottom, bottom + [0, 0, sc.peg_len]])
+        hull = cv2.convexHull(cam.project(prism).astype(np.float32)).reshape(-1, 2)
+        contour = _dense_outline(hull.astype(float))
+        truth = cam.project(np.array([[*sc.peg_xy, sc.peg_bottom_z]]))[0]
+        got = peg_points(contour, shape, plane=plane, image_size=(640, 480))
+        assert np.hypot(*(got["peg_bottom_center"] - truth)) < 0.05, (cam, got, truth)
+        affine = HolePlane(plane.conic, None)
+        rough = peg_points(contour, shape, plane=affine, image_size=(640, 480))
+        assert np.hypot(*(rough["peg_bottom_center"] - truth)) < 3.0
