@@ -41,7 +41,7 @@ CONTOUR_SIGMA_PX = 0.35  # noise of a binary mask's contour [px]
 CORNER_FIT_PX = 0.8  # corner polygon explains the outline this well (mean distance) [px]
 CORNER_AGREE_PX = 2.5  # corner-based and plane-fitted polygon centres must agree this well
 STRETCH_SIGMA = 0.3  # prior on a polygon's foreshortening relative to the hole's
-PRIOR_REL_SIGMA = 0.05  # bottom-face vs opening foreshortening mismatch (relative)
+PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
 HOLE_POINT = "hole_top_center"
 
 DESCRIPTIONS = {
@@ -304,9 +304,13 @@ def peg_geometry(
             w_h = np.sqrt(n_axis @ np.linalg.inv(conic) @ n_axis)
             b_h = 1.0 / np.sqrt(axis.direction @ conic @ axis.direction)
             prior = (b_h / w_h) * w
+        # the contour's noise is per pixel of outline: denser points (a finer render's
+        # contour) each weigh less, so the prior on b weighs the same at any density
+        spacing = float(np.median(np.hypot(*np.diff(contour, axis=0).T)))
+        sigma_pt = CONTOUR_SIGMA_PX / np.sqrt(np.clip(spacing, 0.1, 1.0))
         for _ in range(3):  # least squares with outlier rejection (and the prior on b)
             a = np.column_stack([np.ones(len(ts)), np.sqrt(np.clip(1 - ts**2, 0, 1))])
-            a_w, y_w = a / CONTOUR_SIGMA_PX, ss / CONTOUR_SIGMA_PX
+            a_w, y_w = a / sigma_pt, ss / sigma_pt
             if prior is not None:
                 sig = PRIOR_REL_SIGMA * prior + 0.2
                 a_w = np.vstack([a_w, [0.0, 1.0 / sig]])
