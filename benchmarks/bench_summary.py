@@ -1,0 +1,98 @@
+"""Figures across all episodes of a bench run (what the README quotes beside the tables).
+
+    .venv/bin/python benchmarks/bench_summary.py runs/bench [--json out.json]
+
+Per pair and controller: successes, peg-fixture contacts before insertion, the largest
+relation violation once a relation held, infeasible ticks, the tracked and the true
+(ground-truth) steady-state error, the alignment error where the peg crosses the rim
+(mean / max), the camera estimate's relative error (median, initial -> final) and the
+wall time per episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def load(folder: str) -> list[dict]:
+    path = Path(folder) / "episodes.json"
+    if not path.exists():
+        sys.exit(f"bench_summary: {path} not found (is {folder} a `qpservo bench --out` folder?)")
+    return [r["report"] for r in json.loads(path.read_text(encoding="utf-8"))]
+
+
+def summarize(reports: list[dict]) -> dict:
+    out: dict = {}
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in reports:
+        groups.setdefault((Path(r["task"]).stem, r["controller"]), []).append(r)
+    for (task, ctrl), rs in sorted(groups.items()):
+        done = [r for r in rs if r.get("status") == "ok"]
+
+        def views(key: str, rows: list[dict] = done) -> list[float]:
+            return [r[key][v] for r in rows for v in ("left", "right") if r.get(key)]
+
+        align = [r["align_error_mm"] for r in done if r.get("align_error_mm") is not None]
+        out[f"{task}/{ctrl}"] = {
+            "episodes": len(rs),
+            "successes": sum(bool(r.get("success")) for r in rs),
+            "contacts_before_insertion": sum(r.get("collisions_before_insertion") or 0 for r in rs),
+            "max_violation_px": max(r.get("max_constraint_violation_px") or 0.0 for r in done),
+            "infeasible_ticks": sum(r.get("infeasible_ticks") or 0 for r in done),
+            "ticks": sum(r.get("ticks") or 0 for r in done),
+            "sse_px_mean": float(np.mean(views("sse_px"))),
+            "true_sse_px_mean": float(np.mean(views("true_sse_px"))),
+            "align_error_mm_mean": float(np.mean(align)) if align else None,
+            "align_error_mm_max": float(np.max(align)) if align else None,
+            "estimate_error_initial_median": float(np.median(views("estimate_error_initial")))
+            if ctrl == "adaptive"
+            else None,
+            "estimate_error_final_median": float(np.median(views("estimate_error")))
+            if ctrl == "adaptive"
+            else None,
+            "wall_s_median": float(np.median([r["wall_time_s"] for r in done])),
+        }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", help="a `qpservo bench --out` folder")
+    ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    args = ap.parse_args()
+    summ = summarize(load(args.run))
+    head = (
+        f"{'pair/controller':20} {'ok':>7} {'contact':>7} {'viol px':>8} {'infeas':>11} "
+        f"{'sse px':>6} {'true':>5} {'align mm mean/max':>17} {'M err init->final':>17} "
+        f"{'wall s':>6}"
+    )
+    print(head)
+    for k, s in summ.items():
+        est = (
+            f"{s['estimate_error_initial_median']:.2f} -> {s['estimate_error_final_median']:.2f}"
+            if s["estimate_error_final_median"] is not None
+            else "-"
+        )
+        align = (
+            f"{s['align_error_mm_mean']:.2f} / {s['align_error_mm_max']:.2f}"
+            if s["align_error_mm_mean"] is not None
+            else "-"
+        )
+        print(
+            f"{k:20} {s['successes']:>3}/{s['episodes']:<3} {s['contacts_before_insertion']:>7} "
+            f"{s['max_violation_px']:8.3f} {s['infeasible_ticks']:>5}/{s['ticks']:<5} "
+            f"{s['sse_px_mean']:6.2f} {s['true_sse_px_mean']:5.2f} {align:>17} {est:>17} "
+            f"{s['wall_s_median']:6.1f}"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(summ, indent=2), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
