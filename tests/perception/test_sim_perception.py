@@ -71,9 +71,9 @@ def test_geometric_choice_within_2px_of_the_exact_semantic_point(renders):
     assert np.median(errs) < 0.6
 
 
-# worst frame of re-anchored tracking vs the exact (4x) render's point [px], as measured
-# by benchmarks/perception_bench.py with a margin for other trials and machines
-REANCHOR_MAX_PX = {"cylinder": 0.75, "square": 0.6, "hexagon": 0.6}
+# the bound: re-anchored tracking within 0.5 px of the exact (4x) render's point
+# on every frame (benchmarks/perception_bench.py measures 0.44 / 0.42 / 0.36 px)
+REANCHOR_MAX_PX = 0.5
 
 
 @pytest.mark.parametrize("name", ["cylinder", "square", "hexagon"])
@@ -99,4 +99,4 @@ def test_reanchoring_over_a_10s_servo_run(name):
             moved.append(float(np.hypot(*(truth.peg_px[v] - sel.point("peg", v)))))
     assert max(moved) > 50, "the peg moved across the image"
     errs = np.array(errs)
-    assert np.median(errs) < 0.35 and errs.max() < REANCHOR_MAX_PX[name], errs
+    assert np.median(errs) < 0.3 and errs.max() < REANCHOR_MAX_PX, errs
