@@ -23,14 +23,19 @@ def load(folder: str) -> list[dict]:
     path = Path(folder) / "episodes.json"
     if not path.exists():
         sys.exit(f"bench_summary: {path} not found (is {folder} a `qpservo bench --out` folder?)")
-    return [r["report"] for r in json.loads(path.read_text(encoding="utf-8"))]
+    rows = []
+    for row in json.loads(path.read_text(encoding="utf-8")):
+        job, report = row["job"], dict(row["report"])
+        report["pair"], report["controller"] = job["pair"], job["controller"]  # also if crashed
+        rows.append(report)
+    return rows
 
 
 def summarize(reports: list[dict]) -> dict:
     out: dict = {}
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in reports:
-        groups.setdefault((Path(r["task"]).stem, r["controller"]), []).append(r)
+        groups.setdefault((r["pair"], r["controller"]), []).append(r)
     for (task, ctrl), rs in sorted(groups.items()):
         done = [r for r in rs if r.get("status") == "ok"]
 

@@ -125,8 +125,6 @@ def _side_lines(
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
         if tilt > max_tilt_deg or length < min_len_frac * height:
             continue
-        if _support(contour, p, q) < 0.7:
-            continue  # a hull edge bridging a notch (an occluding finger), not a side
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, _fit_line(np.array([p, q]))))
     best = None
@@ -183,20 +181,6 @@ def _grow_from_bottom(pts: np.ndarray, rough: Line, *, tol: float = 0.6) -> Line
     runs = [b for b in bad if {b, b + 1, b + 2} <= set(bad)]
     end = n0 + (runs[0] if runs else len(pts) - n0)
     return _fit_line(pts[:end])
-
-
-def _support(contour: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float = 1.0) -> float:
-    """Fraction of the segment p-q (in 1 px bins along it) with a contour point (N, 2)
-    within ``tol`` px."""
-    d = q - p
-    length = float(np.hypot(*d))
-    if length < 1e-9:
-        return 0.0
-    t = (contour - p) @ d / length
-    off = np.abs((contour - p) @ np.array([-d[1], d[0]]) / length)
-    near = (off <= tol) & (t >= 0) & (t <= length)
-    bins = np.unique(np.floor(t[near]).astype(int))
-    return len(bins) / max(1, int(np.ceil(length)))
 
 
 @dataclass(frozen=True)
