@@ -103,7 +103,13 @@ def parse_assignments(text: str) -> dict[str, Any]:
         raise ReplyError(f"the reply is not text ({type(text).__name__})")
     if len(text) > MAX_REPLY_CHARS:
         raise ReplyError(f"the reply is longer than {MAX_REPLY_CHARS} characters")
-    body = _strip_fences(text.translate(_QUOTES))
+    try:  # as written first: a curly quote may be part of a (straight-quoted) name
+        return _parse_dicts(_strip_fences(text))
+    except ReplyError:
+        return _parse_dicts(_strip_fences(text.translate(_QUOTES)))
+
+
+def _parse_dicts(body: str) -> dict[str, Any]:
     found: dict[str, Any] = {}
     pos = 0
     while True:

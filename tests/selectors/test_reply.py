@@ -159,3 +159,17 @@ def test_round_trip_of_printed_dicts(d):
     text = f"peg_feature_points = {d!r}\npeg_core_points = {d!r}"
     feats, core = parse_object_reply(text, "peg")
     assert feats == {k: (float(u), float(v)) for k, (u, v) in d.items()}
+
+
+def test_a_curly_quote_inside_a_straight_quoted_name_is_kept():
+    # found by the round-trip property test: curly quotes are delimiters only when the
+    # reply does not parse as written
+    text = "peg_feature_points = {'\u2018': (0.0, 0.0)}\npeg_core_points = {'\u2018': (1.0, 2.0)}"
+    feats, core = parse_object_reply(text, "peg")
+    assert feats == {"\u2018": (0.0, 0.0)} and core == {"\u2018": (1.0, 2.0)}
+    curly = (
+        "peg_feature_points = {\u2018a\u2019: (1, 2)}\n"
+        "peg_core_points = {\u201cb\u201d: (3, 4)}"
+    )
+    feats, core = parse_object_reply(curly, "peg")
+    assert feats == {"a": (1.0, 2.0)} and core == {"b": (3.0, 4.0)}
