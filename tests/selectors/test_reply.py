@@ -168,8 +168,7 @@ def test_a_curly_quote_inside_a_straight_quoted_name_is_kept():
     feats, core = parse_object_reply(text, "peg")
     assert feats == {"\u2018": (0.0, 0.0)} and core == {"\u2018": (1.0, 2.0)}
     curly = (
-        "peg_feature_points = {\u2018a\u2019: (1, 2)}\n"
-        "peg_core_points = {\u201cb\u201d: (3, 4)}"
+        "peg_feature_points = {\u2018a\u2019: (1, 2)}\npeg_core_points = {\u201cb\u201d: (3, 4)}"
     )
     feats, core = parse_object_reply(curly, "peg")
     assert feats == {"a": (1.0, 2.0)} and core == {"b": (3.0, 4.0)}
