@@ -14,17 +14,9 @@ import json
 import sys
 from pathlib import Path
 
-FIELDS = (
-    "success",
-    "sse_px",
-    "true_sse_px",
-    "align_error_mm",
-    "insertion_depth_mm",
-    "max_constraint_violation_px",
-    "estimate_error",
-    "sim_time_s",
-    "ticks",
-)
+from qpservo.report import REPRODUCIBLE_FIELDS
+
+FIELDS = (*REPRODUCIBLE_FIELDS, "ticks")
 
 
 def load(folder: str) -> dict[str, dict]:

@@ -35,6 +35,17 @@ REPORT_FIELDS = (
     "seed",
     "version",
 )
+# the fields that do not depend on the machine: a replayed run must reproduce them exactly
+REPRODUCIBLE_FIELDS = (
+    "success",
+    "sse_px",
+    "true_sse_px",
+    "align_error_mm",
+    "insertion_depth_mm",
+    "max_constraint_violation_px",
+    "estimate_error",
+    "sim_time_s",
+)
 
 
 def _jsonable(value: Any) -> Any:

@@ -711,11 +711,6 @@ def plane_homography(hole_inner: np.ndarray, n_sides: int) -> np.ndarray:
     return np.append(r.x, 1.0).reshape(3, 3)
 
 
-@dataclass(frozen=True)
-class _Solution:
-    x: np.ndarray
-
-
 def _refine_robust(resid, x0: np.ndarray, *, iters: int = 6, f_scale: float = 3.0, tol=1e-4):
     """A few Levenberg-Marquardt steps on a soft-l1 loss (re-weighted least squares,
     forward-difference Jacobian) from a good start, until a step is below ``tol`` (in
@@ -809,11 +804,9 @@ def _fit_polygon_projective(
         except ValueError:
             return None
 
-    best = None
-    if hint is not None:  # warm start: a few damped Gauss-Newton steps
-        x = _refine_robust(resid, np.asarray(hint, float))
-        best = None if x is None else _Solution(x)
-    if best is None or not accept(best.x):
+    # warm start: a few damped Gauss-Newton steps from the last frame's solution
+    x = _refine_robust(resid, np.asarray(hint, float)) if hint is not None else None
+    if x is None or not accept(x):
         c0 = _apply_h(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
         width = abs((right.point - left.point) @ nl)
         tries = []
@@ -828,8 +821,9 @@ def _fit_polygon_projective(
         best = fit(min(tries, key=lambda r: r.cost).x, 60)
         if best is None or not accept(best.x):
             return None
-    arc, _, _ = lower_arc(polygon(best.x))
-    return _apply_h(homography, best.x[None, :2])[0], (arc[0], arc[-1]), best.x.copy()
+        x = best.x
+    arc, _, _ = lower_arc(polygon(x))
+    return _apply_h(homography, x[None, :2])[0], (arc[0], arc[-1]), x.copy()
 
 
 def plane_conic(hole_inner: np.ndarray) -> np.ndarray:

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from qpservo.report import REPRODUCIBLE_FIELDS
 from qpservo.runner import EpisodeOptions, run_episode_file
 from qpservo.task import Task
 
@@ -94,15 +95,6 @@ def test_recorded_transcript_replays_to_the_same_numbers(tmp_path):
         options=replace(SMALL, video=False, selector="replay", transcript=str(transcript)),
     )
     assert rep["selector"]["backend"] == "replay" and not rep["selector"]["notes"]
-    for key in (
-        "success",
-        "sse_px",
-        "true_sse_px",
-        "align_error_mm",
-        "insertion_depth_mm",
-        "max_constraint_violation_px",
-        "estimate_error",
-        "sim_time_s",
-    ):
+    for key in REPRODUCIBLE_FIELDS:
         assert rep[key] == rec[key], key
     assert [p["end_s"] for p in rep["phases"]] == [p["end_s"] for p in rec["phases"]]
