@@ -32,10 +32,10 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 # the public API that mypy checks (perception/selectors still trip cv2/openai stubs)
-TYPED := relations qpservo/interfaces.py qpservo/task.py qpservo/camera.py qpservo/estimator.py \
-	qpservo/laws.py qpservo/qp qpservo/controller.py qpservo/phases.py qpservo/kinematics.py \
-	qpservo/episode.py qpservo/runner.py qpservo/report.py qpservo/bench.py qpservo/cli_run.py \
-	qpservo/selectors/base.py qpservo/selectors/offline_model.py
+TYPED := relations qpservo/interfaces.py qpservo/task/spec.py qpservo/model/camera.py qpservo/model/estimator.py \
+	qpservo/control/laws.py qpservo/qp qpservo/control/servo.py qpservo/phases/machine.py qpservo/model/kinematics.py \
+	qpservo/run/episode.py qpservo/run/runner.py qpservo/run/report.py qpservo/run/bench.py qpservo/cli/run.py \
+	qpservo/selectors/base.py qpservo/selectors/recording.py
 
 lint: setup
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy $(TYPED)

@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from qpservo.runner import EpisodeOptions, run_episode_file  # noqa: E402
+from qpservo.run.runner import EpisodeOptions, run_episode_file  # noqa: E402
 
 
 def main() -> int:

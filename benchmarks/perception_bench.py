@@ -29,16 +29,15 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "perception"))  # simrun: the scripted servo run
-
-from simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
+sys.path.insert(0, str(ROOT))
 
 from qpservo.perception.candidates import object_candidates  # noqa: E402
 from qpservo.perception.observe import observe  # noqa: E402
 from qpservo.perception.segmentation import iou, segment  # noqa: E402
 from qpservo.perception.tracking import LKTracker, StereoTracker, to_gray  # noqa: E402
 from qpservo.selectors import GeometricSelector  # noqa: E402
-from qpservo.task import Task  # noqa: E402
+from qpservo.task.spec import Task  # noqa: E402
+from qpservo.testing.simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
 
 VIEWS = ("left", "right")
 PAIRS = ("cylinder", "square", "hexagon")

@@ -24,10 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from qpservo.camera import look_at, perturbed, project  # noqa: E402
-from qpservo.controller import StereoServo  # noqa: E402
-from qpservo.kinematics import RobotModel  # noqa: E402
-from qpservo.phases import PhaseMachine, PhaseSpec  # noqa: E402
+from qpservo.control.servo import StereoServo  # noqa: E402
+from qpservo.model.camera import look_at, perturbed, project  # noqa: E402
+from qpservo.model.kinematics import RobotModel  # noqa: E402
+from qpservo.phases.machine import PhaseMachine, PhaseSpec  # noqa: E402
 from qpservo.qp import make_solver  # noqa: E402
 from qpservo.settings.controller import ControllerSettings  # noqa: E402
 

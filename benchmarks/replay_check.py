@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from qpservo.report import REPRODUCIBLE_FIELDS
+from qpservo.run.report import REPRODUCIBLE_FIELDS
 
 FIELDS = (*REPRODUCIBLE_FIELDS, "ticks")
 

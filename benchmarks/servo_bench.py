@@ -1,6 +1,6 @@
 """Kinematic stereo servo benchmark: 100 seeds, adaptive vs calibrated (and variants).
 
-The point-mass stereo simulation of tests/controller/kinsim.py (two random cameras 0.4 m
+The point-mass stereo simulation of qpservo/testing/kinsim.py (two random cameras 0.4 m
 apart, 0.1 px Gaussian noise, initial guess off by 30 % focal length, 15 deg rotation,
 10 cm translation): approach with the relation rows kept (target 4 px inside the
 boundary), then alignment. Reports, per variant: final true pixel error per view, the
@@ -13,7 +13,6 @@ the convergence time of the alignment phase (< 0.3 px in both views, for good).
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import sys
 import time
@@ -25,13 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from qpservo.settings.controller import ControllerSettings, EstimatorSettings  # noqa: E402
-
-_spec = importlib.util.spec_from_file_location(
-    "kinsim", ROOT / "tests" / "controller" / "kinsim.py"
-)
-kinsim = importlib.util.module_from_spec(_spec)
-sys.modules["kinsim"] = kinsim
-_spec.loader.exec_module(kinsim)  # type: ignore[union-attr]
+from qpservo.testing import kinsim  # noqa: E402
 
 VARIANTS = {
     "adaptive (rls, default)": (ControllerSettings(), {}),

@@ -21,8 +21,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from qpservo.kinematics import RobotModel  # noqa: E402
-from qpservo.task import Task  # noqa: E402
+from qpservo.model.kinematics import RobotModel  # noqa: E402
+from qpservo.task.spec import Task  # noqa: E402
 from sim.world import open_world  # noqa: E402
 
 

@@ -31,7 +31,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 def _cmd_show(args: argparse.Namespace) -> int:
     import imageio.v3 as iio
 
-    from qpservo.task import Task
+    from qpservo.task.spec import Task
     from sim.world import open_world
 
     size = None

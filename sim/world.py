@@ -794,10 +794,10 @@ def open_world(
     image_size: tuple[int, int] | None = None,
     randomize: bool = True,
 ) -> World:
-    """Entry point ``qpservo.worlds:sim``. ``task``: a ``qpservo.task.Task`` or a YAML path.
+    """Entry point ``qpservo.worlds:sim``. ``task``: a ``qpservo.task.spec.Task`` or a YAML path.
     ``trial`` is 1-based (``None``: random configuration from ``seed``)."""
     if isinstance(task, str | Path):
-        from qpservo.task import Task
+        from qpservo.task.spec import Task
 
         task = Task.from_yaml(task)
     return World(task, seed=seed, trial=trial, image_size=image_size, randomize=randomize)

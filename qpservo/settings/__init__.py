@@ -1,7 +1,7 @@
 """Typed settings sections of a task file, one module per concern.
 
 Each section is a pydantic model with defaults, so a task file only writes what
-differs. ``qpservo.task.Task`` composes them.
+differs. ``qpservo.task.spec.Task`` composes them.
 """
 
 from qpservo.settings.controller import ControllerSettings

@@ -14,7 +14,7 @@ from qpservo.settings.base import Section
 
 
 class EstimatorSettings(Section):
-    """Online estimation of each camera's projection matrix ``M`` (see qpservo.estimator)."""
+    """Online estimation of each camera's projection matrix ``M`` (see qpservo.model.estimator)."""
 
     method: Literal["rls", "gradient", "none"] = Field(
         default="rls",

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.candidates import dedup_sort, format_candidates, object_candidates
 from qpservo.perception.segmentation import SegmentationError, contours_of, iou, segment
 from qpservo.settings import PerceptionSettings
+from qpservo.testing.synth import LEFT, RIGHT, Scene, render
 
 S = PerceptionSettings()
 

@@ -3,7 +3,6 @@
 import cv2
 import numpy as np
 import pytest
-from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.segmentation import segment
 from qpservo.perception.semantic import (
@@ -15,6 +14,7 @@ from qpservo.perception.semantic import (
     peg_points,
 )
 from qpservo.settings import PerceptionSettings
+from qpservo.testing.synth import LEFT, RIGHT, Scene, render
 
 S = PerceptionSettings()
 
@@ -102,7 +102,7 @@ def test_projective_bottom_face_fit_is_exact_on_ideal_outlines(shape, yaw):
     # outlines straight from the pinhole projection (no pixels): the homography of the
     # hole's plane and the fit of the peg's bottom polygon must reproduce the projection
     # of the bottom-face centre (the affine model, without the homography, is checked loosely)
-    from synth import outline
+    from qpservo.testing.synth import outline
 
     sc = Scene(shape=shape, peg_yaw=yaw, hole_yaw=yaw / 3, peg_size=0.03, peg_bottom_z=0.09)
     for cam in (LEFT, RIGHT):

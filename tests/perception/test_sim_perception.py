@@ -10,13 +10,12 @@ import pytest
 
 sim_world = pytest.importorskip("sim.world")
 
-from simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
-
 from qpservo.perception.observe import observe  # noqa: E402
 from qpservo.perception.segmentation import iou  # noqa: E402
 from qpservo.perception.tracking import StereoTracker  # noqa: E402
 from qpservo.selectors import GeometricSelector  # noqa: E402
-from qpservo.task import Task  # noqa: E402
+from qpservo.task.spec import Task  # noqa: E402
+from qpservo.testing.simrun import exact_planes, exact_semantic, servo_frames  # noqa: E402
 
 VIEWS = ("left", "right")
 LIGHTS = (1.0, 0.55, 1.5)  # scale of every light's diffuse intensity

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.observe import observe
 from qpservo.perception.segmentation import contours_of
@@ -10,7 +9,8 @@ from qpservo.perception.semantic import peg_points
 from qpservo.perception.tracking import LKTracker, StereoTracker, to_gray
 from qpservo.selectors import GeometricSelector
 from qpservo.settings import PerceptionSettings
-from qpservo.task import Task
+from qpservo.task.spec import Task
+from qpservo.testing.synth import LEFT, RIGHT, Scene, render
 
 TASK = Task.from_yaml("tasks/cylinder.yaml")
 

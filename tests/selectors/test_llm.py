@@ -9,12 +9,12 @@ import re
 import numpy as np
 import pytest
 from fake_openai import FakeOpenAI, Scripted
-from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.observe import observe
 from qpservo.selectors import GeometricSelector, LLMFailure, LLMSelector, ReplaySelector
 from qpservo.selectors.chat import ChatError, OpenAIChat
-from qpservo.task import Task
+from qpservo.task.spec import Task
+from qpservo.testing.synth import LEFT, RIGHT, Scene, render
 
 
 @pytest.fixture(scope="module")

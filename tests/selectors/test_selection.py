@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from synth import LEFT, RIGHT, Scene, render
 
 from qpservo.perception.observe import observe
 from qpservo.selectors import (
@@ -14,7 +13,8 @@ from qpservo.selectors import (
     make_selector,
     select,
 )
-from qpservo.task import Task
+from qpservo.task.spec import Task
+from qpservo.testing.synth import LEFT, RIGHT, Scene, render
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from qpservo.kinematics import RobotModel
+from qpservo.model.kinematics import RobotModel
 from sim.scene import JOINTS, URDF_PATH
 
 

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from qpservo.task import Task
+from qpservo.task.spec import Task
 from sim.scene import inradius
 from sim.world import open_world
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from qpservo.interfaces import Clock, Robot, StereoCamera
-from qpservo.kinematics import RobotModel
-from qpservo.task import Task
+from qpservo.model.kinematics import RobotModel
+from qpservo.task.spec import Task
 from sim.world import open_world
 
 TASK = "tasks/cylinder.yaml"

@@ -1,0 +1,210 @@
+"""``qpservo run`` (one episode) and ``qpservo bench`` (the paper's tables)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    run = sub.add_parser("run", help="run one peg-in-hole episode and write its report")
+    run.add_argument("task", help="task file (YAML), e.g. tasks/cylinder.yaml")
+    _episode_options(run)
+    run.add_argument("--seed", type=int, default=0, help="random seed of the episode")
+    run.add_argument("--trial", type=int, default=1, help="trial configuration (1-based)")
+    run.add_argument("--out", default=None, help="output folder (default runs/<task>-<seed>)")
+    run.add_argument("--no-video", action="store_true", help="skip the episode animation")
+    run.add_argument("--quiet", action="store_true", help="no live progress line")
+    run.set_defaults(func=_cmd_run)
+
+    bench = sub.add_parser("bench", help="every pair x trial x rep, adaptive and calibrated")
+    bench.add_argument(
+        "tasks",
+        nargs="*",
+        default=None,
+        help="task files (default: tasks/cylinder.yaml square.yaml hexagon.yaml)",
+    )
+    _episode_options(bench)
+    bench.add_argument("--trials", type=int, default=3)
+    bench.add_argument("--reps", type=int, default=10)
+    bench.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    bench.add_argument(
+        "--controllers",
+        default="adaptive,calibrated",
+        help="comma-separated list (adaptive, calibrated)",
+    )
+    bench.add_argument("--out", default="runs/bench")
+    bench.set_defaults(func=_cmd_bench)
+
+
+def _episode_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--selector",
+        choices=("geometric", "llm", "replay"),
+        default=None,
+        help="feature selector backend (default: the task file's)",
+    )
+    p.add_argument(
+        "--transcript",
+        default=None,
+        help="replay selector: JSON transcript to replay (file or folder)",
+    )
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="save each episode's selector transcript (replay it with "
+        "--selector replay --transcript)",
+    )
+    p.add_argument("--controller", choices=("adaptive", "calibrated"), default="adaptive")
+    p.add_argument("--world", default="sim", help="world backend (entry point qpservo.worlds)")
+    p.add_argument(
+        "--image-size",
+        default=None,
+        metavar="WxH",
+        help="camera resolution, e.g. 320x240 (default: the task file's)",
+    )
+
+
+def _image_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        msg = f"qpservo: --image-size expects WxH such as 640x480, got {text!r}"
+        raise SystemExit(msg) from None
+    return w, h
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from qpservo.run.runner import EpisodeOptions, run_episode_file
+
+    out = args.out or f"runs/{Path(args.task).stem}-{args.seed}"
+    opts = EpisodeOptions(
+        seed=args.seed,
+        trial=args.trial,
+        selector=args.selector,
+        transcript=args.transcript,
+        controller=args.controller,
+        world=args.world,
+        image_size=_image_size(args.image_size),
+        video=not args.no_video,
+        progress=not args.quiet,
+        record=args.record,
+    )
+    try:
+        report = run_episode_file(args.task, out_dir=out, options=opts)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; partial report in {out}/report.json", file=sys.stderr)
+        return 130
+    except ValueError as exc:  # bad task file, bad relation, ... (clear messages)
+        print(f"qpservo run: {exc}", file=sys.stderr)
+        return 2
+    from qpservo.run.runner import print_summary
+
+    print_summary(report, out)
+    return 0 if report.get("success") else 1
+
+
+def _run_job(job_dict: dict) -> dict:
+    """Worker entry: one episode in its own process; never raises."""
+    from qpservo.run.runner import EpisodeOptions, run_episode_file
+
+    opts = EpisodeOptions(**job_dict.pop("options"))
+    try:
+        return run_episode_file(job_dict["task_path"], out_dir=job_dict["out_dir"], options=opts)
+    except Exception as exc:  # the episode's own report already records a crash
+        return {
+            "success": False,
+            "status": "crashed",
+            "stop_reason": f"{type(exc).__name__}: {exc}",
+        }
+
+
+def _episode_transcript(transcript: str | None, job) -> str | None:
+    """A bench recorded with --record holds one transcript per episode folder."""
+    if transcript is None or not Path(transcript).is_dir():
+        return transcript
+    return str(Path(transcript) / "episodes" / Path(job.out_dir).name / "transcript.json")
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from qpservo.run.bench import aggregate, job_dict, markdown_tables, plan_jobs
+    from qpservo.run.report import write_json_atomic
+
+    paths = args.tasks or [f"tasks/{n}.yaml" for n in ("cylinder", "square", "hexagon")]
+    for p in paths:
+        if not Path(p).is_file():
+            print(f"qpservo bench: no task file {p!r}", file=sys.stderr)
+            return 2
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    jobs = plan_jobs(
+        [(Path(p).stem, p) for p in paths],
+        trials=args.trials,
+        reps=args.reps,
+        controllers=controllers,
+        selector=args.selector or "geometric",
+        out_dir=args.out,
+    )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results: list[tuple[Any, dict]] = []
+    t0 = time.perf_counter()
+
+    def save() -> None:
+        rows = aggregate(results)
+        write_json_atomic(out / "bench.json", rows)
+        write_json_atomic(
+            out / "episodes.json", [{"job": job_dict(j), "report": r} for j, r in results]
+        )
+        (out / "bench.md").write_text(markdown_tables(rows), encoding="utf-8")
+
+    with (
+        Progress(
+            "[progress.description]{task.description}",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+        ) as bar,
+        ProcessPoolExecutor(
+            max_workers=max(1, args.workers), mp_context=get_context("spawn")
+        ) as pool,
+    ):
+        task_id = bar.add_task("episodes", total=len(jobs))
+        futures = {}
+        for job in jobs:
+            d = job_dict(job)
+            d["options"] = dict(
+                seed=job.seed,
+                trial=job.trial,
+                selector=args.selector,
+                transcript=_episode_transcript(args.transcript, job),
+                controller=job.controller,
+                world=args.world,
+                image_size=_image_size(args.image_size),
+                video=False,
+                progress=False,
+                record=args.record,
+            )
+            futures[pool.submit(_run_job, d)] = job
+        for fut in as_completed(futures):
+            job = futures[fut]
+            results.append((job, fut.result()))
+            ok = sum(bool(r.get("success")) for _, r in results)
+            bar.update(task_id, advance=1, description=f"episodes ({ok} ok)")
+            save()
+    wall = time.perf_counter() - t0
+    print(markdown_tables(aggregate(results)))
+    print(
+        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers; "
+        f"written {out}/bench.json, bench.md, episodes.json"
+    )
+    return 0

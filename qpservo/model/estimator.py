@@ -1,0 +1,258 @@
+"""Online estimation of a camera's projection matrix ``M`` (3, 4) from one tracked point.
+
+Data: the kinematic point ``p`` (3,) from the robot model and its measured pixel ``y`` (2,).
+For the true ``M`` the *projection error* ``e = (M[:2] - y m3^T) [p; 1]`` is zero and it is
+linear in ``M``; ``e = z_hat (y_hat - y)`` is the pixel error times the estimated depth.
+
+Two methods (``EstimatorSettings.method``):
+
+``gradient``  the seed paper's adaptation law (eqs. 17, 18, 22): the Lyapunov term
+              ``Gamma^-1 Y^T`` plus a normalised gradient step on ``sum_j ||e_j||^2`` over a
+              window of past samples (each sample's step normalised block-wise: ``||x||^2``
+              for the rows m1, m2 and ``(1 + ||y||^2) ||x||^2`` for m3);
+              ``||p3|| = 1`` after every update.
+``rls``       recursive least squares of the same projection-error equations, written in
+              coordinates centred on the first sample ``p_ref`` with the scale fixed by
+              ``m'34 = 1`` (the depth of ``p_ref``, positive because the point is visible), with
+              a Gaussian prior around the initial guess. Measured better
+              (benchmarks/servo_bench.py).
+
+A single point only excites the estimate along its trajectory: directions of ``M`` that the
+motion does not reveal stay at the prior. :meth:`ProjectionEstimator.excitation` reports the
+spread of the samples so a caller can tell.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpservo.model.camera import depth, normalise
+from qpservo.settings.controller import EstimatorSettings
+
+
+def projection_error(M: np.ndarray, p: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``e = (M[:2] - y m3^T) [p; 1]`` (2,): zero for the true ``M``, linear in ``M``."""
+    x = np.append(p, 1.0)
+    return M[:2] @ x - y[:2] * (M[2] @ x)
+
+
+def projection_regressor(p: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``W`` (2, 12) with ``projection_error(M, p, y) == W @ M.ravel()`` (row-major vec)."""
+    x = np.append(p, 1.0)
+    W = np.zeros((2, 12))
+    W[0, 0:4] = x
+    W[1, 4:8] = x
+    W[0, 8:12] = -y[0] * x
+    W[1, 8:12] = -y[1] * x
+    return W
+
+
+def lyapunov_regressor(
+    y: np.ndarray, dy: np.ndarray, K: np.ndarray, p_dot: np.ndarray
+) -> np.ndarray:
+    """The paper's regressor ``Y`` (12,) (row-major vec of ``M``), defined by
+    ``Y @ vec(M) = dy^T K (D_M(y) + 1/2 dy m3^T) p_dot`` where ``D_M`` uses the first three
+    columns of ``M``. Linear in ``M``, so ``Y @ vec(M_hat - M)`` is the error term of
+    ``dV/dt`` that the adaptation law ``d theta/dt = Gamma^-1 Y^T`` cancels."""
+    k = K @ dy
+    Y = np.zeros(12)
+    Y[0:3] = k[0] * p_dot
+    Y[4:7] = k[1] * p_dot
+    Y[8:11] = (-(k @ y[:2]) + 0.5 * (dy @ k)) * p_dot
+    return Y
+
+
+class ProjectionEstimator:
+    """Estimate of one camera's ``M``; call :meth:`update` once per tick.
+
+    ``M0`` (3, 4) is the rough nominal guess (never the simulator's truth).
+    """
+
+    def __init__(self, M0: np.ndarray, settings: EstimatorSettings | None = None) -> None:
+        M0 = np.asarray(M0, dtype=float)
+        if M0.shape != (3, 4) or not np.all(np.isfinite(M0)):
+            raise ValueError(
+                f"initial projection matrix must be a finite (3, 4) array, got {M0.shape}"
+            )
+        self.settings = settings or EstimatorSettings()
+        self._M = normalise(M0)
+        self._M0 = self._M.copy()
+        s = self.settings
+        self._win_x = np.zeros((s.window, 4))
+        self._win_y = np.zeros((s.window, 2))
+        self._win_n = 0
+        self._win_i = 0
+        self._last_p: np.ndarray | None = None
+        self._samples = 0
+        self._all_p: list[np.ndarray] = []
+        # rls state (in centred coordinates, 11 parameters)
+        self._p_ref: np.ndarray | None = None
+        self._theta: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ public
+    @property
+    def M(self) -> np.ndarray:
+        """Current estimate (3, 4) with ``||p3|| = 1`` (a copy)."""
+        return self._M.copy()
+
+    @property
+    def samples(self) -> int:
+        """Number of samples used so far."""
+        return self._samples
+
+    def excitation(self) -> np.ndarray:
+        """Singular values (3,) [m] of the spread of the sampled points: a near-zero value
+        means the trajectory is (close to) planar/linear and some of ``M`` is unobserved."""
+        if len(self._all_p) < 2:
+            return np.zeros(3)
+        P = np.asarray(self._all_p)
+        return np.linalg.svd(P - P.mean(axis=0), compute_uv=False)[:3] / np.sqrt(len(P))
+
+    def update(
+        self,
+        p: np.ndarray,
+        y: np.ndarray,
+        *,
+        dt: float = 0.0,
+        p_dot: np.ndarray | None = None,
+        dy: np.ndarray | None = None,
+        K: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Fold in the sample (kinematic point ``p`` (3,) [m], measured pixel ``y`` (2,)).
+
+        ``p_dot`` (3,) [m/s], ``dy`` (2,) [px] and the gain ``K`` (2, 2) feed the paper's
+        Lyapunov term (gradient method, when ``lyapunov_rate > 0``). Returns the new ``M``.
+        """
+        s = self.settings
+        if s.method == "none":
+            return self._M
+        p = np.asarray(p, float)
+        y = np.asarray(y, float)[:2]
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(y))):
+            return self._M
+        new_sample = self._last_p is None or np.linalg.norm(p - self._last_p) >= s.min_spacing_m
+        if new_sample:
+            self._last_p = p.copy()
+            self._samples += 1
+            if len(self._all_p) < 4096:
+                self._all_p.append(p.copy())
+        if s.method == "rls":
+            if new_sample:
+                self._rls_update(p, y)
+        else:
+            self._gradient_update(p, y, new_sample, dt, p_dot, dy, K)
+        return self._M
+
+    # ------------------------------------------------------------------ gradient
+    def _gradient_update(self, p, y, new_sample, dt, p_dot, dy, K) -> None:
+        s = self.settings
+        theta = self._M.ravel().copy()
+        if (
+            s.lyapunov_rate > 0
+            and p_dot is not None
+            and dy is not None
+            and K is not None
+            and dt > 0
+        ):
+            Y = lyapunov_regressor(y, np.asarray(dy, float), K, np.asarray(p_dot, float))
+            theta += s.lyapunov_rate * dt * Y
+        if new_sample:
+            i = self._win_i
+            self._win_x[i, :3] = p
+            self._win_x[i, 3] = 1.0
+            self._win_y[i] = y
+            self._win_i = (i + 1) % s.window
+            self._win_n = min(self._win_n + 1, s.window)
+        n = self._win_n
+        if n and s.projection_rate > 0:
+            X = self._win_x[:n]
+            Yp = self._win_y[:n]
+            M = theta.reshape(3, 4)
+            z = X @ M[2]
+            E = X @ M[:2].T - Yp * z[:, None]  # (n, 2)
+            # per-sample normalisation, block-wise (Jacobi): the m1/m2 rows see ||x||^2,
+            # the m3 row sees ||y||^2 ||x||^2 (a single (1+||y||^2)||x||^2 crawls on m1/m2)
+            xx = np.sum(X**2, axis=1)
+            yy = np.sum(Yp**2, axis=1)
+            g = np.empty((3, 4))
+            g[0] = (E[:, 0] / xx) @ X
+            g[1] = (E[:, 1] / xx) @ X
+            g[2] = -(np.sum(E * Yp, axis=1) / ((1.0 + yy) * xx)) @ X
+            theta -= (s.projection_rate / n) * g.ravel()
+        self._accept(theta.reshape(3, 4), p)
+
+    def _accept(self, M_new: np.ndarray, p: np.ndarray) -> None:
+        n3 = np.linalg.norm(M_new[2, :3])
+        if not np.all(np.isfinite(M_new)) or n3 <= 1e-12:
+            return
+        M_new = M_new / n3
+        if depth(M_new, p) < self.settings.min_depth_m:
+            return  # would put the point behind (or at) the camera: keep the old estimate
+        self._M = M_new
+
+    # ------------------------------------------------------------------ rls
+    def _rls_init(self, p: np.ndarray) -> None:
+        s = self.settings
+        T = np.eye(4)
+        T[:3, 3] = p
+        Mc = self._M @ T  # centred: Mc @ [p - p_ref; 1] == M @ [p; 1]
+        Mc = Mc / Mc[2, 3]  # m'34 = 1 (depth of p_ref > 0 for a sensible guess)
+        self._p_ref = p.copy()
+        self._theta = np.concatenate([Mc[0], Mc[1], Mc[2, :3]])
+        std = np.empty(11)
+        std[0:3] = s.prior_rel_std * np.linalg.norm(Mc[0, :3])
+        std[4:7] = s.prior_rel_std * np.linalg.norm(Mc[1, :3])
+        # the image position of p_ref is measured: its prior is loose
+        std[3] = std[7] = max(1.0, s.prior_rel_std * np.hypot(Mc[0, 3], Mc[1, 3]))
+        std[8:11] = s.prior_rel_std * np.linalg.norm(Mc[2, :3])
+        self._P = np.diag(std**2)
+
+    def _rls_update(self, p: np.ndarray, y: np.ndarray) -> None:
+        s = self.settings
+        if self._p_ref is None:
+            if depth(self._M, p) <= 0:
+                raise ValueError(
+                    "initial camera guess puts the tracked point behind the camera; "
+                    "check the nominal camera setting"
+                )
+            self._rls_init(p)
+        assert self._theta is not None and self._P is not None and self._p_ref is not None
+        d = p - self._p_ref
+        th = self._theta
+        Phi = np.zeros((2, 11))
+        Phi[0, 0:3] = d
+        Phi[0, 3] = 1.0
+        Phi[1, 4:7] = d
+        Phi[1, 7] = 1.0
+        Phi[0, 8:11] = -y[0] * d
+        Phi[1, 8:11] = -y[1] * d
+        zc = 1.0 + float(th[8:11] @ d)  # depth relative to p_ref's
+        r2 = (s.pixel_noise_px * max(zc, 1e-3)) ** 2
+        P = self._P
+        if s.forgetting < 1.0:
+            P = P / s.forgetting
+        PPt = P @ Phi.T  # (11, 2)
+        S = Phi @ PPt
+        a, b, c, dd = S[0, 0] + r2, S[0, 1], S[1, 0], S[1, 1] + r2
+        det = a * dd - b * c
+        Sinv = np.array([[dd, -b], [-c, a]]) / det
+        G = PPt @ Sinv  # (11, 2) gain
+        th_new = th + G @ (y - Phi @ th)
+        P_new = P - G @ PPt.T
+        P_new = 0.5 * (P_new + P_new.T)
+        # back to base coordinates: M = Mc @ [[I, -p_ref], [0, 1]], then ||p3|| = 1
+        Mc = np.empty((3, 4))
+        Mc[0] = th_new[0:4]
+        Mc[1] = th_new[4:8]
+        Mc[2, :3] = th_new[8:11]
+        Mc[2, 3] = 1.0
+        M_new = Mc.copy()
+        M_new[:, 3] -= Mc[:, :3] @ self._p_ref
+        n3 = float(np.sqrt(th_new[8:11] @ th_new[8:11]))
+        M_new /= n3
+        if not np.isfinite(n3) or n3 <= 0 or depth(M_new, p) < s.min_depth_m:
+            return
+        self._theta = th_new
+        self._P = P_new
+        self._M = M_new

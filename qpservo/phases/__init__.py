@@ -1,0 +1,19 @@
+"""The phase machine: approach -> alignment -> insertion -> release, and their targets."""
+
+from qpservo.phases.machine import (
+    PhaseError,
+    PhaseMachine,
+    PhaseSpec,
+    PhaseStatus,
+    equality_target,
+    region_target,
+)
+
+__all__ = [
+    "PhaseError",
+    "PhaseMachine",
+    "PhaseSpec",
+    "PhaseStatus",
+    "equality_target",
+    "region_target",
+]

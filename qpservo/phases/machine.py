@@ -1,0 +1,321 @@
+"""Phase logic: turn a task's phases + compiled relations into per-tick goals.
+
+* A phase's DSL **equalities** (``u_peg = u_hole``) define its target ``y*`` per view (the
+  hole points are measured; peg coordinates left free by the equalities keep their
+  current value).
+* A phase with only **inequalities** targets the point of its own region nearest to the
+  next phase's target, ``target_margin_px`` inside every row (a 4-variable QP).
+* With ``consistent_targets`` the two views' targets are replaced by the reprojection of
+  their triangulation with the current estimates, so that they belong to one 3-D point
+  (the stereo pair cannot reach an inconsistent pair).
+* A phase ends when the median over the last ``dwell_s`` of ``max_c ||dy_c||`` is below
+  ``tolerance_px`` (and its inequalities hold on most of those ticks) for half a dwell,
+  so a flickering measurement neither ends a phase early nor keeps a converged one from
+  ending; ``timeout_s`` fails the machine.
+* **insertion** descends along ``insertion_axis`` at ``insertion_speed_m_s`` while the
+  ``u`` alignment is servoed and the phase's inequality rows (the alignment rows) are kept
+  by the QP; it ends after ``insertion_depth_m`` of descent (kinematic point) or when the
+  descent stalls.
+* **release** has no motion; it ends at once (the caller opens the gripper).
+
+Example::
+
+    machine = PhaseMachine.from_task(task, compiled_by_phase, settings=task.controller)
+    goal = machine.step(t, p, y_peg, y_hole, servo.estimates())
+    qd, rec = servo.tick(q, y_peg, y_hole, goal, dt)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpservo.control.servo import Goal
+from qpservo.model.camera import SIDES, project, triangulate
+from qpservo.qp.relation_barrier import as_inequalities
+from qpservo.settings.controller import ControllerSettings
+
+_PEG = np.array([0, 1, 4, 5])
+_HOLE = np.array([2, 3, 6, 7])
+
+
+class PhaseError(ValueError):
+    """A phase's relations cannot produce a target (empty region, no equalities...)."""
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """One phase: its kind, compiled rows over the 8 relation columns, completion rules."""
+
+    name: str
+    kind: str  # approach | alignment | insertion | release
+    A: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))  # (m, 8)
+    b: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (m,)
+    Aeq: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))  # (k, 8)
+    beq: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (k,)
+    tolerance_px: float = 1.0
+    dwell_s: float = 0.3
+    timeout_s: float = 30.0
+
+    @classmethod
+    def from_compiled(cls, name: str, kind: str, compiled: Any | None, **kw) -> PhaseSpec:
+        """From a ``relations.Compiled`` (``None`` for a phase without relation)."""
+        if compiled is None:
+            return cls(name, kind, **kw)
+        A, b = as_inequalities(compiled)
+        Aeq = np.asarray(getattr(compiled, "Aeq", np.zeros((0, 8))), float).reshape(-1, 8)
+        beq = np.asarray(getattr(compiled, "beq", np.zeros(0)), float).reshape(-1)
+        return cls(name, kind, A, b, Aeq, beq, **kw)
+
+
+def _split(s8: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    return ({"left": s8[0:2], "right": s8[4:6]}, {"left": s8[2:4], "right": s8[6:8]})
+
+
+def _s8(y_peg: Mapping[str, np.ndarray], y_hole: Mapping[str, np.ndarray]) -> np.ndarray:
+    return np.concatenate([np.r_[y_peg[s][:2], y_hole[s][:2]] for s in SIDES])
+
+
+def equality_target(spec: PhaseSpec, y_peg, y_hole) -> np.ndarray | None:
+    """Peg target (4,) ``[u_l, v_l, u_r, v_r]`` from the equalities, or None without any.
+    Coordinates the equalities leave free keep their current (measured) value."""
+    if spec.Aeq.shape[0] == 0:
+        return None
+    s = _s8(y_peg, y_hole)
+    Ap = spec.Aeq[:, _PEG]
+    rhs = spec.beq - spec.Aeq[:, _HOLE] @ s[_HOLE]
+    cur = s[_PEG]
+    return cur + np.linalg.lstsq(Ap, rhs - Ap @ cur, rcond=None)[0]
+
+
+def region_target(spec: PhaseSpec, toward: np.ndarray, y_hole, *, margin_px: float) -> np.ndarray:
+    """The point (4,) of the phase's region (``margin_px`` inside each row) nearest to
+    ``toward`` (4,). Raises :class:`PhaseError` when the region is empty."""
+    import daqp
+
+    hole = np.concatenate([y_hole[s][:2] for s in SIDES])
+    Ap = spec.A[:, _PEG]
+    norms = np.linalg.norm(Ap, axis=1)
+    rhs = spec.b - spec.A[:, _HOLE] @ hole
+    const = norms < 1e-12  # rows about the hole only: a check, not a target constraint
+    if np.any(rhs[const] < 0):
+        i = int(np.flatnonzero(const & (rhs < 0))[0])
+        raise PhaseError(
+            f"phase {spec.name!r}: relation row {i} involves only the hole point and does "
+            "not hold for the measured hole; fix the relation"
+        )
+    Ap, rhs, norms = Ap[~const], rhs[~const], norms[~const]
+    if Ap.shape[0] == 0:
+        return np.asarray(toward, float).copy()
+    for margin in (margin_px, 0.5 * margin_px, 0.0):
+        x, _, flag, _ = daqp.solve(
+            np.eye(4),
+            -toward,
+            Ap,
+            rhs - margin * norms,
+            np.full(Ap.shape[0], -1e30),
+            np.zeros(Ap.shape[0], np.int32),
+        )
+        if flag in (1, 2):
+            return np.asarray(x)
+    raise PhaseError(
+        f"phase {spec.name!r}: its relation's region is empty for the measured hole point; "
+        "loosen the relation's bounds"
+    )
+
+
+@dataclass
+class PhaseStatus:
+    index: int
+    name: str
+    kind: str
+    started_s: float
+    in_tol_since_s: float | None = None
+    window: list[tuple[float, float, bool]] = field(default_factory=list)  # (t, err, inside)
+    done: bool = False
+    failed: str | None = None  # reason, e.g. "timeout"
+    events: list[str] = field(default_factory=list)
+
+
+class PhaseMachine:
+    """Runs phases in order; :meth:`step` returns this tick's :class:`Goal`."""
+
+    def __init__(
+        self, phases: Sequence[PhaseSpec], settings: ControllerSettings | None = None
+    ) -> None:
+        if not phases:
+            raise ValueError("a phase machine needs at least one phase")
+        self.phases = list(phases)
+        self.settings = settings or ControllerSettings()
+        self.index = 0
+        self.status = PhaseStatus(0, phases[0].name, phases[0].kind, started_s=0.0)
+        self._started = False
+        self._p_start: np.ndarray | None = None
+        self._p_rim: np.ndarray | None = None
+        self._p_hist: list[tuple[float, np.ndarray]] = []
+        self.history: list[str] = []
+        #: (phase name, time [s], why) of every completed phase, in order
+        self.completions: list[tuple[str, float, str]] = []
+
+    @classmethod
+    def from_task(
+        cls, task: Any, compiled: Mapping[str, Any | None], *, settings=None
+    ) -> PhaseMachine:
+        """From a ``qpservo.task.spec.Task`` and ``{phase name: relations.Compiled or None}``."""
+        specs = [
+            PhaseSpec.from_compiled(
+                ph.name,
+                ph.kind,
+                compiled.get(ph.name),
+                tolerance_px=ph.tolerance_px,
+                dwell_s=ph.dwell_s,
+                timeout_s=ph.timeout_s,
+            )
+            for ph in task.phases
+        ]
+        return cls(specs, settings or task.controller)
+
+    @property
+    def phase(self) -> PhaseSpec:
+        return self.phases[self.index]
+
+    @property
+    def finished(self) -> bool:
+        return self.index >= len(self.phases) - 1 and self.status.done
+
+    @property
+    def failed(self) -> str | None:
+        return self.status.failed
+
+    # ------------------------------------------------------------------ targets
+    def target(self, index: int, y_peg, y_hole, estimates=None) -> np.ndarray:
+        """Peg target (4,) of phase ``index`` for the current measurements."""
+        spec = self.phases[index]
+        t = equality_target(spec, y_peg, y_hole)
+        if t is None:
+            on_hole = np.concatenate([np.asarray(y_hole[s], float)[:2] for s in SIDES])
+            if spec.A.shape[0] == 0:
+                return on_hole  # no relation at all: the peg goes onto the hole point
+            nxt = (
+                self.target(index + 1, y_peg, y_hole, estimates)
+                if index + 1 < len(self.phases) and spec.kind not in ("insertion", "release")
+                else on_hole
+            )
+            t = region_target(spec, nxt, y_hole, margin_px=self.settings.target_margin_px)
+        if self.settings.consistent_targets and estimates is not None:
+            ys = {"left": t[0:2], "right": t[2:4]}
+            X = triangulate(estimates, ys)
+            try:
+                t = np.concatenate([project(estimates[s], X) for s in SIDES])
+            except ValueError:
+                pass  # triangulated behind a camera: keep the raw target
+        return t
+
+    # ------------------------------------------------------------------ per tick
+    def step(self, t: float, p: np.ndarray, y_peg, y_hole, estimates=None) -> Goal:
+        """Check the current phase's completion with these measurements, advance if done,
+        and return the goal for this tick. ``t`` [s], ``p`` (3,) kinematic point [m]."""
+        st = self.status
+        if not self._started:
+            self._started = True
+            self._enter(0, t, p)
+        spec = self.phase
+        s = self.settings
+        if spec.kind == "release":
+            if not st.done:
+                st.done = True
+                st.events.append(f"{t:.3f}s release")
+            return Goal({k: np.asarray(y_peg[k])[:2] for k in SIDES}, name=spec.name)
+        goal = self._goal(spec, p, y_peg, y_hole, estimates)
+        if st.done or st.failed:
+            return goal
+        # completion
+        if spec.kind == "insertion":
+            axis = np.asarray(s.insertion_axis, float)
+            axis = axis / np.linalg.norm(axis)
+            assert self._p_start is not None
+            if self._p_rim is None and all(y_peg[k][1] >= y_hole[k][1] for k in SIDES):
+                self._p_rim = np.asarray(p, float).copy()
+            ref = self._p_start if s.insertion_reference == "phase_start" else self._p_rim
+            descended = float(axis @ (p - ref)) if ref is not None else -np.inf
+            self._p_hist.append((t, p.copy()))
+            while self._p_hist and self._p_hist[0][0] < t - 1.0:
+                self._p_hist.pop(0)
+            ok = descended >= s.insertion_depth_m
+            descended = float(axis @ (p - self._p_start))
+            t0, p0 = self._p_hist[0]
+            stalled = (
+                t - t0 > 0.9
+                and t - st.started_s > 2.0
+                and axis @ (p - p0) < 0.1 * s.insertion_speed_m_s * (t - t0)
+            )
+            if ok or stalled:
+                self._complete(
+                    t, p, "depth reached" if ok else f"descent stalled at {descended * 1e3:.1f} mm"
+                )
+                return self._goal(self.phase, p, y_peg, y_hole, estimates)
+        else:
+            err = max(
+                float(np.linalg.norm(np.asarray(y_peg[k])[:2] - goal.y_star[k])) for k in SIDES
+            )
+            inside = goal.A.shape[0] == 0 or bool(np.all(goal.b - goal.A @ _s8(y_peg, y_hole) >= 0))
+            # the median over the last dwell_s: one flickering measurement neither ends a
+            # phase nor keeps a converged one from ending
+            st.window.append((t, err, inside))
+            while st.window[0][0] < t - spec.dwell_s:
+                st.window.pop(0)
+            errs = [e for _, e, _ in st.window]
+            med = float(np.median(errs))
+            held = 2 * sum(i for _, _, i in st.window) > len(st.window)
+            if med < spec.tolerance_px and held:
+                if st.in_tol_since_s is None:
+                    st.in_tol_since_s = t
+                if t - st.started_s >= spec.dwell_s and t - st.in_tol_since_s >= 0.5 * spec.dwell_s:
+                    self._complete(t, p, f"median error {med:.2f} px over {spec.dwell_s:g} s")
+                    return self._goal(self.phase, p, y_peg, y_hole, estimates)
+            else:
+                st.in_tol_since_s = None
+        if t - st.started_s > spec.timeout_s:
+            st.failed = f"phase {spec.name!r} timed out after {spec.timeout_s:g} s"
+            st.events.append(st.failed)
+        return goal
+
+    def _goal(self, spec: PhaseSpec, p, y_peg, y_hole, estimates) -> Goal:
+        tgt = self.target(self.index, y_peg, y_hole, estimates)
+        y_star = {"left": tgt[0:2], "right": tgt[2:4]}
+        if spec.kind == "insertion":
+            s = self.settings
+            axis = np.asarray(s.insertion_axis, float)
+            axis = axis / np.linalg.norm(axis)
+            ones = np.array([1.0, 0.0])
+            y_star = {k: np.array([y_hole[k][0], y_peg[k][1]]) for k in SIDES}
+            return Goal(
+                y_star,
+                spec.A,
+                spec.b,
+                mask={k: ones for k in SIDES},
+                feedforward_m_s=s.insertion_speed_m_s * axis,
+                name=spec.name,
+            )
+        return Goal(y_star, spec.A, spec.b, name=spec.name)
+
+    def _enter(self, index: int, t: float, p: np.ndarray) -> None:
+        self.index = index
+        ph = self.phases[index]
+        self.status = PhaseStatus(index, ph.name, ph.kind, started_s=t)
+        self.status.events.append(f"{t:.3f}s enter {ph.name}")
+        self.history.append(ph.name)
+        self._p_start = np.asarray(p, float).copy()
+        self._p_rim = None
+        self._p_hist = []
+
+    def _complete(self, t: float, p: np.ndarray, why: str) -> None:
+        self.status.events.append(f"{t:.3f}s {self.phase.name} done ({why})")
+        self.completions.append((self.phase.name, t, why))
+        if self.index + 1 < len(self.phases):
+            self._enter(self.index + 1, t, p)
+        else:
+            self.status.done = True
