@@ -1,11 +1,13 @@
 """QP and controller-tick timing on the real problem size (UR3e, 6 joints, stereo).
 
-Runs the UR3e closed loop (Pinocchio model, ideal velocity tracking, two cameras from a
-30 % / 15 deg / 10 cm wrong guess, the approach relation of the cylinder task, then the
-alignment target) with the default solver, records every tick's full time (estimation +
-nominal law + QP build + solve) and every built QP; then solves the recorded QPs again with
-every backend (direct daqp / quadprog / persistent OSQP, and every solver qpsolvers finds)
-and reports the solve-time median / p99 and the largest hard-row violation.
+Runs the UR3e closed loop of :mod:`qpservo.testing.ur3e_loop` (Pinocchio model, ideal
+velocity tracking, two cameras from a 30 % / 15 deg / 10 cm wrong guess, the approach
+relation of the cylinder task, then the alignment target) with the default solver, records
+every tick's full time (estimation + nominal law + QP build + solve) and every built QP;
+checks the commands against the recorded reference (``benchmarks/data``, made before the
+tick was sped up); then solves the recorded QPs again with every backend (direct daqp /
+quadprog / persistent OSQP, and every solver qpsolvers finds) and reports the solve-time
+median / p99 and the largest hard-row violation.
 
     .venv/bin/python benchmarks/qp_bench.py [--ticks 600] [--json out.json]
 """
@@ -24,65 +26,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from qpservo.control.servo import StereoServo  # noqa: E402
-from qpservo.model.camera import look_at, perturbed, project  # noqa: E402
-from qpservo.model.kinematics import RobotModel  # noqa: E402
-from qpservo.phases.machine import PhaseMachine, PhaseSpec  # noqa: E402
 from qpservo.qp import make_solver  # noqa: E402
 from qpservo.settings.controller import ControllerSettings  # noqa: E402
+from qpservo.testing import ur3e_loop  # noqa: E402
 
-SIDES = ("left", "right")
+URDF = ROOT / "sim" / "assets" / "ur3e.urdf"
+REFERENCE = ROOT / "benchmarks" / "data" / "ur3e_loop_qd_reference.npy"  # qd before the speed-up
 ACCURACY = 1e-6
 
 
-def ur3e_loop(ticks: int, solver: str, seed: int = 0):
-    import relations
-
-    urdf = ROOT / "sim" / "assets" / "ur3e.urdf"
-    true_model = RobotModel.from_urdf(urdf, point_offset=(0, 0, 0.17))
-    model = RobotModel.from_urdf(urdf, point_offset=(0, 0, 0.175))
-    q = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
-    hole = np.array([-0.30, -0.22, 0.0])
-    away = np.array([-0.7, -0.5, 0.6])
-    away /= np.linalg.norm(away)
-    side = np.cross([0, 0, 1.0], away)
-    side /= np.linalg.norm(side)
-    cams = {
-        s: look_at(hole + 0.9 * away + g * 0.2 * side, hole + [0, 0, 0.08], f_px=700)
-        for s, g in (("left", 1), ("right", -1))
-    }
-    Mt = {s: c.M for s, c in cams.items()}
-    nominal = {s: perturbed(cams[s], seed=seed + k).M for k, s in enumerate(SIDES)}
-    settings = ControllerSettings(solver=solver, max_speed_m_s=0.08)
-    servo = StereoServo(model, nominal["left"], nominal["right"], settings)
-    params = {"delta": 40, "lateral": 60, "hover": 15}
-    approach = relations.compile("|u_peg - u_hole| < lateral and v_peg < v_hole - delta", params)
-    align = relations.compile(
-        "|u_peg - u_hole| < lateral and u_peg = u_hole and v_peg = v_hole - hover", params
-    )
-    machine = PhaseMachine(
-        [
-            PhaseSpec.from_compiled("approach", "approach", approach, tolerance_px=1.0),
-            PhaseSpec.from_compiled(
-                "alignment", "alignment", align, tolerance_px=0.3, timeout_s=1e9
-            ),
-        ],
-        settings,
-    )
-    rng = np.random.default_rng(seed)
-    yh = {s: project(Mt[s], hole) for s in SIDES}
-    dt = 1 / 30
-    records, problems = [], []
-    for k in range(ticks):
-        pt = true_model.point(q)
-        y = {s: project(Mt[s], pt) + rng.normal(scale=0.1, size=2) for s in SIDES}
-        yhm = {s: yh[s] + rng.normal(scale=0.1, size=2) for s in SIDES}
-        goal = machine.step(k * dt, model.point(q), y, yhm, servo.estimates())
-        qd, rec = servo.tick(q, y, yhm, goal, dt)
-        records.append(rec)
-        problems.append(servo.last_problem)
-        q = q + dt * qd
-    return records, problems
+def ur3e_loop_records(ticks: int, solver: str, seed: int = 0):
+    rec = ur3e_loop.record(URDF, ticks, solver=solver, seed=seed)
+    return rec.records, rec.problems
 
 
 def backends():
@@ -119,8 +74,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     default = ControllerSettings().solver
-    ur3e_loop(30, default)  # warm-up (imports, caches)
-    recs, problems = ur3e_loop(args.ticks, default)
+    ur3e_loop_records(30, default)  # warm-up (imports, caches)
+    recs, problems = ur3e_loop_records(args.ticks, default)
+    qd = np.array([r.qd for r in recs])
+    ref = np.load(REFERENCE)
+    k = min(len(ref), len(qd))
+    qd_diff = float(np.abs(qd[:k] - ref[:k]).max())
     tick = np.array([r.tick_time_s for r in recs]) * 1e6
     build = np.array([r.build_time_s for r in recs]) * 1e6
     wrapped = np.array([r.solve_time_s for r in recs]) * 1e6  # solve() incl. checks
@@ -134,6 +93,7 @@ def main(argv=None) -> int:
         "build_us_median": float(np.median(build)),
         "solve_in_tick_us_median": float(np.median(wrapped)),
         "ticks": args.ticks,
+        "qd_max_abs_diff_vs_reference": qd_diff,
         "tick_statuses": statuses,
         "problem_sizes": sorted([list(s) for s in sizes]),
         "accuracy_bound": ACCURACY,
@@ -168,6 +128,7 @@ def main(argv=None) -> int:
         f"{res['solve_in_tick_us_median']:.0f} us)"
     )
     print(f"default solver: {default}; fastest meeting the {ACCURACY:g} bound: {fastest}")
+    print(f"qd vs the recorded reference ({k} ticks): max |diff| {qd_diff:.2e} rad/s")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=2))

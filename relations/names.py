@@ -23,6 +23,9 @@ VIEWS: Final[tuple[View, View]] = ("left", "right")
 #: the documented, fixed column order of every compiled matrix
 COLUMNS: Final = tuple(f"{q}_{v[0]}" for v in VIEWS for q in QUANTITIES)
 N_COLUMNS: Final = len(COLUMNS)
+#: the peg's columns (u_peg, v_peg of each view) and the hole's, in column order
+PEG_COLUMNS: Final = tuple(i for i, c in enumerate(COLUMNS) if c.startswith(("u_peg", "v_peg")))
+HOLE_COLUMNS: Final = tuple(i for i, c in enumerate(COLUMNS) if c.startswith(("u_hole", "v_hole")))
 
 _SUFFIX: Final[dict[str, View]] = {"l": "left", "left": "left", "r": "right", "right": "right"}
 
@@ -36,6 +39,18 @@ VARIABLES: Final[dict[str, tuple[str, View | None]]] = {
 def column_index(quantity: str, view: View) -> int:
     """Index of ``quantity`` in ``view`` in :data:`COLUMNS`."""
     return VIEWS.index(view) * len(QUANTITIES) + QUANTITIES.index(quantity)
+
+
+def view_columns(view: View) -> slice:
+    """The slice of :data:`COLUMNS` holding ``view``'s four quantities."""
+    i = VIEWS.index(view) * len(QUANTITIES)
+    return slice(i, i + len(QUANTITIES))
+
+
+def peg_columns(view: View) -> slice:
+    """The slice of :data:`COLUMNS` holding ``view``'s ``u_peg, v_peg``."""
+    i = VIEWS.index(view) * len(QUANTITIES)
+    return slice(i, i + 2)
 
 
 def allowed_names_text() -> str:

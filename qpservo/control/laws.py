@@ -3,7 +3,8 @@ velocity ``p_dot`` (3,) [m/s]; :func:`joint_velocity` maps it to joints with the
 orientation held.
 
 * :func:`adaptive_stereo` -- the seed paper's eq. 21 with the estimated matrices:
-  ``p_dot = -sum_c (D_hat_c(y_c)^T + 1/2 p3_hat_c dy_c^T) K dy_c``.
+  ``p_dot = -sum_c (D_hat_c(y_c)^T + 1/2 p3_hat_c dy_c^T) K dy_c``; the controller tick
+  calls its core :func:`eq21_sum` with the interaction matrices it has already computed.
 * :func:`calibrated_ibvs` -- the classical calibrated IBVS baseline with the true matrices
   and the true depth: ``p_dot = -lambda L^+ dy`` with the stacked ``L = [D_c / z_c]``.
 """
@@ -13,8 +14,44 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.linalg import lapack
 
 from qpservo.model.camera import depth, interaction
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
+
+
+def image_errors(
+    y: Mapping[str, np.ndarray],
+    y_star: Mapping[str, np.ndarray],
+    mask: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
+    """``dy_c = (y_c - y*_c) * mask_c`` (2,) [px] per view of ``y``."""
+    dy = {k: np.asarray(y[k], float)[:2] - np.asarray(y_star[k], float)[:2] for k in y}
+    if mask is not None:
+        dy = {k: v * mask[k] if k in mask else v for k, v in dy.items()}
+    return dy
+
+
+def eq21_sum(D: np.ndarray, p3: np.ndarray, dy: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``w = -sum_c (D_c^T + 1/2 p3_c dy_c^T) K dy_c`` (3,) [m/s]: eq. 21 before its metric.
+
+    Views stacked on the first axis: ``D`` (c, 2, 3) depth-independent interaction at the
+    measured pixels, ``p3`` (c, 3) the third rows' left blocks of the (estimated) matrices,
+    ``dy`` (c, 2) image errors [px]; ``K`` (2, 2)."""
+    Kdy = dy @ K.T  # (c, 2)
+    w = -(D.reshape(-1, 3).T @ Kdy.ravel())
+    w -= (0.5 * (dy * Kdy).sum(axis=1)) @ p3
+    return w
+
+
+def _stack(
+    Ms: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``D`` (c, 2, 3) and ``p3`` (c, 3) of the views of ``Ms``, in its order."""
+    D = np.array([interaction(M, y[k]) for k, M in Ms.items()])
+    return D, np.array([M[2, :3] for M in Ms.values()])
 
 
 def adaptive_stereo(
@@ -37,15 +74,19 @@ def adaptive_stereo(
     ``dV/dt = -w^T Lambda w <= 0`` for any positive definite ``Lambda`` once the adaptation
     cancels ``Y theta_tilde``. :func:`gauss_newton_metric` picks the ``Lambda`` that makes
     the rate uniform in 3-D (the transpose law is slow along the stereo depth direction)."""
-    out = np.zeros(3)
-    for side, M in Ms.items():
-        dy = np.asarray(y[side], float) - np.asarray(y_star[side], float)
-        if mask is not None and side in mask:
-            dy = dy * mask[side]
-        D = interaction(M, y[side])
-        Kdy = K @ dy
-        out -= D.T @ Kdy + 0.5 * M[2, :3] * (dy @ Kdy)
-    return out if metric is None else metric @ out
+    D, p3 = _stack(Ms, y)
+    dy = image_errors({k: y[k] for k in Ms}, y_star, mask)
+    w = eq21_sum(D, p3, np.array([dy[k] for k in Ms]), K)
+    return w if metric is None else metric @ w
+
+
+def gauss_newton_matrix(D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3) -> np.ndarray:
+    """``S = sum_c D_c^T D_c / z_c + eps * tr/3 I`` (3, 3) for ``D`` (c, 2, 3) and depths
+    ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``."""
+    D2 = D.reshape(-1, 3)
+    S = D2.T @ (D / z[:, None, None]).reshape(-1, 3)
+    S.flat[::4] += eps * (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0
+    return S
 
 
 def gauss_newton_metric(
@@ -53,12 +94,17 @@ def gauss_newton_metric(
 ) -> np.ndarray:
     """``Lambda = (sum_c D_c^T D_c / z_c + eps * tr/3 I)^-1`` (3, 3), so that with ``K = k I``
     the adaptive law's closed-loop rate is about ``k`` [1/s] in every direction."""
-    S = np.zeros((3, 3))
-    for side, M in Ms.items():
-        D = interaction(M, y[side])
-        S += D.T @ D / max(depth(M, p), 1e-6)
-    S[np.diag_indices(3)] += eps * np.trace(S) / 3.0
-    return np.linalg.inv(S)
+    D, _ = _stack(Ms, y)
+    z = np.array([max(depth(M, p), 1e-6) for M in Ms.values()])
+    return np.linalg.inv(gauss_newton_matrix(D, z, eps=eps))
+
+
+def solve_spd(S: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``S^-1 w`` for a symmetric positive definite ``S`` (Cholesky, LAPACK ``posv``)."""
+    _, x, info = lapack.dposv(S, w)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK posv info {info})")
+    return x
 
 
 def calibrated_ibvs(
@@ -71,15 +117,10 @@ def calibrated_ibvs(
     mask: Mapping[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Classical IBVS ``-gain L^+ dy`` (3,) [m/s] with the true ``M`` and true depth at ``p``."""
-    Ls, es = [], []
-    for side, M in Ms_true.items():
-        dy = np.asarray(y[side], float) - np.asarray(y_star[side], float)
-        if mask is not None and side in mask:
-            dy = dy * mask[side]
-        Ls.append(interaction(M, y[side]) / depth(M, p))
-        es.append(dy)
-    L = np.vstack(Ls)
-    return -gain * np.linalg.lstsq(L, np.concatenate(es), rcond=None)[0]
+    dy = image_errors({k: y[k] for k in Ms_true}, y_star, mask)
+    L = np.vstack([interaction(M, y[k]) / depth(M, p) for k, M in Ms_true.items()])
+    e = np.concatenate([dy[k] for k in Ms_true])
+    return -gain * np.linalg.lstsq(L, e, rcond=None)[0]
 
 
 def normalised_gain(
@@ -99,12 +140,11 @@ def joint_velocity(
 ) -> np.ndarray:
     """Joint velocity (n,) realising ``p_dot`` (3,) with zero angular velocity when ``J_w``
     (3, n) is given (damped least squares on the stacked ``[J_p; J_w]``), else ``J_p^+ p_dot``."""
-    if J_w is not None and J_w.any():
+    if J_w is not None:
         J = np.concatenate([J_p, J_w])
-        t = np.zeros(6)
-        t[:3] = p_dot
+        t = np.concatenate([p_dot, _ZERO3])
     else:
         J, t = J_p, p_dot
     JJt = J @ J.T
     JJt.flat[:: JJt.shape[0] + 1] += damping
-    return J.T @ np.linalg.solve(JJt, t)
+    return J.T @ solve_spd(JJt, t)

@@ -10,20 +10,28 @@ The controller reads only measurements (image points of peg and hole per view), 
 state ``q`` and its own kinematic model (the tracked point ``p(q)`` with its approximate
 offset). It never reads simulator truth; the calibrated baseline is given the true
 matrices explicitly (``law="calibrated"``, ``M_true=...``).
+
+A tick is four steps, each a method: :meth:`StereoServo._estimate` (fold this tick's
+sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
+:mod:`qpservo.control.laws`, given the interaction matrices computed once),
+:meth:`StereoServo._build` (the QP of :mod:`qpservo.qp`) and the solve, then the record.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import NamedTuple
 
 import numpy as np
 
 from qpservo.control import laws
-from qpservo.model.camera import SIDES, depth, interaction
+from qpservo.control.goal import Goal
+from qpservo.control.record import TickRecord
+from qpservo.model.camera import SIDES
 from qpservo.model.estimator import ProjectionEstimator
+from qpservo.model.kinematics import PointKinematics
+from qpservo.model.point_mass import KinematicModel, kinematics_of
 from qpservo.qp import (
     CartesianSpeed,
     FieldOfView,
@@ -33,6 +41,7 @@ from qpservo.qp import (
     OrientationHold,
     Provider,
     QPProblem,
+    QPResult,
     RelationBarrier,
     TickContext,
     View,
@@ -41,94 +50,27 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
-from qpservo.qp.relation_barrier import as_inequalities
 from qpservo.settings.controller import ControllerSettings
 
-
-class KinematicModel(Protocol):
-    """What the controller needs of a robot model (``qpservo.model.kinematics.RobotModel``)."""
-
-    @property
-    def dof(self) -> int: ...
-    @property
-    def q_min(self) -> np.ndarray: ...
-    @property
-    def q_max(self) -> np.ndarray: ...
-    @property
-    def qd_max(self) -> np.ndarray: ...
-
-    def point(self, q: np.ndarray) -> np.ndarray: ...
-    def point_jacobian(self, q: np.ndarray) -> np.ndarray: ...
-    def frame_jacobian(self, q: np.ndarray) -> np.ndarray: ...
+_MIN_DEPTH_M = 1e-6
 
 
-class PointMassModel:
-    """A free point moved by its velocity (``q = p``, ``J_p = I``, no orientation): the
-    kinematic stereo simulation's "robot"."""
+class _Views(NamedTuple):
+    """This tick's per-view quantities, views stacked in :data:`SIDES` order."""
 
-    def __init__(self, *, qd_max: float = 1.0, extent_m: float = 10.0) -> None:
-        self.dof = 3
-        self.q_min = np.full(3, -extent_m)
-        self.q_max = np.full(3, extent_m)
-        self.qd_max = np.full(3, qd_max)
-
-    def point(self, q: np.ndarray) -> np.ndarray:
-        return np.asarray(q, float).copy()
-
-    def point_jacobian(self, q: np.ndarray) -> np.ndarray:
-        return np.eye(3)
-
-    def frame_jacobian(self, q: np.ndarray) -> np.ndarray:
-        return np.vstack([np.eye(3), np.zeros((3, 3))])
-
-
-@dataclass(frozen=True)
-class Goal:
-    """What one tick servos to: per-view pixel targets, the relation rows kept (``A s <= b``
-    over the 8 relation columns), an optional error mask per view and a Cartesian
-    feed-forward velocity (insertion)."""
-
-    y_star: Mapping[str, np.ndarray]
-    A: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
-    b: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    mask: Mapping[str, np.ndarray] | None = None
-    feedforward_m_s: np.ndarray | None = None
-    name: str = ""
-
-    @classmethod
-    def with_relations(cls, y_star: Mapping[str, np.ndarray], compiled: Any, **kw) -> Goal:
-        """A goal keeping a ``relations.Compiled``'s inequalities (or an ``(A, b)`` pair)."""
-        A, b = as_inequalities(compiled)
-        return cls(y_star, A, b, **kw)
-
-
-@dataclass(frozen=True)
-class TickRecord:
-    """Log record of one tick."""
-
-    status: str  # optimal | infeasible | failed
-    solver_status: str
-    solve_time_s: float
-    build_time_s: float
-    tick_time_s: float
-    active: tuple[str, ...]
-    violated: tuple[str, ...]
-    max_slack: float  # largest slack of the least-violating QP [units of qd]
-    slack_px: dict[str, float]  # per row with slack: the slack in the row's own units
-    max_violation: float
-    depth_m: dict[str, float]  # estimated depth per view
-    error_px: dict[str, float]  # ||y - y*|| per view
-    barrier_min_px: float  # smallest relation value h = b - A s (inf when none)
-    qd: np.ndarray
-    qd_nom: np.ndarray
+    D: np.ndarray  # (2, 2, 3) depth-independent interaction D_hat(y)
+    p3: np.ndarray  # (2, 3) third rows' left blocks of the matrices in use
+    z: np.ndarray  # (2,) estimated depths [m]
+    B: np.ndarray  # (2, 2, n) image Jacobians D_hat J_p / z_hat [px/rad]
 
 
 class StereoServo:
     """Adaptive (or calibrated) stereo visual servo with a per-tick constraint QP.
 
-    ``model``: a :class:`KinematicModel` (``RobotModel`` for the UR3e). ``M0_left``,
-    ``M0_right``: nominal (rough) projection matrices (3, 4) the estimates start from.
-    ``M_true``: only for ``settings.law == "calibrated"`` (the baseline)."""
+    ``model``: a :class:`~qpservo.model.point_mass.KinematicModel` (``RobotModel`` for the
+    UR3e). ``M0_left``, ``M0_right``: nominal (rough) projection matrices (3, 4) the
+    estimates start from. ``M_true``: only for ``settings.law == "calibrated"`` (the
+    baseline)."""
 
     def __init__(
         self,
@@ -140,6 +82,7 @@ class StereoServo:
         M_true: Mapping[str, np.ndarray] | None = None,
     ) -> None:
         self.model = model
+        self._kinematics = kinematics_of(model)
         self.settings = s = settings or ControllerSettings()
         if s.law == "calibrated" and M_true is None:
             raise ValueError("law='calibrated' needs the true matrices: pass M_true={side: M}")
@@ -165,6 +108,7 @@ class StereoServo:
         if s.hold_orientation:
             self._static.append(OrientationHold())
         self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier] | None = None
+        self._eye = np.eye(model.dof)
         self._K: np.ndarray | None = None
         self._p_prev: np.ndarray | None = None
         self._dy_prev: dict[str, np.ndarray] = {}
@@ -173,13 +117,12 @@ class StereoServo:
 
     # ------------------------------------------------------------------ public
     def estimates(self) -> dict[str, np.ndarray]:
-        """Current estimated matrices ``{side: M_hat (3, 4)}`` (``||p3|| = 1``)."""
+        """Current estimated matrices ``{side: M_hat (3, 4)}`` (``||p3|| = 1``, read-only)."""
         return {k: e.M for k, e in self.estimators.items()}
 
     def models_in_use(self) -> dict[str, np.ndarray]:
         """The matrices the law and the QP use this tick (true ones for the baseline)."""
-        if self.settings.law == "calibrated":
-            assert self._M_true is not None
+        if self._M_true is not None and self.settings.law == "calibrated":
             return self._M_true
         return self.estimates()
 
@@ -199,118 +142,125 @@ class StereoServo:
         """One control tick. ``q`` (dof,) [rad]; ``y_peg``/``y_hole`` ``{side: (2,)}`` [px];
         ``dt`` control period [s]. Returns the joint velocity command (dof,) and the record."""
         t0 = time.perf_counter()
-        s = self.settings
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
         for side in SIDES:
             if side not in y_peg or side not in y_hole:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
-        yp = {k: np.asarray(y_peg[k], float)[:2] for k in SIDES}
+        Y = np.array([np.asarray(y_peg[k], float)[:2] for k in SIDES])  # (2, 2) [px]
         yh = {k: np.asarray(y_hole[k], float)[:2] for k in SIDES}
-        p = self.model.point(q)
-        J_p = self.model.point_jacobian(q)
-        J_w = self.model.frame_jacobian(q)[3:]
-
-        # 1. estimation (uses last tick's error for the paper's Lyapunov term)
-        p_dot = None if self._p_prev is None else (p - self._p_prev) / dt
-        if s.law == "adaptive":
-            for side, est in self.estimators.items():
-                est.update(p, yp[side], dt=dt, p_dot=p_dot, dy=self._dy_prev.get(side), K=self._K)
-        self._p_prev = p
-        Ms = (
-            self._M_true
-            if s.law == "calibrated"
-            else {k: e._M for k, e in self.estimators.items()}  # read-only use, no copies
-        )
-        assert Ms is not None
-        Ds = {k: interaction(Ms[k], yp[k]) for k in SIDES}
-        zs = {k: max(depth(Ms[k], p), 1e-6) for k in SIDES}
-
-        # 2. nominal law
-        dy = {k: yp[k] - np.asarray(goal.y_star[k], float)[:2] for k in SIDES}
-        if goal.mask is not None:
-            dy = {k: dy[k] * goal.mask.get(k, 1.0) for k in SIDES}
-        self._dy_prev = dy
-        if s.law == "adaptive":
-            if s.law_metric == "gauss_newton":
-                self._K = s.gain * np.eye(2)
-            elif self._K is None:
-                self._K = (
-                    laws.normalised_gain(Ms, yp, p, s.gain)
-                    if s.gain_normalisation
-                    else s.gain * np.eye(2)
-                )
-            # eq. 21 (laws.adaptive_stereo), with this tick's D_hat computed once
-            K = self._K
-            w: np.ndarray = np.zeros(3)
-            S = np.zeros((3, 3))
-            for k in SIDES:
-                Kdy = K @ dy[k]
-                w -= Ds[k].T @ Kdy + 0.5 * Ms[k][2, :3] * (dy[k] @ Kdy)
-                S += Ds[k].T @ Ds[k] / zs[k]
-            if s.law_metric == "gauss_newton":
-                S[np.diag_indices(3)] += 1e-3 * np.trace(S) / 3.0
-                w = np.linalg.solve(S, w)  # laws.gauss_newton_metric(...) @ w
-            v = w
-        else:
-            v = laws.calibrated_ibvs(Ms, p, yp, goal.y_star, s.gain, mask=goal.mask)
-        if goal.feedforward_m_s is not None:
-            ff = np.asarray(goal.feedforward_m_s, float)
-            nff = np.linalg.norm(ff)
-            if nff > 0:
-                a = ff / nff
-                v = v - a * (a @ v) + ff
-        qd_nom = laws.joint_velocity(v, J_p, J_w if s.hold_orientation else None)
-
-        # 3. QP build
+        kin = self._kinematics(q)
+        Ms = self._estimate(kin.p, Y, dt)
+        vs = self._views(Ms, Y, kin)
+        dY = self._errors(Y, goal)
+        qd_nom = self._nominal(Ms, kin, Y, vs, dY, goal)
         t1 = time.perf_counter()
-        views = {k: View(yp[k], yh[k], Ds[k], zs[k], Ds[k] @ J_p / zs[k]) for k in SIDES}
-        ctx = TickContext(q, J_p, J_w, dt, views, (s.image_size[0], s.image_size[1]))
-        providers: list[Provider] = list(self._static)
+        views = {k: View(Y[i], yh[k], vs.D[i], vs.z[i], vs.B[i]) for i, k in enumerate(SIDES)}
+        ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size)
         barrier = self._barrier_for(goal)
-        if barrier is not None:
-            providers.insert(0, barrier)
-        W = None
-        if s.objective == "task":
-            W = J_p.T @ J_p + s.joint_weight * np.eye(J_p.shape[1])
-        objective = velocity_tracking(
-            qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
-        )
-        problem = build(objective, providers, ctx)
-        self.last_problem = problem
+        problem = self._build(ctx, qd_nom, barrier)
         t2 = time.perf_counter()
-        # 4. solve
+        s = self.settings
         res = solve(
             problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
-        hmin = float(np.min(barrier.values(ctx))) if barrier is not None else float("inf")
-        rec = TickRecord(
-            status=res.status,
-            solver_status=res.solver_status,
-            solve_time_s=t3 - t2,
-            build_time_s=t2 - t1,
-            tick_time_s=t3 - t0,
-            active=res.active,
-            violated=res.violated,
-            max_slack=float(np.max(res.slack)) if res.slack.size else 0.0,
-            slack_px={
-                problem.labels[i]: float(res.slack[i] * problem.row_scale[i])
-                for i in np.flatnonzero(res.slack > 0)
-            },
-            max_violation=res.max_violation,
-            depth_m={k: views[k].depth for k in SIDES},
-            error_px={k: float(np.linalg.norm(dy[k])) for k in SIDES},
-            barrier_min_px=hmin,
-            qd=res.x,
-            qd_nom=qd_nom,
-        )
+        rec = self._record(res, problem, ctx, vs, dY, qd_nom, (t0, t1, t2, t3), barrier)
         return res.x, rec
 
+    # ------------------------------------------------------------------ steps
+    def _estimate(self, p: np.ndarray, Y: np.ndarray, dt: float) -> Mapping[str, np.ndarray]:
+        """Fold this tick's sample (``p`` (3,) [m], ``Y`` (2, 2) [px], views in
+        :data:`SIDES` order) into both estimates (the paper's Lyapunov term uses the last
+        tick's error); return the matrices the law and the QP use this tick."""
+        s = self.settings
+        p_dot = None if self._p_prev is None else (p - self._p_prev) / dt
+        self._p_prev = p
+        if s.law == "calibrated":
+            assert self._M_true is not None
+            return self._M_true
+        for i, (side, est) in enumerate(self.estimators.items()):
+            est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=self._dy_prev.get(side), K=self._K)
+        return {k: e.M for k, e in self.estimators.items()}
+
+    def _views(self, Ms: Mapping[str, np.ndarray], Y: np.ndarray, kin: PointKinematics) -> _Views:
+        """Both views at once: ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians
+        ``D_hat J_p / z_hat`` (2, 2, n)."""
+        Mst = np.array([Ms[k] for k in SIDES])  # (2, 3, 4)
+        p3 = Mst[:, 2, :3]
+        D = Mst[:, :2, :3] - Y[:, :, None] * p3[:, None, :]
+        z = np.maximum(p3 @ kin.p + Mst[:, 2, 3], _MIN_DEPTH_M)
+        n = kin.J_p.shape[1]
+        B = (D.reshape(-1, 3) @ kin.J_p).reshape(-1, 2, n) / z[:, None, None]
+        return _Views(D, p3, z, B)
+
+    def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
+        """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""
+        dY = Y - np.array([np.asarray(goal.y_star[k], float)[:2] for k in SIDES])
+        if goal.mask is not None:
+            dY *= np.array([goal.mask.get(k, (1.0, 1.0)) for k in SIDES], dtype=float)
+        self._dy_prev = dict(zip(SIDES, dY, strict=True))
+        return dY
+
+    def _nominal(
+        self, Ms, kin: PointKinematics, Y: np.ndarray, vs: _Views, dY: np.ndarray, goal: Goal
+    ) -> np.ndarray:
+        """The nominal joint velocity (n,): the law's ``p_dot``, the insertion feed-forward,
+        then damped least squares with the orientation held."""
+        s = self.settings
+        if s.law == "adaptive":
+            K = self._gain(Ms, Y, kin.p)
+            v = laws.eq21_sum(vs.D, vs.p3, dY, K)
+            if s.law_metric == "gauss_newton":
+                v = laws.solve_spd(laws.gauss_newton_matrix(vs.D, vs.z), v)
+        else:
+            yp = dict(zip(SIDES, Y, strict=True))
+            v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, s.gain, mask=goal.mask)
+        if goal.feedforward_m_s is not None:
+            ff = np.asarray(goal.feedforward_m_s, float)
+            nff = np.linalg.norm(ff)
+            if nff > 0:
+                a = ff / nff
+                v = v - a * (a @ v) + ff
+        return laws.joint_velocity(v, kin.J_p, kin.J_w if s.hold_orientation else None)
+
+    def _gain(self, Ms, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``K`` (2, 2): ``gain I`` for the Gauss-Newton metric, else fixed at the first tick."""
+        s = self.settings
+        if self._K is not None:
+            return self._K
+        if s.law_metric == "gauss_newton":
+            self._K = s.gain * np.eye(2)
+        else:
+            self._K = (
+                laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, s.gain)
+                if s.gain_normalisation
+                else s.gain * np.eye(2)
+            )
+        return self._K
+
+    def _build(
+        self, ctx: TickContext, qd_nom: np.ndarray, barrier: RelationBarrier | None
+    ) -> QPProblem:
+        s = self.settings
+        providers: list[Provider] = list(self._static)
+        if barrier is not None:
+            providers.insert(0, barrier)
+        W = None
+        if s.objective == "task":
+            W = ctx.J_p.T @ ctx.J_p + s.joint_weight * self._eye
+        objective = velocity_tracking(
+            qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
+        )
+        problem = build(objective, providers, ctx)
+        self.last_problem = problem
+        return problem
+
     def _barrier_for(self, goal: Goal) -> RelationBarrier | None:
+        """The relation rows of ``goal`` (rebuilt only when the goal's rows change)."""
         if goal.A.shape[0] == 0:
             return None
         c = self._barrier_cache
@@ -318,3 +268,37 @@ class StereoServo:
             barrier = RelationBarrier(goal.A, goal.b, gamma=self.settings.barrier_gamma)
             self._barrier_cache = c = (goal.A, goal.b, barrier)
         return c[2]
+
+    def _record(
+        self,
+        res: QPResult,
+        problem: QPProblem,
+        ctx: TickContext,
+        vs: _Views,
+        dY: np.ndarray,
+        qd_nom: np.ndarray,
+        times: tuple[float, float, float, float],
+        barrier: RelationBarrier | None,
+    ) -> TickRecord:
+        t0, t1, t2, t3 = times
+        hmin = float(np.min(barrier.values(ctx))) if barrier is not None else float("inf")
+        slack_rows = np.flatnonzero(res.slack > 0) if res.status != "optimal" else ()
+        err = np.sqrt((dY * dY).sum(axis=1))
+        return TickRecord(
+            status=res.status,
+            solver_status=res.solver_status,
+            solve_time_s=t3 - t2,
+            build_time_s=t2 - t1,
+            tick_time_s=t3 - t0,
+            result=res,
+            max_slack=float(np.max(res.slack)) if res.slack.size else 0.0,
+            slack_px={
+                problem.labels[i]: float(res.slack[i] * problem.row_scale[i]) for i in slack_rows
+            },
+            max_violation=res.max_violation,
+            depth_m={k: float(vs.z[i]) for i, k in enumerate(SIDES)},
+            error_px={k: float(err[i]) for i, k in enumerate(SIDES)},
+            barrier_min_px=hmin,
+            qd=res.x,
+            qd_nom=qd_nom,
+        )

@@ -24,6 +24,8 @@ spread of the samples so a caller can tell.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from qpservo.model.camera import depth, normalise
@@ -62,6 +64,11 @@ def lyapunov_regressor(
     return Y
 
 
+def _read_only(M: np.ndarray) -> np.ndarray:
+    M.setflags(write=False)
+    return M
+
+
 class ProjectionEstimator:
     """Estimate of one camera's ``M``; call :meth:`update` once per tick.
 
@@ -75,8 +82,7 @@ class ProjectionEstimator:
                 f"initial projection matrix must be a finite (3, 4) array, got {M0.shape}"
             )
         self.settings = settings or EstimatorSettings()
-        self._M = normalise(M0)
-        self._M0 = self._M.copy()
+        self._M = _read_only(normalise(M0))
         s = self.settings
         self._win_x = np.zeros((s.window, 4))
         self._win_y = np.zeros((s.window, 2))
@@ -93,8 +99,9 @@ class ProjectionEstimator:
     # ------------------------------------------------------------------ public
     @property
     def M(self) -> np.ndarray:
-        """Current estimate (3, 4) with ``||p3|| = 1`` (a copy)."""
-        return self._M.copy()
+        """Current estimate (3, 4) with ``||p3|| = 1`` (read-only; a new array after every
+        accepted update, so a reference kept by a caller never changes)."""
+        return self._M
 
     @property
     def samples(self) -> int:
@@ -129,9 +136,13 @@ class ProjectionEstimator:
             return self._M
         p = np.asarray(p, float)
         y = np.asarray(y, float)[:2]
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(y))):
+        if not math.isfinite(p.sum() + y.sum()):  # a NaN or inf anywhere (one reduction)
             return self._M
-        new_sample = self._last_p is None or np.linalg.norm(p - self._last_p) >= s.min_spacing_m
+        if self._last_p is None:
+            new_sample = True
+        else:
+            d = p - self._last_p
+            new_sample = math.sqrt(d @ d) >= s.min_spacing_m
         if new_sample:
             self._last_p = p.copy()
             self._samples += 1
@@ -189,7 +200,7 @@ class ProjectionEstimator:
         M_new = M_new / n3
         if depth(M_new, p) < self.settings.min_depth_m:
             return  # would put the point behind (or at) the camera: keep the old estimate
-        self._M = M_new
+        self._M = _read_only(M_new)
 
     # ------------------------------------------------------------------ rls
     def _rls_init(self, p: np.ndarray) -> None:
@@ -255,4 +266,4 @@ class ProjectionEstimator:
             return
         self._theta = th_new
         self._P = P_new
-        self._M = M_new
+        self._M = _read_only(M_new)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -26,6 +27,14 @@ import pinocchio as pin
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+class PointKinematics(NamedTuple):
+    """The tracked point's kinematics at one configuration (base frame)."""
+
+    p: np.ndarray  # (3,) tracked point [m]
+    J_p: np.ndarray  # (3, dof) point Jacobian, p_dot = J_p q_dot [m/rad]
+    J_w: np.ndarray  # (3, dof) angular Jacobian, base-frame axes [1/s per rad/s]
 
 
 class RobotModel:
@@ -58,8 +67,22 @@ class RobotModel:
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"point_offset must be 3 finite numbers [m], got {point_offset!r}")
         self._model = model
-        self._data = model.createData()
         self._tip_id = model.getFrameId(tip_frame)
+        # a private copy with an operational frame at the tracked point: one
+        # computeFrameJacobian call then gives p, J_p and J_w together
+        tip = model.frames[self._tip_id]
+        self._point_model = pin.Model(model)
+        self._point_id = self._point_model.addFrame(
+            pin.Frame(
+                "qpservo_tracked_point",
+                tip.parentJoint,
+                self._tip_id,
+                tip.placement * pin.SE3(np.eye(3), offset),
+                pin.FrameType.OP_FRAME,
+            )
+        )
+        self._data = model.createData()
+        self._point_data = self._point_model.createData()
         self.tip_frame = tip_frame
         self.point_offset = offset
         self.point_offset.setflags(write=False)
@@ -125,6 +148,19 @@ class RobotModel:
             self._model, self._data, q, self._tip_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
         return np.array(J)
+
+    def kinematics(self, q: np.ndarray) -> PointKinematics:
+        """``p``, ``J_p`` and ``J_w`` of the tracked point in one pass (what a control tick
+        needs); equal to :meth:`point`, :meth:`point_jacobian` and ``frame_jacobian[3:]``."""
+        J = pin.computeFrameJacobian(
+            self._point_model,
+            self._point_data,
+            self._q(q),
+            self._point_id,
+            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+        )
+        p = np.array(self._point_data.oMf[self._point_id].translation)
+        return PointKinematics(p, J[:3], J[3:])
 
     def point_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Jacobian of the tracked point, shape (3, dof): ``p_dot = J q_dot`` (base frame)."""

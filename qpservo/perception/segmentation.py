@@ -13,12 +13,13 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from qpservo.errors import QPServoError
 from qpservo.settings import PerceptionSettings
 
 OBJECTS = ("peg", "hole")
 
 
-class SegmentationError(ValueError):
+class SegmentationError(QPServoError, ValueError):
     """An object was not found in an image (what, which view, what to check)."""
 
 

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from qpservo.errors import QPServoError
+
 PEG_POINT = "peg_bottom_center"
 CONTOUR_SIGMA_PX = 0.35  # noise of a binary mask's contour [px]
 CORNER_FIT_PX = 0.8  # corner polygon explains the outline this well (mean distance) [px]
@@ -58,7 +60,7 @@ DESCRIPTIONS = {
 }
 
 
-class SemanticError(ValueError):
+class SemanticError(QPServoError, ValueError):
     """A semantic point cannot be measured from this mask (what and why)."""
 
 

@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from qpservo.control.servo import Goal
+from qpservo.control.goal import Goal
+from qpservo.errors import QPServoError
 from qpservo.model.camera import SIDES, project, triangulate
 from qpservo.qp.relation_barrier import as_inequalities
 from qpservo.settings.controller import ControllerSettings
@@ -42,7 +43,7 @@ _PEG = np.array([0, 1, 4, 5])
 _HOLE = np.array([2, 3, 6, 7])
 
 
-class PhaseError(ValueError):
+class PhaseError(QPServoError, ValueError):
     """A phase's relations cannot produce a target (empty region, no equalities...)."""
 
 

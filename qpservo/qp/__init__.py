@@ -7,8 +7,9 @@ from qpservo.qp.joint_position_limit import JointPositionLimit
 from qpservo.qp.joint_velocity_limit import JointVelocityLimit
 from qpservo.qp.objective import velocity_tracking
 from qpservo.qp.orientation_hold import OrientationHold
-from qpservo.qp.problem import InfeasibleTick, QPProblem, QPResult, build, solve
+from qpservo.qp.problem import QPProblem, build
 from qpservo.qp.relation_barrier import RelationBarrier, as_inequalities
+from qpservo.qp.solve import InfeasibleTick, QPResult, solve
 from qpservo.qp.solvers import make_solver
 from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext, View
 

@@ -29,6 +29,8 @@ class CartesianSpeed:
         if max_speed_m_s <= 0:
             raise ValueError("max_speed_m_s must be positive")
         self.v_max = float(max_speed_m_s)
+        self._h = np.full(_N.shape[0], self.v_max)
+        self._h.setflags(write=False)
 
     def rows(self, ctx: TickContext) -> Constraint:
-        return Constraint(_N @ ctx.J_p, np.full(_N.shape[0], self.v_max), _LABELS)
+        return Constraint(_N @ ctx.J_p, self._h, _LABELS)

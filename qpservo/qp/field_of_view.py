@@ -1,10 +1,18 @@
-"""Field-of-view barrier rows: keep the tracked peg point ``margin`` px inside each image."""
+"""Field-of-view barrier rows: keep the tracked peg point ``margin`` px inside each image.
+
+Per view, four rows ``-u, +u, -v, +v`` as control-barrier conditions:
+``S B qd <= gamma (c - S y)`` with ``B`` the view's image Jacobian (2, n) and
+``c = [-m, W - m, -m, H - m]``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from qpservo.qp.types import Constraint, TickContext
+
+_S = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+_KINDS = ("u_min", "u_max", "v_min", "v_max")
 
 
 class FieldOfView:
@@ -14,25 +22,23 @@ class FieldOfView:
     def __init__(self, *, margin_px: float, gamma: float) -> None:
         self.margin = float(margin_px)
         self.gamma = float(gamma)
+        # per (views, image size): the block-diagonal selector S, the bounds c, the labels
+        self._layout: dict[tuple, tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = {}
 
-    # rows per view: -u, +u, -v, +v  (G = S B, h = c - S y)
-    _S = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    def _for(self, sides: tuple[str, ...], size: tuple[int, int]):
+        key = (sides, size)
+        if key not in self._layout:
+            S = np.kron(np.eye(len(sides)), _S)
+            m, (W, H) = self.margin, size
+            c = np.tile([-m, W - m, -m, H - m], len(sides))
+            labels = tuple(f"fov/{s}/{k}" for s in sides for k in _KINDS)
+            self._layout[key] = (S, c, labels)
+        return self._layout[key]
 
     def rows(self, ctx: TickContext) -> Constraint | None:
         if not ctx.views:
             return None
-        W, H = ctx.image_size
-        m = self.margin
-        c = np.array([-m, W - m, -m, H - m])
-        sides = tuple(ctx.views)
-        G = np.vstack([self._S @ ctx.views[s].B for s in sides])
-        h = np.concatenate([c - self._S @ ctx.views[s].y_peg for s in sides])
-        return Constraint(G, self.gamma * h, self._labels(sides))
-
-    @staticmethod
-    def _labels(sides: tuple[str, ...], _cache: dict = {}) -> tuple[str, ...]:  # noqa: B006
-        if sides not in _cache:
-            _cache[sides] = tuple(
-                f"fov/{s}/{k}" for s in sides for k in ("u_min", "u_max", "v_min", "v_max")
-            )
-        return _cache[sides]
+        S, c, labels = self._for(tuple(ctx.views), ctx.image_size)
+        G = S @ ctx.peg_jacobian
+        h = self.gamma * (c - S @ ctx.peg_points)
+        return Constraint(G, h, labels)

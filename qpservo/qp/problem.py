@@ -1,30 +1,33 @@
-"""Stack an objective and constraint providers into one QP; solve it; report.
+"""Stack an objective and constraint providers into one QP.
 
 ``build(objective, providers, ctx)`` returns the :class:`QPProblem` (inspectable: every row
-has a label and its provider); ``solve(problem, solver)`` returns a :class:`QPResult`.
+has a label and its provider; labels are made when first asked for, not on every tick).
 Inequality rows are scaled to unit norm, so violations are in the units of ``qd``.
-
-A tick that is infeasible is never hidden: the hard problem fails, the least-violating
-problem (a slack ``s >= 0`` on every *slackable* row, penalised by ``rho ||s||^2``) tells
-which rows cannot hold and by how much, and ``on_infeasible`` decides the command.
 """
 
 from __future__ import annotations
 
-import itertools
-import time
 from dataclasses import dataclass
-from typing import Literal
+from functools import cached_property
 
 import numpy as np
 
 from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext
 
-_BIG = 1e20
+BIG = 1e20  # "no bound" for the variable bounds
+
+
+def _flat_labels(parts: tuple[tuple[str, int, tuple[str, ...]], ...]) -> tuple[str, ...]:
+    out: list[str] = []
+    for name, count, labels in parts:
+        out.extend(labels or (f"{name}[{i}]" for i in range(count)))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class QPProblem:
+    """``min 1/2 x^T H x + c^T x  s.t.  G x <= h,  A x = b,  lb <= x <= ub``."""
+
     H: np.ndarray  # (n, n)
     c: np.ndarray  # (n,)
     G: np.ndarray  # (m, n), unit-norm rows
@@ -33,14 +36,32 @@ class QPProblem:
     b: np.ndarray  # (k,)
     lb: np.ndarray  # (n,)
     ub: np.ndarray  # (n,)
-    labels: tuple[str, ...]  # (m,) inequality row labels
-    eq_labels: tuple[str, ...]  # (k,)
-    slackable: np.ndarray  # (m,) bool
     row_scale: np.ndarray  # (m,) the norm each row was divided by
+    #: (provider name, row count, labels or ()) per inequality / equality block
+    label_parts: tuple[tuple[str, int, tuple[str, ...]], ...] = ()
+    eq_label_parts: tuple[tuple[str, int, tuple[str, ...]], ...] = ()
+    #: per inequality block: may its rows get a slack in the least-violating problem
+    slack_parts: tuple[bool, ...] = ()
 
     @property
     def n(self) -> int:
         return int(self.H.shape[0])
+
+    @cached_property
+    def slackable(self) -> np.ndarray:
+        """(m,) bool: the rows that may get a slack in the least-violating problem."""
+        counts = [m for _, m, _ in self.label_parts]
+        return np.repeat(np.array(self.slack_parts, dtype=bool), counts)
+
+    @cached_property
+    def labels(self) -> tuple[str, ...]:
+        """(m,) inequality row labels."""
+        return _flat_labels(self.label_parts)
+
+    @cached_property
+    def eq_labels(self) -> tuple[str, ...]:
+        """(k,) equality row labels."""
+        return _flat_labels(self.eq_label_parts)
 
     def violations(self, x: np.ndarray) -> np.ndarray:
         """Per inequality row ``max(0, G x - h)`` (m,) [units of qd]."""
@@ -70,150 +91,55 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     n = ctx.n
     Gs: list[np.ndarray] = []
     hs: list[np.ndarray] = []
-    labels: list[tuple[str, ...]] = []
-    slack: list[np.ndarray] = []
+    parts: list[tuple[str, int, tuple[str, ...]]] = []
+    slack: list[bool] = []
     As: list[np.ndarray] = []
     bs: list[np.ndarray] = []
-    eq_labels: list[tuple[str, ...]] = []
-    lb = np.full(n, -_BIG)
-    ub = np.full(n, _BIG)
+    eq_parts: list[tuple[str, int, tuple[str, ...]]] = []
+    lb: np.ndarray | None = None
+    ub: np.ndarray | None = None
     for p in providers:
         r = p.rows(ctx)
         if r is None:
             continue
         if isinstance(r, Constraint):
-            if r.G.shape != (r.h.shape[0], n):
+            m = r.h.shape[0]
+            if r.G.shape != (m, n):
                 raise ValueError(f"provider {p.name}: G {r.G.shape} does not match h/n")
             Gs.append(r.G)
             hs.append(r.h)
-            labels.append(r.labels or tuple(f"{p.name}[{i}]" for i in range(r.h.shape[0])))
-            slack.append(np.full(r.h.shape[0], p.slackable))
+            parts.append((p.name, m, r.labels))
+            slack.append(p.slackable)
         elif isinstance(r, Equality):
             As.append(r.A)
             bs.append(r.b)
-            eq_labels.append(r.labels or tuple(f"{p.name}[{i}]" for i in range(r.b.shape[0])))
+            eq_parts.append((p.name, r.b.shape[0], r.labels))
         elif isinstance(r, Bounds):
-            lb = np.maximum(lb, r.lower)
-            ub = np.minimum(ub, r.upper)
+            if lb is None or ub is None:
+                lb, ub = np.array(r.lower, dtype=float), np.array(r.upper, dtype=float)
+            else:
+                np.maximum(lb, r.lower, out=lb)
+                np.minimum(ub, r.upper, out=ub)
         else:
             raise TypeError(f"provider {p.name} returned {type(r).__name__}")
-    G = np.vstack(Gs) if Gs else np.zeros((0, n))
+    G = np.concatenate(Gs) if Gs else np.zeros((0, n))
     h = np.concatenate(hs) if hs else np.zeros(0)
     scale = np.sqrt(np.einsum("ij,ij->i", G, G))
-    scale[scale < 1e-12] = 1.0
-    G = G / scale[:, None]
-    h = h / scale
-    A = np.vstack(As) if As else np.zeros((0, n))
-    b = np.concatenate(bs) if bs else np.zeros(0)
-    flat = tuple(itertools.chain.from_iterable(labels))
-    eq_flat = tuple(itertools.chain.from_iterable(eq_labels))
-    slackable = np.concatenate(slack) if slack else np.zeros(0, dtype=bool)
+    if scale.size and scale.min() < 1e-12:
+        scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
+    G /= scale[:, None]
+    h /= scale
     return QPProblem(
-        objective.H,
-        objective.c,
-        G,
-        h,
-        A,
-        b,
-        lb,
-        ub,
-        flat,
-        eq_flat,
-        slackable,
-        scale,
+        H=objective.H,
+        c=objective.c,
+        G=G,
+        h=h,
+        A=np.concatenate(As) if As else np.zeros((0, n)),
+        b=np.concatenate(bs) if bs else np.zeros(0),
+        lb=np.full(n, -BIG) if lb is None else lb,
+        ub=np.full(n, BIG) if ub is None else ub,
+        row_scale=scale,
+        label_parts=tuple(parts),
+        eq_label_parts=tuple(eq_parts),
+        slack_parts=tuple(slack),
     )
-
-
-Status = Literal["optimal", "infeasible", "failed"]
-
-
-@dataclass(frozen=True)
-class QPResult:
-    x: np.ndarray  # (n,) the command (zeros when stopped)
-    status: Status
-    solve_time_s: float
-    solver_status: str
-    max_violation: float  # of the hard problem at x, units of qd
-    slack: np.ndarray  # (m,) least-violating slack (zeros when feasible)
-    violated: tuple[str, ...]  # rows the command violates (infeasible ticks)
-    active: tuple[str, ...]  # rows holding with equality (within tol)
-
-
-class InfeasibleTick(RuntimeError):
-    """Raised by callers that want an exception; carries the problem and the result."""
-
-    def __init__(self, problem: QPProblem, result: QPResult) -> None:
-        self.problem = problem
-        self.result = result
-        super().__init__(
-            f"infeasible QP tick ({result.solver_status}); "
-            f"violated rows: {', '.join(result.violated)}"
-            "; widen the relation, lower barrier_gamma, or check the image measurements"
-        )
-
-
-def solve(
-    problem: QPProblem,
-    solver,
-    *,
-    on_infeasible: Literal["stop", "least_violating", "raise"] = "least_violating",
-    slack_weight: float = 1e6,
-    active_tol: float = 1e-7,
-    accuracy: float = 1e-6,
-) -> QPResult:
-    """Solve the hard QP; on failure solve the least-violating one and act per
-    ``on_infeasible``. A solution with a hard-row violation above ``accuracy`` counts as
-    a failure of the hard problem (never returned as optimal)."""
-    P = problem
-    t0 = time.perf_counter()
-    x, sstat = solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
-    m = P.G.shape[0]
-    if x is not None:
-        r = P.G @ x - P.h
-        v = max(float(r.max()) if m else 0.0, float((P.lb - x).max()), float((x - P.ub).max()))
-        if P.A.shape[0]:
-            v = max(v, float(np.abs(P.A @ x - P.b).max()))
-        v = max(v, 0.0)
-        if v <= accuracy:
-            dt = time.perf_counter() - t0
-            act = np.flatnonzero(r > -active_tol)
-            return QPResult(
-                x, "optimal", dt, sstat, v, np.zeros(m), (), tuple(P.labels[i] for i in act)
-            )
-    if x is not None:
-        sstat = f"{sstat} (violation {P.max_violation(x):.2e} > {accuracy:g})"
-    # least-violating problem over [qd; s]
-    n, m = P.n, P.G.shape[0]
-    idx = np.flatnonzero(P.slackable)
-    ns = idx.shape[0]
-    H2 = np.zeros((n + ns, n + ns))
-    H2[:n, :n] = P.H
-    H2[n:, n:] = slack_weight * np.eye(ns)
-    c2 = np.concatenate([P.c, np.zeros(ns)])
-    G2 = np.zeros((m, n + ns))
-    G2[:, :n] = P.G
-    G2[idx, n + np.arange(ns)] = -1.0
-    A2 = np.hstack([P.A, np.zeros((P.A.shape[0], ns))])
-    lb2 = np.concatenate([P.lb, np.zeros(ns)])
-    ub2 = np.concatenate([P.ub, np.full(ns, _BIG)])
-    x2, sstat2 = solver.solve(H2, c2, G2, P.h, A2, P.b, lb2, ub2)
-    dt = time.perf_counter() - t0
-    if x2 is None:
-        z = np.zeros(n)
-        return QPResult(
-            z,
-            "failed",
-            dt,
-            f"{sstat}; fallback {sstat2}",
-            P.max_violation(z),
-            np.zeros(m),
-            ("<no least-violating solution: hard rows conflict>",),
-            (),
-        )
-    qd = x2[:n]
-    slack = np.zeros(m)
-    slack[idx] = np.maximum(x2[n:], 0.0)
-    cmd = qd if on_infeasible != "stop" else np.zeros(n)
-    viol = P.violations(cmd)
-    violated = tuple(P.labels[i] for i in np.flatnonzero(viol > accuracy))
-    return QPResult(cmd, "infeasible", dt, sstat, P.max_violation(cmd), slack, violated, ())

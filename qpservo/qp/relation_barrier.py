@@ -14,8 +14,7 @@ from typing import Any
 import numpy as np
 
 from qpservo.qp.types import Constraint, TickContext
-
-_PEG_COLS = {"left": (0, 2), "right": (4, 6)}
+from relations.names import COLUMNS, N_COLUMNS, VIEWS, peg_columns
 
 
 def as_inequalities(compiled: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -26,19 +25,9 @@ def as_inequalities(compiled: Any) -> tuple[np.ndarray, np.ndarray]:
     else:
         A, b = compiled.A, compiled.b
         cols = getattr(compiled, "columns", None)
-        expected = (
-            "u_peg_l",
-            "v_peg_l",
-            "u_hole_l",
-            "v_hole_l",
-            "u_peg_r",
-            "v_peg_r",
-            "u_hole_r",
-            "v_hole_r",
-        )
-        if cols is not None and tuple(cols) != expected:
-            raise ValueError(f"compiled relations have columns {tuple(cols)}, expected {expected}")
-    A = np.atleast_2d(np.asarray(A, dtype=float)).reshape(-1, 8)
+        if cols is not None and tuple(cols) != COLUMNS:
+            raise ValueError(f"compiled relations have columns {tuple(cols)}, expected {COLUMNS}")
+    A = np.atleast_2d(np.asarray(A, dtype=float)).reshape(-1, N_COLUMNS)
     b = np.asarray(b, dtype=float).reshape(-1)
     if A.shape[0] != b.shape[0]:
         raise ValueError(f"relation rows: A has {A.shape[0]} rows but b has {b.shape[0]}")
@@ -62,11 +51,10 @@ class RelationBarrier:
         self.A, self.b = as_inequalities((A, b))
         self.gamma = float(gamma)
         self.name = name
-        self._peg_blocks = [
-            (side, self.A[:, i0:i1].copy())
-            for side, (i0, i1) in _PEG_COLS.items()
-            if np.any(self.A[:, i0:i1])
-        ]
+        # the peg's columns per view; the views a row set uses must be measured
+        self._peg = {v: self.A[:, peg_columns(v)].copy() for v in VIEWS}
+        self._used = tuple(v for v in VIEWS if np.any(self._peg[v]))
+        self._stacked: dict[tuple[str, ...], np.ndarray] = {}
         self.labels = labels or tuple(f"{name}[{i}]" for i in range(self.A.shape[0]))
 
     @classmethod
@@ -83,12 +71,12 @@ class RelationBarrier:
     def rows(self, ctx: TickContext) -> Constraint | None:
         if self.A.shape[0] == 0:
             return None
-        G = None
-        for side, a in self._peg_blocks:
+        for side in self._used:
             if side not in ctx.views:
                 raise ValueError(f"relation rows use the {side} view, which has no measurement")
-            g = a @ ctx.views[side].B
-            G = g if G is None else G + g
-        if G is None:
-            G = np.zeros((self.A.shape[0], ctx.n))
+        sides = tuple(ctx.views)
+        A_peg = self._stacked.get(sides)
+        if A_peg is None:  # the peg columns in the order of the context's views
+            A_peg = self._stacked[sides] = np.concatenate([self._peg[v] for v in sides], axis=1)
+        G = A_peg @ ctx.peg_jacobian
         return Constraint(G, self.gamma * self.values(ctx), self.labels)

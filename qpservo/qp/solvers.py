@@ -21,16 +21,27 @@ class DaqpSolver:
 
         self._daqp = daqp
         self.primal_tol = primal_tol
+        self._layout: tuple[tuple[int, int, int], np.ndarray, np.ndarray] | None = None
+
+    def _sense_and_lower(self, n: int, m: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """daqp's constraint kinds (bounds, inequalities, equalities = 5) and the fixed part
+        of the lower bounds, kept while the problem's shape stays the same."""
+        if self._layout is None or self._layout[0] != (n, m, k):
+            sense = np.zeros(n + m + k, dtype=np.int32)
+            sense[n + m :] = 5
+            self._layout = ((n, m, k), sense, np.full(m, -_INF))
+        return self._layout[1], self._layout[2]
 
     def solve(self, H, c, G, h, A, b, lb, ub):
-        n = H.shape[0]
-        m, k = G.shape[0], A.shape[0]
-        M = np.vstack([G, A]) if k else G
+        n, m, k = H.shape[0], G.shape[0], A.shape[0]
+        sense, minus_inf = self._sense_and_lower(n, m, k)
+        M = np.concatenate([G, A]) if k else G
         upper = np.concatenate([ub, h, b])
-        lower = np.concatenate([lb, np.full(m, -_INF), b])
-        sense = np.zeros(n + m + k, dtype=np.int32)
-        sense[n + m :] = 5
-        x, _, flag, _ = self._daqp.solve(H, c, M, upper, lower, sense, primal_tol=self.primal_tol)
+        lower = np.concatenate([lb, minus_inf, b])
+        # daqp works in place on the sense array: give it a copy
+        x, _, flag, _ = self._daqp.solve(
+            H, c, M, upper, lower, sense.copy(), primal_tol=self.primal_tol
+        )
         if flag in (1, 2):
             return np.asarray(x, dtype=float), "optimal"
         return None, f"daqp exitflag {flag}"

@@ -8,11 +8,12 @@ objective is an :class:`Objective` (``1/2 qd^T H qd + c^T qd``). The QP module o
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
-_Z2 = np.zeros(2)
+from relations.names import N_COLUMNS, view_columns
 
 
 class Objective(NamedTuple):
@@ -67,18 +68,28 @@ class TickContext:
 
     def s_vector(self) -> np.ndarray:
         """The compiled relations' variables (8,) in ``relations`` column order:
-        ``u_peg_l v_peg_l u_hole_l v_hole_l u_peg_r v_peg_r u_hole_r v_hole_r``."""
-        z = _Z2
-        v = self.views
-        left, right = v.get("left"), v.get("right")
-        return np.concatenate(
-            [
-                z if left is None else left.y_peg,
-                z if left is None else left.y_hole,
-                z if right is None else right.y_peg,
-                z if right is None else right.y_hole,
-            ]
-        )
+        ``u_peg_l v_peg_l u_hole_l v_hole_l u_peg_r v_peg_r u_hole_r v_hole_r`` (a view
+        without a measurement contributes zeros). Computed once per context."""
+        return self._s
+
+    @cached_property
+    def peg_jacobian(self) -> np.ndarray:
+        """The views' image Jacobians stacked in view order, (2 * views, n) [px/rad]."""
+        return np.concatenate([v.B for v in self.views.values()])
+
+    @cached_property
+    def peg_points(self) -> np.ndarray:
+        """The views' measured peg points stacked in view order, (2 * views,) [px]."""
+        return np.concatenate([v.y_peg for v in self.views.values()])
+
+    @cached_property
+    def _s(self) -> np.ndarray:
+        s = np.zeros(N_COLUMNS)
+        for view, v in self.views.items():
+            cols = view_columns(view)  # type: ignore[arg-type]
+            s[cols] = (*v.y_peg[:2], *v.y_hole[:2])
+        s.setflags(write=False)
+        return s
 
 
 class Provider(Protocol):

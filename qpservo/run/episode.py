@@ -23,6 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from qpservo.control.servo import StereoServo
+from qpservo.errors import QPServoError
 from qpservo.interfaces import Clock, Robot, StereoCamera
 from qpservo.model.camera import SIDES, project, relative_error
 from qpservo.phases.machine import PhaseMachine, equality_target
@@ -41,7 +42,7 @@ class Scoring(Protocol):
     def success(self) -> Any: ...  # .success, .depth_m, .collision_before_insertion, .as_dict()
 
 
-class EpisodeAbort(RuntimeError):
+class EpisodeAbort(QPServoError, RuntimeError):
     """The loop cannot go on (tracking lost, infeasible with on_infeasible='stop', ...)."""
 
 

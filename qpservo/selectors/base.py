@@ -34,6 +34,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 import relations
+from qpservo.errors import QPServoError
 from qpservo.perception.semantic import DESCRIPTIONS, HOLE_POINT, PEG_POINT
 
 VIEWS = ("left", "right")
@@ -46,7 +47,7 @@ MAX_NAME = 64
 UV = tuple[float, float]
 
 
-class SelectionError(ValueError):
+class SelectionError(QPServoError, ValueError):
     """A selection is invalid or could not be made (what, where, what to do)."""
 
 

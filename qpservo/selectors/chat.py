@@ -13,13 +13,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from qpservo.errors import QPServoError
+
 ENV_BASE_URL = "QPSERVO_LLM_BASE_URL"
 ENV_MODEL = "QPSERVO_LLM_MODEL"
 ENV_API_KEY = "QPSERVO_LLM_API_KEY"
 TRANSCRIPT_VERSION = 1
 
 
-class ChatError(RuntimeError):
+class ChatError(QPServoError, RuntimeError):
     """A chat request failed. kind: timeout | rate_limit | http | connection | empty | replay."""
 
     def __init__(self, kind: str, message: str, *, retry_after_s: float | None = None):

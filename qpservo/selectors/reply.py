@@ -24,6 +24,8 @@ import math
 import re
 from typing import Any
 
+from qpservo.errors import QPServoError
+
 MAX_REPLY_CHARS = 50_000
 MAX_LITERAL_CHARS = 20_000
 
@@ -31,7 +33,7 @@ _ASSIGN = re.compile(r"\b([A-Za-z_][A-Za-z0-9_]*)\s*=\s*\{")
 _QUOTES = str.maketrans({"\u201c": '"', "\u201d": '"', "\u201e": '"', "\u2018": "'", "\u2019": "'"})
 
 
-class ReplyError(ValueError):
+class ReplyError(QPServoError, ValueError):
     """The reply could not be used; the message says what to fix (sent back on retry)."""
 
 

@@ -46,6 +46,7 @@ from typing import Any, Literal, get_args
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
 import relations
+from qpservo.errors import QPServoError
 from qpservo.settings import ControllerSettings, PerceptionSettings, SceneSettings, SelectorSettings
 from qpservo.settings.base import Section
 
@@ -74,7 +75,7 @@ class Problem:
         return "\n".join([f"{where}: {first}", *("    " + r for r in rest)])
 
 
-class TaskError(ValueError):
+class TaskError(QPServoError, ValueError):
     """An invalid task (file): ``.source`` (file name or ``<dict>``) and ``.problems``."""
 
     def __init__(self, source: str, problems: Sequence[Problem]):

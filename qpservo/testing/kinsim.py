@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpservo.control.servo import Goal, PointMassModel, StereoServo
+from qpservo.control import Goal, StereoServo
 from qpservo.model.camera import PinholeCamera, look_at, perturbed, project, relative_error
+from qpservo.model.point_mass import PointMassModel
 from qpservo.settings.controller import ControllerSettings
 
 SIDES = ("left", "right")

@@ -4,8 +4,9 @@ nominal law alone leaves it."""
 import numpy as np
 import pytest
 
-from qpservo.control.servo import Goal, PointMassModel, StereoServo
+from qpservo.control import Goal, StereoServo
 from qpservo.model.camera import project
+from qpservo.model.point_mass import PointMassModel
 from qpservo.settings.controller import ControllerSettings
 from qpservo.testing import kinsim
 

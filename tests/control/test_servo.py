@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from qpservo.control import laws
-from qpservo.control.servo import Goal, PointMassModel, StereoServo
+from qpservo.control import Goal, StereoServo, laws
 from qpservo.model.camera import project
+from qpservo.model.point_mass import PointMassModel
 from qpservo.qp import InfeasibleTick
 from qpservo.settings.controller import ControllerSettings
 from qpservo.testing import kinsim

@@ -130,7 +130,7 @@ def test_ur3e_tight_joint_position_limit_is_never_exceeded():
     q_max[0] = q[0] + 0.05
     lim = Limited(model, q_min, q_max, np.full(6, 1.0))
     servo = StereoServo(lim, Mt["left"], Mt["right"], ControllerSettings())
-    from qpservo.control.servo import Goal
+    from qpservo.control import Goal
 
     target = hole + np.array([0.0, 0.0, 0.06])  # needs far more than 0.05 rad of base turn
     goal = Goal({s: project(Mt[s], target) for s in SIDES})

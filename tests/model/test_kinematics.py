@@ -100,3 +100,16 @@ def test_bad_input_is_a_clear_error(model):
         RobotModel.from_urdf(URDF, tip_frame="nope")
     with pytest.raises(FileNotFoundError):
         RobotModel.from_urdf("missing.urdf")
+
+
+def test_one_pass_kinematics_equals_the_separate_calls(model):
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        k = model.kinematics(q)
+        np.testing.assert_allclose(k.p, model.point(q), atol=1e-14)
+        np.testing.assert_allclose(k.J_p, model.point_jacobian(q), atol=1e-14)
+        np.testing.assert_allclose(k.J_w, model.frame_jacobian(q)[3:], atol=1e-14)
+        # the tracked point follows the offset of a copy made for another point
+        other = model.with_point_offset((0.0, 0.0, 0.1))
+        np.testing.assert_allclose(other.kinematics(q).p, other.point(q), atol=1e-14)

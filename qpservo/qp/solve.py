@@ -1,0 +1,134 @@
+"""Solve a built :class:`~qpservo.qp.problem.QPProblem`, never hiding infeasibility.
+
+A tick that is infeasible is never hidden: the hard problem fails, the least-violating
+problem (a slack ``s >= 0`` on every *slackable* row, penalised by ``rho ||s||^2``) tells
+which rows cannot hold and by how much, and ``on_infeasible`` decides the command.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from qpservo.errors import QPServoError
+from qpservo.qp.problem import BIG, QPProblem
+
+Status = Literal["optimal", "infeasible", "failed"]
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class QPResult:
+    x: np.ndarray  # (n,) the command (zeros when stopped)
+    status: Status
+    solve_time_s: float
+    solver_status: str
+    max_violation: float  # of the hard problem at x, units of qd
+    slack: np.ndarray  # (m,) least-violating slack (zeros when feasible)
+    violated: tuple[str, ...]  # rows the command violates (infeasible ticks)
+    active_rows: np.ndarray = field(default_factory=lambda: _NO_ROWS)  # indices into G
+    problem: QPProblem | None = field(default=None, repr=False)
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """Labels of the rows holding with equality (within the tolerance)."""
+        if self.problem is None or not self.active_rows.size:
+            return ()
+        labels = self.problem.labels
+        return tuple(labels[i] for i in self.active_rows)
+
+
+class InfeasibleTick(QPServoError, RuntimeError):
+    """Raised by callers that want an exception; carries the problem and the result."""
+
+    def __init__(self, problem: QPProblem, result: QPResult) -> None:
+        self.problem = problem
+        self.result = result
+        super().__init__(
+            f"infeasible QP tick ({result.solver_status}); "
+            f"violated rows: {', '.join(result.violated)}"
+            "; widen the relation, lower barrier_gamma, or check the image measurements"
+        )
+
+
+def _hard_violation(P: QPProblem, x: np.ndarray, r: np.ndarray) -> float:
+    """Largest violation (>= 0) of the hard rows at ``x``, given ``r = G x - h``."""
+    v = max(r.max() if r.size else 0.0, (P.lb - x).max(), (x - P.ub).max(), 0.0)
+    if P.A.shape[0]:
+        v = max(v, np.abs(P.A @ x - P.b).max())
+    return float(v)
+
+
+def solve(
+    problem: QPProblem,
+    solver,
+    *,
+    on_infeasible: Literal["stop", "least_violating", "raise"] = "least_violating",
+    slack_weight: float = 1e6,
+    active_tol: float = 1e-7,
+    accuracy: float = 1e-6,
+) -> QPResult:
+    """Solve the hard QP; on failure solve the least-violating one and act per
+    ``on_infeasible``. A solution with a hard-row violation above ``accuracy`` counts as
+    a failure of the hard problem (never returned as optimal)."""
+    P = problem
+    t0 = time.perf_counter()
+    x, sstat = solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
+    if x is not None:
+        r = P.G @ x - P.h
+        v = _hard_violation(P, x, r)
+        if v <= accuracy:
+            return QPResult(
+                x,
+                "optimal",
+                time.perf_counter() - t0,
+                sstat,
+                v,
+                np.zeros(r.shape[0]),
+                (),
+                (r > -active_tol).nonzero()[0],
+                P,
+            )
+        sstat = f"{sstat} (violation {v:.2e} > {accuracy:g})"
+    return _least_violating(P, solver, sstat, t0, on_infeasible, slack_weight, accuracy)
+
+
+def _least_violating(P, solver, sstat, t0, on_infeasible, slack_weight, accuracy) -> QPResult:
+    """The problem over ``[qd; s]`` with a slack on every slackable row."""
+    n, m = P.n, P.G.shape[0]
+    idx = np.flatnonzero(P.slackable)
+    ns = idx.shape[0]
+    H2 = np.zeros((n + ns, n + ns))
+    H2[:n, :n] = P.H
+    H2[n:, n:] = slack_weight * np.eye(ns)
+    c2 = np.concatenate([P.c, np.zeros(ns)])
+    G2 = np.zeros((m, n + ns))
+    G2[:, :n] = P.G
+    G2[idx, n + np.arange(ns)] = -1.0
+    A2 = np.hstack([P.A, np.zeros((P.A.shape[0], ns))])
+    lb2 = np.concatenate([P.lb, np.zeros(ns)])
+    ub2 = np.concatenate([P.ub, np.full(ns, BIG)])
+    x2, sstat2 = solver.solve(H2, c2, G2, P.h, A2, P.b, lb2, ub2)
+    dt = time.perf_counter() - t0
+    if x2 is None:
+        z = np.zeros(n)
+        return QPResult(
+            z,
+            "failed",
+            dt,
+            f"{sstat}; fallback {sstat2}",
+            P.max_violation(z),
+            np.zeros(m),
+            ("<no least-violating solution: hard rows conflict>",),
+            problem=P,
+        )
+    qd = x2[:n]
+    slack = np.zeros(m)
+    slack[idx] = np.maximum(x2[n:], 0.0)
+    cmd = qd if on_infeasible != "stop" else np.zeros(n)
+    viol = P.violations(cmd)
+    violated = tuple(P.labels[i] for i in np.flatnonzero(viol > accuracy))
+    return QPResult(cmd, "infeasible", dt, sstat, P.max_violation(cmd), slack, violated, problem=P)
