@@ -13,6 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from relations.names import VIEWS
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser("sim", help="the simulated MuJoCo world")
@@ -69,7 +71,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
         t = world.truth()
     print(f"{task.name}: {world.trial_name} (seed {args.seed}), images {world.image_size}")
     print(f"  peg point  {t.peg_point.round(4)} m, hole point {t.hole_point.round(4)} m")
-    for s in ("left", "right"):
+    for s in VIEWS:
         print(f"  {s:5s}: peg px {t.peg_px[s].round(1)}, hole px {t.hole_px[s].round(1)}")
     for k, p in paths.items():
         print(f"  wrote {p} ({k})")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (libegl1, libgl1-mesa-dri)
@@ -24,62 +23,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (libegl1, libgl
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from qpservo.interfaces import CameraGuess, SuccessReport, Truth  # noqa: E402
+from qpservo.model.camera import camera_from_matrix, perturbed  # noqa: E402
+from relations.names import VIEWS
 from sim import scene as sc  # noqa: E402
 
-SIDES = ("left", "right")
+SIDES = VIEWS
 HOME_Q = np.array([math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
-
-
-@dataclass(frozen=True)
-class Truth:
-    """Ground truth at one instant (scoring only). Pixels: (u, v), u right, v down."""
-
-    time_s: float
-    peg_point: np.ndarray  # (3,) centre of the peg's bottom face [m]
-    hole_point: np.ndarray  # (3,) centre of the hole's top opening [m]
-    peg_px: dict[str, np.ndarray]  # side -> (2,)
-    hole_px: dict[str, np.ndarray]  # side -> (2,)
-    contact_force_N: float  # current total normal force peg <-> fixture
-    insertion_depth_m: float  # rim plane to peg point along the hole axis (+ = inside)
-    lateral_offset_m: float  # peg point's distance from the hole axis
-    peg_tilt_rad: float  # peg axis vs the hole axis
-    grasped: bool
-    insertion_started: bool
-    max_force_before_insertion_N: float
-    protective_stop: bool = False  # the arm stopped on excessive peg-fixture force
-
-    def as_dict(self) -> dict:
-        """JSON-ready copy (arrays as lists)."""
-
-        def conv(v):
-            if isinstance(v, np.ndarray):
-                return v.tolist()
-            if isinstance(v, dict):
-                return {k: conv(x) for k, x in v.items()}
-            return v
-
-        return {k: conv(getattr(self, k)) for k in self.__dataclass_fields__}
-
-
-@dataclass(frozen=True)
-class SuccessReport:
-    success: bool
-    depth_m: float
-    tilt_rad: float
-    lateral_offset_m: float
-    released: bool
-    at_rest: bool
-    collision_before_insertion: bool
-    max_force_before_insertion_N: float
-    max_force_N: float
-    insertion_started_s: float | None
-    reasons: tuple[str, ...]
-    protective_stop: bool = False
-
-    def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        d["reasons"] = list(self.reasons)
-        return d
 
 
 def _rand_unit(rng: np.random.Generator) -> np.ndarray:
@@ -659,6 +609,23 @@ class World:
         Rcw = np.diag([1.0, -1.0, -1.0]) @ Rwc.T  # to x right, y down, z forward
         t = -Rcw @ d.cam_xpos[cid]
         return K @ np.hstack([Rcw, t[:, None]])
+
+    def initial_camera_guess(self, *, seed: int, guess: CameraGuess) -> dict[str, np.ndarray]:
+        """The adaptive law's start: each true camera perturbed in seeded random directions
+        by ``guess`` (focal error, rotation, translation), the paper's uncalibrated start."""
+        w, h = self._size
+        out = {}
+        for k, side in enumerate(SIDES):
+            cam = camera_from_matrix(self.true_projection(side), w, h)
+            rough = perturbed(
+                cam,
+                seed=seed * 2 + k,
+                focal_error=guess.focal_error,
+                rotation_deg=guess.rotation_deg,
+                translation_m=guess.translation_m,
+            )
+            out[side] = rough.M
+        return out
 
     def project(self, side: str, p: np.ndarray) -> np.ndarray:
         """Pixel (u, v) of a base-frame point through the true camera, shape (2,)."""

@@ -106,7 +106,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except ValueError as exc:  # bad task file, bad relation, ... (clear messages)
         print(f"qpservo run: {exc}", file=sys.stderr)
         return 2
-    from qpservo.run.runner import print_summary
+    from qpservo.run.summary import print_summary
 
     print_summary(report, out)
     return 0 if report.get("success") else 1

@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from relations.names import VIEWS
+
 EXIT_OK = 0
 EXIT_BAD = 2
 
@@ -77,7 +79,7 @@ def run(args: Any) -> int:
         return EXIT_BAD
     d = sel.to_dict()
     print(f"selector: {sel.backend}")
-    for view in ("left", "right"):
+    for view in VIEWS:
         for obj in ("peg", "hole"):
             c = getattr(sel, obj)[view].chosen
             print(

@@ -16,8 +16,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import rq
 
-SIDES = ("left", "right")
+from relations.names import VIEWS
+
+SIDES = VIEWS  # the views, in the relations' column order
 
 
 def homogeneous(p: np.ndarray) -> np.ndarray:
@@ -52,18 +55,11 @@ def image_jacobian(M: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def normalise(M: np.ndarray) -> np.ndarray:
-    """``M`` scaled so that ``||p3|| = 1`` (a new array). The sign is kept: use
-    :func:`normalise_towards` to also make a given point's depth positive."""
+    """``M`` scaled so that ``||p3|| = 1`` (a new array). The sign is kept."""
     n = float(np.linalg.norm(M[2, :3]))
     if not np.isfinite(n) or n <= 0.0:
         raise ValueError("projection matrix has a zero third row; cannot normalise its scale")
     return M / n
-
-
-def normalise_towards(M: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``M`` scaled to ``||p3|| = 1`` with a positive depth of the point ``p`` (3,)."""
-    Mn = normalise(M)
-    return -Mn if depth(Mn, p) < 0.0 else Mn
 
 
 def relative_error(M_hat: np.ndarray, M: np.ndarray) -> float:
@@ -87,13 +83,6 @@ def triangulate(Ms: Mapping[str, np.ndarray], ys: Mapping[str, np.ndarray]) -> n
     A = np.asarray(rows)
     sol, *_ = np.linalg.lstsq(A[:, :3], -A[:, 3], rcond=None)
     return sol
-
-
-def stack_interaction(
-    Ms: Mapping[str, np.ndarray], ys: Mapping[str, np.ndarray], *, sides=SIDES
-) -> np.ndarray:
-    """Stereo stacking ``[D_l(y_l); D_r(y_r)]`` (2 * n_views, 3)."""
-    return np.vstack([interaction(Ms[s], ys[s]) for s in sides])
 
 
 # --------------------------------------------------------------------------- building cameras
@@ -178,3 +167,15 @@ def perturbed(
     d = rng.normal(size=3)
     center = cam.center + translation_m * d / np.linalg.norm(d)
     return PinholeCamera(K, R, -R @ center, cam.width, cam.height)
+
+
+def camera_from_matrix(M: np.ndarray, width: int, height: int) -> PinholeCamera:
+    """Decompose ``M = K [R | t]`` (3, 4) by RQ into a :class:`PinholeCamera`."""
+    K, R = rq(M[:, :3])
+    S = np.diag(np.sign(np.diag(K)))  # positive focal lengths
+    K, R = K @ S, S @ R
+    t = np.linalg.solve(K, M[:, 3])
+    if np.linalg.det(R) < 0:
+        R, t = -R, -t
+    scale = K[2, 2]
+    return PinholeCamera(K / scale, R, t, width, height)

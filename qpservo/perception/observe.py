@@ -21,8 +21,7 @@ from qpservo.perception.semantic import (
     hole_points,
     peg_points,
 )
-
-VIEWS = ("left", "right")
+from relations.names import VIEWS
 
 
 @dataclass(frozen=True)

@@ -34,10 +34,10 @@ from qpservo.perception.semantic import (
     hole_points,
     peg_geometry,
 )
+from relations.names import VIEWS
 
 Status = Literal["reanchored", "tracked", "carried", "held", "reacquired", "lost"]
 OBJECTS = ("peg", "hole")
-VIEWS = ("left", "right")
 SEMANTIC = {"peg": "peg_bottom_center", "hole": "hole_top_center"}
 ROI_MARGIN_PX = 40
 

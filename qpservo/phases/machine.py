@@ -38,9 +38,10 @@ from qpservo.errors import QPServoError
 from qpservo.model.camera import SIDES, project, triangulate
 from qpservo.qp.relation_barrier import as_inequalities
 from qpservo.settings.controller import ControllerSettings
+from relations.names import HOLE_COLUMNS, PEG_COLUMNS
 
-_PEG = np.array([0, 1, 4, 5])
-_HOLE = np.array([2, 3, 6, 7])
+_PEG = np.array(PEG_COLUMNS)
+_HOLE = np.array(HOLE_COLUMNS)
 
 
 class PhaseError(QPServoError, ValueError):

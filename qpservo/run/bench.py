@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from relations.names import VIEWS
+
 # Published figures of the seed paper (Tables I-III), for side-by-side comparison.
 PAPER_SUCCESS = {  # Table II, per trial 1..3
     "cylinder": (1.00, 1.00, 0.90),
@@ -91,8 +93,8 @@ def aggregate(results: Sequence[tuple[Job, dict]]) -> list[dict]:
                 "controller": ctrl,
                 "reps": len(reps),
                 "success_rate": float(np.mean([bool(r.get("success")) for r in reps])),
-                "sse_px": {s: side_mean("sse_px", s) for s in ("left", "right")},
-                "true_sse_px": {s: side_mean("true_sse_px", s) for s in ("left", "right")},
+                "sse_px": {s: side_mean("sse_px", s) for s in VIEWS},
+                "true_sse_px": {s: side_mean("true_sse_px", s) for s in VIEWS},
                 "align_error_mm": _mean(r.get("align_error_mm") for r in reps),
                 "max_constraint_violation_px": max(
                     (r.get("max_constraint_violation_px") or 0.0 for r in reps), default=None
@@ -143,7 +145,7 @@ def markdown_tables(rows: Sequence[dict]) -> str:
             cells = []
             for ctrl in ("calibrated", "adaptive"):
                 r = by.get((pair, t, ctrl))
-                for k, side in enumerate(("left", "right")):
+                for k, side in enumerate(VIEWS):
                     paper = PAPER_SSE[ctrl][t - 1][k] if t <= 3 else None
                     cells.append(f"{_fmt(r['sse_px'][side] if r else None)} ({_fmt(paper)})")
             for ctrl in ("calibrated", "adaptive"):

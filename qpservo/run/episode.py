@@ -2,79 +2,44 @@
 
 Everything runs behind qpservo's ``Robot`` / ``StereoCamera`` / ``Clock`` protocols.
 Ground truth, when the world has it (the simulator does; a real cell does not), is read
-only through the optional :class:`Scoring` protocol, and only to *score* the run, never
-to control it.
+only through the optional :class:`~qpservo.interfaces.Scoring` protocol, and only to
+*score* the run, never to control it.
 
-Per tick: capture -> measure the tracked points (tracker) -> kinematic point ``p(q)`` ->
-phase machine (goal) -> ``StereoServo.tick`` (estimate, nominal law, QP) -> command.
-While the peg's tracked point is hidden inside the hole (insertion), its image position
-is dead-reckoned from the estimated cameras and the robot's kinematics, anchored at
-the last measurement.
+Per tick: capture -> the peg point (:class:`~qpservo.run.measurement.PegMeasurement`:
+tracked, or dead-reckoned inside the hole) -> kinematic point ``p(q)`` -> phase machine
+(goal) -> ``StereoServo.tick`` (estimate, nominal law, QP) -> command. The metrics
+observer (:class:`~qpservo.run.metrics.EpisodeMetrics`) logs each tick and scores it.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from qpservo.control.servo import StereoServo
-from qpservo.errors import QPServoError
-from qpservo.interfaces import Clock, Robot, StereoCamera
-from qpservo.model.camera import SIDES, project, relative_error
-from qpservo.phases.machine import PhaseMachine, equality_target
-from qpservo.run.report import ReportWriter, percentiles_ms
+from qpservo.control import StereoServo
+from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
+from qpservo.model.camera import SIDES, relative_error
+from qpservo.phases.machine import PhaseMachine
+from qpservo.run.measurement import EpisodeAbort, PegMeasurement
+from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
+from qpservo.run.report import ReportWriter
 
-_PEG = np.array([0, 1, 4, 5])
-
-
-@runtime_checkable
-class Scoring(Protocol):
-    """Optional ground-truth access of a simulated world (scoring only)."""
-
-    def truth(self) -> Any: ...  # .peg_px/.hole_px {side: (2,)}, .lateral_offset_m, ...
-    def true_projection(self, side: str) -> np.ndarray: ...
-    def mark_insertion_started(self) -> None: ...
-    def success(self) -> Any: ...  # .success, .depth_m, .collision_before_insertion, .as_dict()
+__all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
 
 
-class EpisodeAbort(QPServoError, RuntimeError):
-    """The loop cannot go on (tracking lost, infeasible with on_infeasible='stop', ...)."""
+@dataclass(frozen=True)
+class LoopLimits:
+    """When the loop gives up or moves on."""
 
-
-@dataclass
-class TickLog:
-    """Per-tick series kept for the report and the plots."""
-
-    t: list[float] = field(default_factory=list)
-    phase: list[str] = field(default_factory=list)
-    err: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SIDES})
-    true_err: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SIDES})
-    tick_s: list[float] = field(default_factory=list)
-    qp_s: list[float] = field(default_factory=list)
-    render_s: list[float] = field(default_factory=list)
-    perception_s: list[float] = field(default_factory=list)
-    clock_s: list[float] = field(default_factory=list)  # waiting for the next tick (physics)
-    loop_s: list[float] = field(default_factory=list)  # all compute of a tick but rendering
-    violation_px: list[float] = field(default_factory=list)
-    status: list[str] = field(default_factory=list)
-
-
-def row_violations_px(A: np.ndarray, b: np.ndarray, s8: np.ndarray) -> np.ndarray:
-    """Per-row violation of ``A s <= b`` in pixels of peg motion (rows normalised by the
-    norm of their peg coefficients), shape (m,); <= 0 where a row holds."""
-    scale = np.linalg.norm(A[:, _PEG], axis=1)
-    scale[scale < 1e-12] = 1.0
-    return (A @ s8 - b) / scale
-
-
-def s8_of(y_peg: Mapping[str, np.ndarray], y_hole: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The relations' 8-column state ``[u_peg, v_peg, u_hole, v_hole]`` per view."""
-    return np.concatenate([np.r_[y_peg[s][:2], y_hole[s][:2]] for s in SIDES])
+    max_time_s: float = 90.0  # episode time limit [s]
+    release_wait_s: float = 0.5  # wait after opening the gripper [s]
+    max_lost_frames: int = 10  # consecutive frames a view may lose the peg
+    occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
+    progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
 
 
 class Episode:
@@ -82,8 +47,8 @@ class Episode:
 
     ``tracker_factory(task, selection, images) -> tracker`` with
     ``tracker.update(images) -> {side: (2,) or None}`` (None: lost this frame).
-    ``progress``: called with a one-line status at most every ``progress_every_s``.
-    ``frame_hook(t, images, y_peg, y_hole)``: e.g. collects video frames.
+    ``progress``: called with a one-line status at most every ``limits.progress_every_s``.
+    ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames.
     """
 
     def __init__(
@@ -99,12 +64,8 @@ class Episode:
         scoring: Scoring | None = None,
         report: ReportWriter | None = None,
         seed: int = 0,
-        max_time_s: float = 90.0,
-        release_wait_s: float = 0.5,
-        max_lost_frames: int = 10,
-        occlusion_guard_px: float = 8.0,
+        limits: LoopLimits = LoopLimits(),
         progress: Callable[[str], None] | None = None,
-        progress_every_s: float = 0.5,
         frame_hook: Callable[..., None] | None = None,
     ) -> None:
         self.task = task
@@ -115,32 +76,31 @@ class Episode:
         self.scoring = scoring
         self.report = report or ReportWriter(None)
         self.seed = seed
-        self.max_time_s = max_time_s
-        self.release_wait_s = release_wait_s
-        self.max_lost_frames = max_lost_frames
-        self.occlusion_guard_px = occlusion_guard_px
+        self.limits = limits
         self.progress = progress
-        self.progress_every_s = progress_every_s
         self.frame_hook = frame_hook
-        self.log = TickLog()
+        self.metrics = EpisodeMetrics()
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
         self.phases: list[dict] = []
         self.first_images: dict[str, np.ndarray] | None = None
         self.last_images: dict[str, np.ndarray] | None = None
         self.y_hole: dict[str, np.ndarray] = {}
-        self.last_y_peg: dict[str, np.ndarray] = {}
         self.compiled: dict[str, Any] = {}
-        self._lost = {s: 0 for s in SIDES}  # consecutive frames without a peg measurement
-        self._anchor: dict[str, np.ndarray] | None = None  # dead-reckoning offsets
+        self.measurement: PegMeasurement | None = None
         self._t_wall0 = time.perf_counter()
-        self._ins_cross_mm: float | None = None
-        self._ins_start_mm: float | None = None
-        # (t, tracked error, true error) per view over alignment's last dwell window
-        self._steady: list[tuple[float, dict[str, float], dict[str, float]]] = []
-        self._max_violation: dict[str, float] = {}
-        self._held: dict[str, np.ndarray] = {}
-        self._initial_violation: dict[str, float] = {}
+
+    @property
+    def log(self):
+        """The per-tick series (:class:`~qpservo.run.metrics.TickLog`)."""
+        return self.metrics.log
+
+    @property
+    def last_y_peg(self) -> dict[str, np.ndarray]:
+        """The last peg point per view [px] (the selection's before the first tick)."""
+        if self.measurement is not None:
+            return self.measurement.last
+        return {s: self.selection.point("peg", s) for s in SIDES} if self.selection else {}
 
     # ------------------------------------------------------------------ set-up
     def _capture(self) -> dict[str, np.ndarray]:
@@ -174,93 +134,20 @@ class Episode:
             }
         )
 
-    # ------------------------------------------------------------------ per tick
-    def _measure(
-        self, tracker: Any, images: Mapping[str, np.ndarray], p: np.ndarray, kind: str
-    ) -> dict[str, np.ndarray]:
-        """Tracked peg points; dead-reckoned while the point is inside the hole."""
-        Ms = self.servo.models_in_use()
-        if kind in ("insertion", "release") and self._anchor is None:
-            # the peg's bottom disappears into the opening once it is this close to the
-            # hole point in the image: from then on, dead-reckon it
-            gap = min(self.y_hole[s][1] - self.last_y_peg[s][1] for s in SIDES)
-            if gap < self.occlusion_guard_px or kind == "release":
-                self._anchor = {s: self.last_y_peg[s] - project(Ms[s], p) for s in SIDES}
-        if self._anchor is not None:
-            return {s: project(Ms[s], p) + self._anchor[s] for s in SIDES}
-        t0 = time.perf_counter()
-        meas = tracker.update(images)
-        self.log.perception_s.append(time.perf_counter() - t0)
-        out = {}
-        for s in SIDES:
-            y = meas.get(s)
-            if y is None:
-                self._lost[s] += 1
-                if self._lost[s] > self.max_lost_frames:
-                    raise EpisodeAbort(
-                        f"tracking of the peg point lost in the {s} view for {self._lost[s]} frames"
-                    )
-                y = self.last_y_peg[s]  # hold the last measurement for a few frames
-            else:
-                self._lost[s] = 0
-            out[s] = np.asarray(y, float)[:2]
-        return out
-
-    def _score_tick(self, goal: Any, spec: Any) -> None:
-        if self.scoring is None:
-            for s in SIDES:
-                self.log.true_err[s].append(math.nan)
-            self.log.violation_px.append(math.nan)
-            return
-        tr = self.scoring.truth()
-        y_star_true = equality_target(spec, tr.peg_px, tr.hole_px)
-        for k, s in enumerate(SIDES):
-            if y_star_true is not None:
-                ref = y_star_true[2 * k : 2 * k + 2]
-            else:  # no equalities: distance to this tick's target, shifted by the hole error
-                ref = goal.y_star[s] + (tr.hole_px[s] - self.y_hole[s])
-            self.log.true_err[s].append(float(np.linalg.norm(tr.peg_px[s] - ref)))
-        v = self._violation(spec, s8_of(tr.peg_px, tr.hole_px))
-        self.log.violation_px.append(v)
-        if spec.kind in ("approach", "alignment"):
-            self._max_violation[spec.kind] = max(self._max_violation.get(spec.kind, 0.0), v)
-        if spec.kind == "insertion":
-            if self._ins_start_mm is None:
-                self._ins_start_mm = 1e3 * tr.lateral_offset_m
-            if self._ins_cross_mm is None and tr.insertion_depth_m >= 0.0:
-                self._ins_cross_mm = 1e3 * tr.lateral_offset_m
-
-    def _violation(self, spec: Any, s8: np.ndarray) -> float:
-        """Largest true violation [px] of this phase's rows, counted for each row only once
-        it has held (a barrier keeps a region it is in; a start outside it is recorded
-        separately as ``initial_violation_px``)."""
-        if spec.A.shape[0] == 0:
-            return 0.0
-        viol = row_violations_px(spec.A, spec.b, s8)
-        held = self._held.setdefault(spec.name, np.zeros(len(viol), bool))
-        if spec.name not in self._initial_violation:
-            self._initial_violation[spec.name] = float(max(0.0, viol.max()))
-        held |= viol <= 0.0
-        return float(max(0.0, np.max(np.where(held, viol, 0.0))))
-
     def _phase_log(self, t: float) -> None:
         assert self.machine is not None
         name = self.machine.phase.name
-        if not self.phases or self.phases[-1]["name"] != name:
-            if self.phases:
-                self.phases[-1]["end_s"] = t
-                self.phases[-1]["reason"] = self._last_event()
-            self.phases.append(
-                {
-                    "name": name,
-                    "kind": self.machine.phase.kind,
-                    "start_s": t,
-                    "end_s": None,
-                    "reason": None,
-                }
-            )
-            if self.machine.phase.kind == "insertion" and self.scoring is not None:
-                self.scoring.mark_insertion_started()
+        if self.phases and self.phases[-1]["name"] == name:
+            return
+        if self.phases:
+            self.phases[-1]["end_s"] = t
+            self.phases[-1]["reason"] = self._last_event()
+        kind = self.machine.phase.kind
+        self.phases.append(
+            {"name": name, "kind": kind, "start_s": t, "end_s": None, "reason": None}
+        )
+        if kind == "insertion" and self.scoring is not None:
+            self.scoring.mark_insertion_started()
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -269,9 +156,10 @@ class Episode:
         done = self.machine.completions
         return done[-1][2] if done else None
 
+    # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
         """Run to the end (or an error); returns the report dict. The report file is
-        flushed at phase changes and at the end, also on a crash or Ctrl-C."""
+        flushed after selection, at release and at the end, also on a crash or Ctrl-C."""
         self.report.update(seed=self.seed)
         try:
             self._run()
@@ -285,9 +173,9 @@ class Episode:
             raise
         return self._finish("ok", "episode complete")
 
-    def _run(self) -> None:
-        robot, clock = self.robot, self.clock
-        robot.set_gripper(True)
+    def _start(self) -> dict[str, np.ndarray]:
+        """Grasp, first frame, selection, tracker; returns the first images."""
+        self.robot.set_gripper(True)
         if self.scoring is not None:
             est = self.servo.estimates()
             self.report.update(
@@ -298,28 +186,38 @@ class Episode:
         images = self._capture()
         self.first_images = self.last_images = images
         self._select(images)
-        assert self.machine is not None
         self.report.flush()
         tracker = self.tracker_factory(self.task, self.selection, images)
-        self.last_y_peg = {s: self.selection.point("peg", s) for s in SIDES}
-        dt = clock.control_period_s
-        t = clock.now()
+        self.measurement = PegMeasurement(
+            tracker,
+            {s: self.selection.point("peg", s) for s in SIDES},
+            self.y_hole,
+            max_lost_frames=self.limits.max_lost_frames,
+            occlusion_guard_px=self.limits.occlusion_guard_px,
+        )
+        return images
+
+    def _run(self) -> None:
+        images = self._start()
+        assert self.machine is not None and self.measurement is not None
+        robot, lim = self.robot, self.limits
+        t = self.clock.now()
         t_progress = -1e9
         released_at = None
         while True:
-            if t > self.max_time_s:
+            if t > lim.max_time_s:
                 raise EpisodeAbort(
-                    f"episode time limit {self.max_time_s:g} s reached "
+                    f"episode time limit {lim.max_time_s:g} s reached "
                     f"in phase {self.machine.phase.name!r}"
                 )
             t_tick0 = time.perf_counter()
             q = robot.joint_positions()
             p = self.servo.model.point(q)
-            kind = self.machine.phase.kind
             if released_at is None:
-                y_peg = self._measure(tracker, images, p, kind)
-                self.last_y_peg = y_peg
-            goal = self.machine.step(t, p, self.last_y_peg, self.y_hole, self.servo.models_in_use())
+                Ms = self.servo.models_in_use()
+                self.measurement.measure(images, p, self.machine.phase.kind, Ms)
+            y_peg = self.measurement.last
+            goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
             self._phase_log(t)
             if self.machine.failed:
                 raise EpisodeAbort(self.machine.failed)
@@ -330,11 +228,11 @@ class Episode:
                     robot.set_gripper(False)
                     released_at = t
                     self.report.flush()
-                if t - released_at >= self.release_wait_s:
+                if t - released_at >= lim.release_wait_s:
                     break
                 t = self._tick()
                 continue
-            qd, rec = self.servo.tick(q, self.last_y_peg, self.y_hole, goal, dt)
+            qd, rec = self.servo.tick(q, y_peg, self.y_hole, goal, self.clock.control_period_s)
             if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
                 robot.command_joint_velocity(np.zeros(robot.dof))
                 raise EpisodeAbort(
@@ -342,45 +240,17 @@ class Episode:
                     f"{', '.join(rec.violated) or '-'}"
                 )
             robot.command_joint_velocity(qd)
-            # logging (controller compute = perception + tick; render excluded)
-            self.log.t.append(t)
-            self.log.phase.append(spec.name)
-            for s in SIDES:
-                self.log.err[s].append(rec.error_px[s])
-            self.log.tick_s.append(rec.tick_time_s)  # estimation + law + QP build + solve
-            self.log.loop_s.append(time.perf_counter() - t_tick0)  # + perception, phases
-            self.log.qp_s.append(rec.solve_time_s)
-            self.log.status.append(rec.status)
-            self._score_tick(goal, spec)
-            if spec.kind == "alignment":
-                self._steady.append(
-                    (
-                        t,
-                        {s: self.log.err[s][-1] for s in SIDES},
-                        {s: self.log.true_err[s][-1] for s in SIDES},
-                    )
-                )
-                while self._steady[0][0] < t - spec.dwell_s:  # the last dwell window
-                    self._steady.pop(0)
-            if self.progress is not None and t - t_progress >= self.progress_every_s:
+            self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
+            truth = self.scoring.truth() if self.scoring is not None else None
+            self.metrics.score(truth, goal, spec, self.y_hole)
+            if self.progress is not None and t - t_progress >= lim.progress_every_s:
                 t_progress = t
-                self.progress(
-                    f"t={t:5.2f}s  {spec.name:<10} err L {rec.error_px['left']:7.2f} px"
-                    f"  R {rec.error_px['right']:7.2f} px  tick {1e3 * self.log.tick_s[-1]:5.2f} ms"
-                    f"  qp {rec.status}"
-                )
+                self.progress(_progress_line(t, spec.name, rec))
             t = self._tick()
             images = self._capture()
             self.last_images = images
             if self.frame_hook is not None:
-                self.frame_hook(t, images, self.last_y_peg, self.y_hole, goal)
-
-    def _steady_mean(self, k: int) -> dict[str, float] | None:
-        """Mean per view of column ``k`` (1: tracked, 2: true error) of the steady window."""
-        if not self._steady:
-            return None
-        cols = [row[1] if k == 1 else row[2] for row in self._steady]
-        return {s: float(np.mean([c[s] for c in cols])) for s in SIDES}
+                self.frame_hook(t, images, y_peg, self.y_hole, goal)
 
     def _tick(self) -> float:
         t0 = time.perf_counter()
@@ -394,53 +264,48 @@ class Episode:
         if self.phases and self.phases[-1]["end_s"] is None:
             self.phases[-1]["end_s"] = t_end
             self.phases[-1]["reason"] = reason
+        perception_s = self.measurement.perception_s if self.measurement is not None else []
         fields: dict[str, Any] = {
             "phases": self.phases,
-            # steady-state error: mean over the final dwell window of the alignment phase
-            "sse_px": self._steady_mean(1),
-            "true_sse_px": self._steady_mean(2),
-            "align_error_mm": self._ins_cross_mm,
-            "align_error_hover_mm": self._ins_start_mm,
-            "max_constraint_violation_px": max(
-                (v for v in self.log.violation_px if not math.isnan(v)), default=None
-            ),
-            "max_violation_by_phase_px": self._max_violation,
-            "initial_violation_px": self._initial_violation,
-            "tick_ms": percentiles_ms(self.log.tick_s),
-            "loop_ms": percentiles_ms(self.log.loop_s),
-            "qp_ms": percentiles_ms(self.log.qp_s),
-            "render_ms": percentiles_ms(self.log.render_s)["median"],
-            "perception_ms": percentiles_ms(self.log.perception_s),
-            "time_split_s": {
-                "render": float(np.sum(self.log.render_s)),
-                "perception": float(np.sum(self.log.perception_s)),
-                "controller": float(np.sum(self.log.loop_s) - np.sum(self.log.perception_s)),
-                "physics": float(np.sum(self.log.clock_s)),
-            },
-            "ticks": len(self.log.t),
-            "infeasible_ticks": sum(s != "optimal" for s in self.log.status),
+            **self.metrics.fields(perception_s),
             "sim_time_s": t_end,
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }
         if self.scoring is not None:
-            est = self.servo.estimates()
-            fields["estimate_error"] = {
-                s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
-            }
-            try:
-                sr = self.scoring.success() if status == "ok" else None
-            except Exception as exc:  # scoring must not hide the run's own outcome
-                sr = None
-                fields["scoring_error"] = f"{type(exc).__name__}: {exc}"
-            if sr is not None:
-                fields.update(
-                    success=bool(sr.success),
-                    insertion_depth_mm=1e3 * sr.depth_m,
-                    collisions_before_insertion=int(bool(sr.collision_before_insertion)),
-                    success_detail=sr.as_dict(),
-                )
-            else:
-                tr = self.scoring.truth()
-                fields.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
+            fields.update(self._scores(status))
         self.report.update(**fields)
         return self.report.finish(status, reason)
+
+    def _scores(self, status: str) -> dict[str, Any]:
+        """Ground-truth figures of the finished run (a simulated world only)."""
+        assert self.scoring is not None
+        est = self.servo.estimates()
+        out: dict[str, Any] = {
+            "estimate_error": {
+                s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
+            }
+        }
+        try:
+            sr = self.scoring.success() if status == "ok" else None
+        except Exception as exc:  # scoring must not hide the run's own outcome
+            sr = None
+            out["scoring_error"] = f"{type(exc).__name__}: {exc}"
+        if sr is not None:
+            out.update(
+                success=bool(sr.success),
+                insertion_depth_mm=1e3 * sr.depth_m,
+                collisions_before_insertion=int(bool(sr.collision_before_insertion)),
+                success_detail=sr.as_dict(),
+            )
+        else:
+            tr = self.scoring.truth()
+            out.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
+        return out
+
+
+def _progress_line(t: float, phase: str, rec: Any) -> str:
+    return (
+        f"t={t:5.2f}s  {phase:<10} err L {rec.error_px['left']:7.2f} px"
+        f"  R {rec.error_px['right']:7.2f} px  tick {1e3 * rec.tick_time_s:5.2f} ms"
+        f"  qp {rec.status}"
+    )

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-SIDES = ("left", "right")
+from relations.names import VIEWS
+
+SIDES = VIEWS
 _VIEW_COLS = {"left": slice(0, 4), "right": slice(4, 8)}
 
 

@@ -6,9 +6,9 @@ provides the ``Robot`` / ``StereoCamera`` / ``Clock`` protocols plus its robot
 description (``urdf_path``) and the approximate tracked-point offset
 (``peg_point_offset_guess``); a simulated one also provides ground truth for scoring.
 
-Initial camera guess (adaptive law): the experiment's "rough nominal camera" is the
-true camera perturbed by ``guess_*`` (focal error, rotation, translation, random
-directions drawn from the seed), the paper's protocol for an uncalibrated start. The
+Initial camera guess (adaptive law): the world's ``initial_camera_guess`` (a simulated world
+perturbs its true cameras by ``guess_*``: focal error, rotation, translation, random
+directions drawn from the seed, the paper's protocol for an uncalibrated start). The
 calibrated baseline is given the true matrices.
 """
 
@@ -24,9 +24,11 @@ import numpy as np
 
 from qpservo import __version__
 from qpservo.control.servo import StereoServo
-from qpservo.model.camera import SIDES, PinholeCamera, perturbed
+from qpservo.interfaces import CameraGuess
+from qpservo.model.camera import SIDES
 from qpservo.model.kinematics import RobotModel
-from qpservo.run.episode import Episode
+from qpservo.run.episode import Episode, LoopLimits
+from qpservo.run.pictures import annotated_pair, write_pictures
 from qpservo.run.report import ReportWriter
 from qpservo.task.spec import Task
 
@@ -81,35 +83,19 @@ def open_world(name: str, task: Task, **kw: Any) -> Any:
     return eps[name].load()(task, **kw)
 
 
-def camera_from_matrix(M: np.ndarray, width: int, height: int) -> PinholeCamera:
-    """Decompose ``M = K [R | t]`` (3, 4) by RQ into a :class:`PinholeCamera`."""
-    from scipy.linalg import rq
-
-    K, R = rq(M[:, :3])
-    S = np.diag(np.sign(np.diag(K)))  # positive focal lengths
-    K, R = K @ S, S @ R
-    t = np.linalg.solve(K, M[:, 3])
-    if np.linalg.det(R) < 0:
-        R, t = -R, -t
-    scale = K[2, 2]
-    return PinholeCamera(K / scale, R, t, width, height)
-
-
-def initial_guess(world: Any, options: EpisodeOptions) -> dict[str, np.ndarray]:
-    """The adaptive law's starting matrices: each true camera perturbed (seeded)."""
-    w, h = world.image_size
-    guess = {}
-    for k, side in enumerate(SIDES):
-        cam = camera_from_matrix(world.true_projection(side), w, h)
-        rough = perturbed(
-            cam,
-            seed=options.seed * 2 + k,
-            focal_error=options.guess_focal_error,
-            rotation_deg=options.guess_rotation_deg,
-            translation_m=options.guess_translation_m,
-        )
-        guess[side] = rough.M
-    return guess
+def _servo(world: Any, model: RobotModel, settings: Any, options: EpisodeOptions) -> StereoServo:
+    """The controller: the adaptive one starts from the world's rough camera guess, the
+    calibrated baseline is given the true matrices (a simulated world's scoring only)."""
+    if options.controller == "calibrated":
+        true_M = {s: world.true_projection(s) for s in SIDES}
+        return StereoServo(model, true_M["left"], true_M["right"], settings, M_true=true_M)
+    guess = CameraGuess(
+        focal_error=options.guess_focal_error,
+        rotation_deg=options.guess_rotation_deg,
+        translation_m=options.guess_translation_m,
+    )
+    M0 = world.initial_camera_guess(seed=options.seed, guess=guess)
+    return StereoServo(model, M0["left"], M0["right"], settings)
 
 
 def _task_for(path: str | Path | Task, options: EpisodeOptions) -> Task:
@@ -166,15 +152,7 @@ def run_episode_file(
         w, h = world.image_size
         settings = task.controller.model_copy(update={"image_size": (w, h)})
         model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
-        true_M = {s: world.true_projection(s) for s in SIDES}
-        M0 = true_M if options.controller == "calibrated" else initial_guess(world, options)
-        servo = StereoServo(
-            model,
-            M0["left"],
-            M0["right"],
-            settings,
-            M_true=true_M if options.controller == "calibrated" else None,
-        )
+        servo = _servo(world, model, settings, options)
         frames: list[np.ndarray] = []
 
         def frame_hook(t, images, y_peg, y_hole, goal) -> None:
@@ -183,7 +161,7 @@ def run_episode_file(
                 and len(frames) < 600
                 and int(round(t / world.control_period_s)) % 3 == 0
             ):
-                frames.append(_annotated_pair(images, y_peg, y_hole, goal))
+                frames.append(annotated_pair(images, y_peg, y_hole, goal))
 
         ep = Episode(
             task,
@@ -196,7 +174,7 @@ def run_episode_file(
             scoring=world,
             report=report,
             seed=options.seed,
-            max_time_s=options.max_time_s,
+            limits=LoopLimits(max_time_s=options.max_time_s),
             progress=_progress_printer() if options.progress else None,
             frame_hook=frame_hook,
         )
@@ -206,7 +184,7 @@ def run_episode_file(
             if options.progress:
                 sys.stderr.write("\n")
             if out_dir is not None and options.plots and ep.log.t:
-                _write_pictures(Path(out_dir), ep, frames)
+                write_pictures(Path(out_dir), ep, frames)
         return result
     finally:
         world.close()
@@ -238,116 +216,3 @@ class _RecordingLLM:
     def select(self, task: Task, images: Any, **kw: Any) -> Any:
         sel = task.selector.model_copy(update={"record": str(self.path)})
         return self.llm.select(task.model_copy(update={"selector": sel}), images, **kw)
-
-
-def _annotated_pair(images, y_peg, y_hole, goal) -> np.ndarray:
-    import cv2
-
-    out = []
-    for s in SIDES:
-        img = np.ascontiguousarray(images[s])
-        for uv, color in (
-            (y_peg[s], (0, 255, 0)),
-            (y_hole[s], (255, 0, 0)),
-            (goal.y_star[s], (255, 255, 0)),
-        ):
-            cv2.circle(img, (int(round(uv[0])), int(round(uv[1]))), 4, color, 1, cv2.LINE_AA)
-        out.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2)))
-    return np.hstack(out)
-
-
-def _write_pictures(out: Path, ep: Episode, frames: list[np.ndarray]) -> None:
-    from qpservo.run.plots import feasible_polygon, plot_error, plot_snapshots, write_animation
-
-    out.mkdir(parents=True, exist_ok=True)
-    t = np.asarray(ep.log.t)
-    err = {s: np.asarray(ep.log.err[s]) for s in SIDES}
-    true_err = {s: np.asarray(ep.log.true_err[s]) for s in SIDES}
-    plot_error(
-        out / "error.png",
-        t,
-        err,
-        ep.phases,
-        true_err_px=true_err,
-        title=f"{ep.task.name}: feature error per view",
-    )
-    if ep.first_images is not None and ep.last_images is not None and ep.machine is not None:
-        size = ep.camera.image_size
-        first_spec = ep.machine.phases[0]
-        regions = [
-            {
-                s: feasible_polygon(
-                    first_spec.A, first_spec.b, _row_views(first_spec.A), s, ep.y_hole[s], size
-                )
-                for s in SIDES
-            },
-            {},
-        ]
-        pts0 = {s: {"peg": ep.selection.point("peg", s), "hole": ep.y_hole[s]} for s in SIDES}
-        pts1 = {s: {"peg": ep.last_y_peg[s], "hole": ep.y_hole[s]} for s in SIDES}
-        plot_snapshots(
-            out / "snapshots.png",
-            [
-                (f"first frame ({first_spec.name} region)", ep.first_images),
-                ("last frame", ep.last_images),
-            ],
-            [pts0, pts1],
-            regions,
-        )
-    if frames:
-        write_animation(out / "episode.gif", frames, fps=10)
-
-
-def _row_views(A: np.ndarray) -> list[str]:
-    views = []
-    for row in A:
-        left, right = np.any(row[:4] != 0), np.any(row[4:] != 0)
-        views.append("left" if left and not right else "right" if right and not left else "mixed")
-    return views
-
-
-def print_summary(report: dict, out_dir: str | Path) -> None:
-    """The end-of-run table."""
-    from rich.console import Console
-    from rich.table import Table
-
-    def f(x: Any, nd: int = 2) -> str:
-        return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
-
-    tab = Table(title=f"qpservo run — {'SUCCESS' if report.get('success') else 'FAILED'}")
-    tab.add_column("figure")
-    tab.add_column("value", justify="right")
-    sse = report.get("sse_px") or {}
-    tsse = report.get("true_sse_px") or {}
-    rows = [
-        ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
-        (
-            "phases",
-            " → ".join(
-                f"{p['name']} {p['end_s'] - p['start_s']:.1f}s"
-                for p in report.get("phases") or []
-                if p.get("end_s") is not None
-            ),
-        ),
-        ("steady-state error L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
-        ("true SSE L / R [px]", f"{f(tsse.get('left'))} / {f(tsse.get('right'))}"),
-        ("alignment error at rim [mm]", f(report.get("align_error_mm"))),
-        ("insertion depth [mm]", f(report.get("insertion_depth_mm"), 1)),
-        ("max constraint violation [px]", f(report.get("max_constraint_violation_px"))),
-        ("collisions before insertion", f(report.get("collisions_before_insertion"))),
-        (
-            "tick median / p99 [ms]",
-            f"{f((report.get('tick_ms') or {}).get('median'), 3)} / "
-            f"{f((report.get('tick_ms') or {}).get('p99'), 3)}",
-        ),
-        ("QP median [ms]", f((report.get("qp_ms") or {}).get("median"), 3)),
-        ("render median [ms]", f(report.get("render_ms"), 1)),
-        (
-            "sim / wall time [s]",
-            f"{f(report.get('sim_time_s'), 1)} / {f(report.get('wall_time_s'), 1)}",
-        ),
-    ]
-    for k, v in rows:
-        tab.add_row(k, v)
-    Console().print(tab)
-    print(f"report: {out_dir}/report.json, error.png, snapshots.png, episode.gif")

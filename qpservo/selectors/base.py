@@ -36,8 +36,8 @@ import numpy as np
 import relations
 from qpservo.errors import QPServoError
 from qpservo.perception.semantic import DESCRIPTIONS, HOLE_POINT, PEG_POINT
+from relations.names import VIEWS
 
-VIEWS = ("left", "right")
 OBJECTS = ("peg", "hole")
 CHOSEN = {"peg": PEG_POINT, "hole": HOLE_POINT}
 MAX_FEATURES = 8

@@ -21,6 +21,7 @@ from qpservo.perception.observe import observe
 from qpservo.selectors.base import Selection
 from qpservo.selectors.geometric import GeometricSelector
 from qpservo.selectors.llm import LLMSelector
+from relations.names import VIEWS
 
 _OBJECT = re.compile(r"\b(peg|hole) candidate points \(AKAZE\)")
 _VIEW = re.compile(r"this is the (left|right) camera")
@@ -80,7 +81,7 @@ class GeometricChat:
                 f"{name}_core_points = {{{_points(core)}}}\n```"
             )
         lines = []
-        for side in ("left", "right"):
+        for side in VIEWS:
             for obj_name in ("peg", "hole"):
                 c = getattr(self.selection, obj_name)[side].chosen
                 lines.append(f"{obj_name}_feature_{side} = {{{_points({c.label: c.uv})}}}")

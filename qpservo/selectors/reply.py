@@ -25,6 +25,7 @@ import re
 from typing import Any
 
 from qpservo.errors import QPServoError
+from relations.names import VIEWS
 
 MAX_REPLY_CHARS = 50_000
 MAX_LITERAL_CHARS = 20_000
@@ -189,7 +190,7 @@ def parse_object_reply(text: str, obj: str) -> tuple[dict, dict]:
     )
 
 
-def parse_relation_reply(text: str, views: tuple[str, ...] = ("left", "right")) -> dict[str, Any]:
+def parse_relation_reply(text: str, views: tuple[str, ...] = VIEWS) -> dict[str, Any]:
     """-> {'peg': {view: (name, (u, v))}, 'hole': {...}, 'relations': {phase: text}}.
 
     Per-view assignments are ``peg_feature_left = {...}``; a reply with a single

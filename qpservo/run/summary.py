@@ -1,0 +1,53 @@
+"""The end-of-run table printed by ``qpservo run``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def print_summary(report: dict, out_dir: str | Path) -> None:
+    """The end-of-run table."""
+    from rich.console import Console
+    from rich.table import Table
+
+    def f(x: Any, nd: int = 2) -> str:
+        return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+    tab = Table(title=f"qpservo run — {'SUCCESS' if report.get('success') else 'FAILED'}")
+    tab.add_column("figure")
+    tab.add_column("value", justify="right")
+    sse = report.get("sse_px") or {}
+    tsse = report.get("true_sse_px") or {}
+    rows = [
+        ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
+        (
+            "phases",
+            " → ".join(
+                f"{p['name']} {p['end_s'] - p['start_s']:.1f}s"
+                for p in report.get("phases") or []
+                if p.get("end_s") is not None
+            ),
+        ),
+        ("steady-state error L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
+        ("true SSE L / R [px]", f"{f(tsse.get('left'))} / {f(tsse.get('right'))}"),
+        ("alignment error at rim [mm]", f(report.get("align_error_mm"))),
+        ("insertion depth [mm]", f(report.get("insertion_depth_mm"), 1)),
+        ("max constraint violation [px]", f(report.get("max_constraint_violation_px"))),
+        ("collisions before insertion", f(report.get("collisions_before_insertion"))),
+        (
+            "tick median / p99 [ms]",
+            f"{f((report.get('tick_ms') or {}).get('median'), 3)} / "
+            f"{f((report.get('tick_ms') or {}).get('p99'), 3)}",
+        ),
+        ("QP median [ms]", f((report.get("qp_ms") or {}).get("median"), 3)),
+        ("render median [ms]", f(report.get("render_ms"), 1)),
+        (
+            "sim / wall time [s]",
+            f"{f(report.get('sim_time_s'), 1)} / {f(report.get('wall_time_s'), 1)}",
+        ),
+    ]
+    for k, v in rows:
+        tab.add_row(k, v)
+    Console().print(tab)
+    print(f"report: {out_dir}/report.json, error.png, snapshots.png, episode.gif")
