@@ -6,6 +6,8 @@ Coordinates are the robot's base frame (UR DH base, z up); the table top is z = 
 
 from __future__ import annotations
 
+import math
+
 from pydantic import Field, model_validator
 
 from qpservo.settings.base import Section
@@ -50,6 +52,25 @@ class RandomizationSettings(Section):
     camera_rot_rad: float = Field(0.015, ge=0, description="pan/tilt jitter of each camera [rad]")
     light_intensity: float = Field(0.15, ge=0, description="relative intensity jitter")
     light_dir_rad: float = Field(0.15, ge=0)
+    # a random start (trial None): the peg point beside or behind the hole
+    start_radius_m: tuple[float, float] = Field(
+        (0.06, 0.10), description="random start: horizontal distance from the hole [m]"
+    )
+    start_height_m: tuple[float, float] = Field(
+        (0.08, 0.12), description="random start: height above the rim [m]"
+    )
+    start_angle_rad: tuple[float, float] = Field(
+        (-0.15 * math.pi, 1.15 * math.pi),
+        description="random start: direction from the hole, about z from +x [rad]",
+    )
+
+    @model_validator(mode="after")
+    def _ranges_ordered(self) -> RandomizationSettings:
+        for name in ("start_radius_m", "start_height_m", "start_angle_rad"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{name} must be a finite (low, high) pair with low <= high")
+        return self
 
 
 class SuccessSettings(Section):

@@ -54,9 +54,9 @@ def test_the_full_world_keeps_the_urdf_kinematics(pin_model):
     p, r, j = _mujoco_check(
         w.model,
         mujoco.MjData(w.model),
-        w._qadr,
-        w._vadr,
-        w._tool_body,
+        w.ids.qadr,
+        w.ids.vadr,
+        w.ids.tool_body,
         pin_model,
         50,
         np.random.default_rng(8),
@@ -77,8 +77,8 @@ def test_peg_point_jacobian_matches_finite_difference_of_the_world_peg_point():
     h = 1e-6
     for _ in range(10):
         q = rng.uniform(-np.pi, np.pi, 6)
-        np.testing.assert_allclose(model.point(q), w._fk_tcp(q)[0], atol=1e-12)
+        np.testing.assert_allclose(model.point(q), w.fk_tcp(q)[0], atol=1e-12)
         Jfd = np.column_stack(
-            [(w._fk_tcp(q + h * e)[0] - w._fk_tcp(q - h * e)[0]) / (2 * h) for e in np.eye(6)]
+            [(w.fk_tcp(q + h * e)[0] - w.fk_tcp(q - h * e)[0]) / (2 * h) for e in np.eye(6)]
         )
         np.testing.assert_allclose(model.point_jacobian(q), Jfd, atol=1e-8)

@@ -16,7 +16,7 @@ def test_fixture_walls_form_the_hole(name, sides):
     task = Task.from_yaml(f"tasks/{name}.yaml")
     w = open_world(task, trial=1, randomize=False)
     m, d = w.model, w.data
-    hole = d.site_xpos[w._hole_site]
+    hole = d.site_xpos[w.ids.hole_site]
     walls = [i for i in range(m.ngeom) if m.geom(i).name.startswith("fixture_wall_")]
     assert len(walls) == sides
     a = inradius(task.hole.shape, task.hole.size_m)
@@ -38,6 +38,6 @@ def test_fixture_walls_form_the_hole(name, sides):
     if name != "cylinder":
         # square / hexagon faces of the hole are parallel to the peg's faces at the start
         yaw = w.hole_yaw
-        peg_x = d.xmat[w._peg_body].reshape(3, 3)[:, 0]
+        peg_x = d.xmat[w.ids.peg_body].reshape(3, 3)[:, 0]
         assert abs(math.sin(sides / 2 * (math.atan2(peg_x[1], peg_x[0]) - yaw))) < 1e-3
     np.testing.assert_allclose(hole[:2], task.scene.trials[0].hole_xy_m, atol=1e-12)

@@ -77,7 +77,7 @@ def test_acceleration_limit(world):
     world.tick()
     a = world.task.scene.accel_limit_rad_s2
     # the reference ramps at exactly the limit; the servo follows it with a small overshoot
-    assert np.abs(world._qd_ref).max() == pytest.approx(a * world.control_period_s)
+    assert np.abs(world.arm.qd_ref).max() == pytest.approx(a * world.control_period_s)
     assert np.abs(world.joint_velocities()).max() <= a * world.control_period_s * 1.1
 
 
