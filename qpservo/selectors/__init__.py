@@ -12,6 +12,7 @@ one validated result type (:class:`Selection`), three backends:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from qpservo.selectors.base import (
@@ -22,17 +23,18 @@ from qpservo.selectors.base import (
     Selector,
 )
 from qpservo.selectors.geometric import GeometricSelector
-from qpservo.selectors.llm import LLMFailure, LLMSelector
+from qpservo.selectors.llm import EndpointDown, LLMFailure, LLMSelector
 from qpservo.selectors.replay import ReplaySelector
 
 
-def make_selector(task: Any) -> Selector:
-    """The selector named by ``task.selector.backend``."""
+def make_selector(task: Any, *, progress: Callable[[str], None] | None = None) -> Selector:
+    """The selector named by ``task.selector.backend`` (``progress(line)``: the llm
+    backend's lines while it waits for the model)."""
     backend = task.selector.backend
     if backend == "geometric":
         return GeometricSelector()
     if backend == "llm":
-        return LLMSelector()
+        return LLMSelector(progress=progress)
     if backend == "replay":
         return ReplaySelector.from_task(task)
     raise SelectionError(f"unknown selector backend {backend!r} (geometric, llm, replay)")
@@ -45,6 +47,7 @@ def select(task: Any, images: Any, *, seed: int = 0, observation: Any = None) ->
 
 __all__ = [
     "ChosenPoint",
+    "EndpointDown",
     "GeometricSelector",
     "LLMFailure",
     "LLMSelector",

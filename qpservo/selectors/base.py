@@ -147,8 +147,12 @@ class Selection:
     relations: {phase name: relation text} for the task's ``from_selector`` phases.
     compiled: {phase name: relations.Compiled} (filled on construction).
     params: the task parameters the relations were compiled with.
-    image_size: (width, height) [px]. backend: who made it. notes: log lines
-    (snaps, retries, fallbacks) worth showing in the run log.
+    image_size: (width, height) [px]. backend: who made it (``geometric``, ``llm``,
+    ``replay``, or ``llm+geometric`` when some parts fell back). requested: the backend
+    the task asked for (None: the same). fallback: one line per part that fell back,
+    saying why (empty: no fallback). sources: {part: backend} for the parts
+    ``peg/left`` ... ``hole/right`` and ``relations`` (empty: all from ``backend``).
+    notes: log lines (snaps, retries, fallbacks) worth showing in the run log.
     """
 
     peg: Mapping[str, ObjectSelection]
@@ -159,6 +163,9 @@ class Selection:
     backend: str = "?"
     notes: tuple[str, ...] = ()
     compiled: Mapping[str, Any] = field(default_factory=dict)
+    requested: str | None = None
+    fallback: tuple[str, ...] = ()
+    sources: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         w, h = (int(x) for x in self.image_size)
@@ -192,6 +199,17 @@ class Selection:
         object.__setattr__(self, "compiled", MappingProxyType(comp))
         object.__setattr__(self, "params", MappingProxyType(params))
         object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
+        object.__setattr__(self, "fallback", tuple(" ".join(str(n).split()) for n in self.fallback))
+        object.__setattr__(
+            self, "sources", MappingProxyType({str(k): str(v) for k, v in self.sources.items()})
+        )
+        if self.requested is None:
+            object.__setattr__(self, "requested", self.backend)
+
+    @property
+    def fell_back(self) -> bool:
+        """Some part of the selection is not what the requested backend chose."""
+        return bool(self.fallback)
 
     def point(self, obj: str, view: str) -> np.ndarray:
         """The chosen point of ``obj`` in ``view``, shape (2,) [px]."""
@@ -225,6 +243,9 @@ class Selection:
             "relations": dict(self.relations),
             "params": dict(self.params),
             "notes": list(self.notes),
+            "requested": self.requested,
+            "fallback": list(self.fallback),
+            "sources": dict(self.sources),
         }
 
 

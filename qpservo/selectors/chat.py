@@ -2,13 +2,17 @@
 
 ``ChatClient.complete(messages, seed=...) -> str`` either returns the reply text or
 raises :class:`ChatError` with a ``kind`` (timeout, rate_limit, http, connection,
-empty, replay) and a message that says what happened and what to check.
+bad_body, empty, config, replay) and a one-line message that says what happened and
+what to check. ``schema`` (a ``response_format`` value, see
+:mod:`qpservo.selectors.schema`) asks for structured output where the server has it.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -18,18 +22,31 @@ ENV_MODEL = "QPSERVO_LLM_MODEL"
 ENV_API_KEY = "QPSERVO_LLM_API_KEY"
 TRANSCRIPT_VERSION = 1
 
+log = logging.getLogger("qpservo.selectors")
+
 
 class ChatError(RuntimeError):
-    """A chat request failed. kind: timeout | rate_limit | http | connection | empty | replay."""
+    """A chat request failed.
+
+    kind: timeout | rate_limit | http | connection | bad_body | empty | config | replay.
+    The message is one line: what happened, where, what to check."""
 
     def __init__(self, kind: str, message: str, *, retry_after_s: float | None = None):
-        super().__init__(message)
+        super().__init__(" ".join(str(message).split()))
         self.kind = kind
         self.retry_after_s = retry_after_s
 
+    @property
+    def transport(self) -> bool:
+        """The endpoint failed (rather than the model's answer): asking again elsewhere
+        in the same selection is unlikely to help."""
+        return self.kind in ("timeout", "connection", "bad_body", "http")
+
 
 class ChatClient(Protocol):
-    def complete(self, messages: list[dict[str, str]], *, seed: int = 0) -> str: ...
+    def complete(
+        self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
+    ) -> str: ...
 
 
 def _retry_after(exc: Any) -> float | None:
@@ -41,12 +58,63 @@ def _retry_after(exc: Any) -> float | None:
         return None
 
 
+def _snippet(text: str, n: int = 200) -> str:
+    return repr(" ".join(text[:n].split()))
+
+
+def read_completion(status: int, content_type: str, body: str, where: str) -> str:
+    """The answer text of a chat-completion HTTP body, or ChatError(kind='bad_body' or
+    'empty') naming the status, the content type and the body's first 200 characters.
+
+    The reasoning some servers return beside the answer (``reasoning_content``,
+    ``reasoning``) is dropped: only ``content`` is the answer."""
+    head = f"HTTP {status} from {where} ({content_type or 'no content type'})"
+    try:
+        data = json.loads(body)
+    except (ValueError, RecursionError):
+        raise ChatError("bad_body", f"{head} is not JSON: {_snippet(body)}") from None
+    if not isinstance(data, dict):
+        raise ChatError("bad_body", f"{head} is JSON but not an object: {_snippet(body)}")
+    if "error" in data and not data.get("choices"):
+        err = data["error"]
+        msg = err.get("message", err) if isinstance(err, dict) else err
+        raise ChatError("bad_body", f"{head} carries an error: {_snippet(str(msg))}")
+    choices = data.get("choices")
+    if not isinstance(choices, list) or not choices or not isinstance(choices[0], dict):
+        raise ChatError("bad_body", f"{head} has no 'choices': {_snippet(body)}")
+    msg = choices[0].get("message")
+    if not isinstance(msg, dict):
+        raise ChatError("bad_body", f"{head} has no choices[0].message: {_snippet(body)}")
+    text = msg.get("content")
+    if isinstance(text, list):  # content parts
+        text = "".join(p.get("text", "") for p in text if isinstance(p, dict))
+    if text is not None and not isinstance(text, str):
+        raise ChatError("bad_body", f"{head}: message content is not text: {_snippet(body)}")
+    if not text or not text.strip():
+        reasoning = msg.get("reasoning_content") or msg.get("reasoning") or ""
+        why = choices[0].get("finish_reason")
+        extra = (
+            f" ({len(str(reasoning))} characters of reasoning but no answer: raise "
+            "selector.max_tokens)"
+            if reasoning
+            else ""
+        )
+        raise ChatError("empty", f"empty answer from {where} (finish_reason {why}){extra}")
+    return text
+
+
 class OpenAIChat:
     """Any OpenAI-compatible chat endpoint (DeepSeek, Ollama, vLLM, ...) via ``openai``.
 
     base_url, model and api_key come from the arguments, else from the environment
     (QPSERVO_LLM_BASE_URL, QPSERVO_LLM_MODEL, QPSERVO_LLM_API_KEY). The client's own
-    retries are off: the selector retries and reports every failure itself.
+    retries are off: the selector retries and reports every failure itself. The HTTP
+    body is read here (not by the client), so a body that is not a chat completion
+    (an HTML error page, truncated JSON) is a ChatError that says what arrived.
+
+    structured: 'auto' sends ``response_format`` json_schema when a schema is given and
+    drops it for the rest of the session once the server refuses it (HTTP 400, 404,
+    415, 422, 501); 'on' always sends it; 'off' never does.
     """
 
     def __init__(
@@ -58,10 +126,11 @@ class OpenAIChat:
         timeout_s: float = 60.0,
         temperature: float = 0.0,
         max_tokens: int = 1500,
+        structured: str = "auto",
     ):
         self.base_url = base_url or os.environ.get(ENV_BASE_URL)
         self.model = model or os.environ.get(ENV_MODEL)
-        key = api_key or os.environ.get(ENV_API_KEY) or "none"
+        self._key = api_key or os.environ.get(ENV_API_KEY) or "none"
         missing = [n for n, v in ((ENV_BASE_URL, self.base_url), (ENV_MODEL, self.model)) if not v]
         if missing:
             raise ChatError(
@@ -71,26 +140,60 @@ class OpenAIChat:
                 + " (set selector.base_url/selector.model in the task file or the environment "
                 "variables, e.g. QPSERVO_LLM_BASE_URL=http://localhost:11434/v1 for Ollama)",
             )
+        if structured not in ("auto", "on", "off"):
+            raise ChatError(
+                "config", f"selector.structured must be auto, on or off, not {structured!r}"
+            )
         import openai
 
         self.timeout_s = timeout_s
         self.temperature = temperature
         self.max_tokens = max_tokens
+        self.structured = structured
+        self.structured_refused: str | None = None  # why 'auto' stopped sending schemas
+        self.where = f"{self.base_url} (model {self.model})"
         self._openai = openai
         self._client = openai.OpenAI(
-            base_url=self.base_url, api_key=key, timeout=timeout_s, max_retries=0
+            base_url=self.base_url, api_key=self._key, timeout=timeout_s, max_retries=0
         )
 
-    def complete(self, messages: list[dict[str, str]], *, seed: int = 0) -> str:
-        oa = self._openai
-        where = f"{self.base_url} (model {self.model})"
+    def check(self, timeout_s: float) -> str:
+        """Health check: GET ``<base_url>/models`` within ``timeout_s``. Returns a one-line
+        status; raises ChatError when the endpoint cannot be reached or refuses the key."""
+        return check_endpoint(self.base_url, self._key, self.model, timeout_s=timeout_s)
+
+    def complete(
+        self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
+    ) -> str:
+        use = schema is not None and (
+            self.structured == "on" or (self.structured == "auto" and not self.structured_refused)
+        )
         try:
-            resp = self._client.chat.completions.create(
+            return self._post(messages, seed, schema if use else None)
+        except ChatError as exc:
+            code = getattr(exc, "status", None)
+            if not (use and self.structured == "auto" and code in (400, 404, 415, 422, 501)):
+                raise
+            self.structured_refused = f"the server refused response_format (HTTP {code})"
+            log.warning(
+                "%s: %s; asking without it from now on", self.where, self.structured_refused
+            )
+            return self._post(messages, seed, None)
+
+    def _post(self, messages: list[dict[str, Any]], seed: int, schema: dict | None) -> str:
+        oa = self._openai
+        where = self.where
+        extra: dict[str, Any] = {}
+        if schema is not None:
+            extra["response_format"] = schema
+        try:
+            raw = self._client.chat.completions.with_raw_response.create(
                 model=self.model,
                 messages=messages,
                 temperature=self.temperature,
                 max_tokens=self.max_tokens,
                 seed=seed,
+                **extra,
             )
         except oa.APITimeoutError:
             raise ChatError(
@@ -108,17 +211,72 @@ class OpenAIChat:
                 retry_after_s=ra,
             ) from None
         except oa.APIStatusError as exc:
-            body = str(getattr(exc, "message", exc))[:200]
-            raise ChatError("http", f"HTTP {exc.status_code} from {where}: {body}") from None
+            resp = exc.response
+            ctype = resp.headers.get("content-type", "no content type")
+            err = ChatError(
+                "http", f"HTTP {exc.status_code} from {where} ({ctype}): {_snippet(resp.text)}"
+            )
+            err.status = exc.status_code  # type: ignore[attr-defined]
+            raise err from None
         except oa.APIConnectionError as exc:
             raise ChatError(
                 "connection", f"cannot reach {where}: {exc} (is the server running?)"
             ) from None
-        choices = getattr(resp, "choices", None) or []
-        text = choices[0].message.content if choices and choices[0].message else None
-        if not text or not text.strip():
-            raise ChatError("empty", f"empty reply from {where}")
-        return text
+        except oa.APIError as exc:  # anything else the client raises
+            raise ChatError("bad_body", f"{where}: {type(exc).__name__}: {exc}") from None
+        ctype = raw.headers.get("content-type", "")
+        return read_completion(raw.status_code, ctype, raw.text, where)
+
+
+def check_endpoint(base_url: str, api_key: str, model: str | None, *, timeout_s: float) -> str:
+    """GET ``<base_url>/models`` (OpenAI, vLLM, Ollama and DeepSeek all serve it) within
+    ``timeout_s``. A 404/405 (no models list) still proves the server answers. Raises
+    ChatError(kind 'connection', 'timeout' or 'http') otherwise."""
+    import urllib.error
+    import urllib.request
+
+    url = base_url.rstrip("/") + "/models"
+    req = urllib.request.Request(url, headers={"Authorization": f"Bearer {api_key}"})
+    t0 = time.perf_counter()
+    try:
+        with urllib.request.urlopen(req, timeout=timeout_s) as resp:
+            body = resp.read(200_000).decode("utf-8", "replace")
+    except urllib.error.HTTPError as exc:
+        if exc.code in (401, 403):
+            raise ChatError(
+                "http", f"{url} refuses the API key (HTTP {exc.code}); check {ENV_API_KEY}"
+            ) from None
+        if exc.code in (502, 503, 504):
+            raise ChatError(
+                "http", f"health check {url}: HTTP {exc.code} (the server behind it is down?)"
+            ) from None
+        return f"{base_url} answers (no models list, HTTP {exc.code})"
+    except TimeoutError:
+        raise ChatError(
+            "timeout",
+            f"health check: no answer from {url} within {timeout_s:g} s "
+            "(raise selector.health_timeout_s, or check the server)",
+        ) from None
+    except (urllib.error.URLError, OSError) as exc:
+        reason = getattr(exc, "reason", exc)
+        if isinstance(reason, TimeoutError):
+            raise ChatError(
+                "timeout",
+                f"health check: no answer from {url} within {timeout_s:g} s (check the server)",
+            ) from None
+        raise ChatError(
+            "connection", f"health check: cannot reach {url}: {reason} (is the server running?)"
+        ) from None
+    dt = time.perf_counter() - t0
+    names: list[str] = []
+    try:
+        names = [str(m.get("id")) for m in json.loads(body).get("data", [])]
+    except (ValueError, AttributeError, TypeError):
+        pass
+    note = ""
+    if names and model and model not in names:
+        note = f"; model {model!r} is not in its list ({', '.join(names[:5])})"
+    return f"{base_url} answered in {dt:.2f} s{note}"
 
 
 @dataclass
@@ -152,16 +310,28 @@ class Transcript:
 
 
 class RecordingChat:
-    """Wraps a client and records every exchange (errors too) into ``transcript``."""
+    """Wraps a client and records every exchange (errors too) into ``transcript``.
+
+    Image parts are kept as ``sha256:<hex>`` digests (see ``vision.digest_images``)."""
 
     def __init__(self, inner: ChatClient, transcript: Transcript | None = None):
         self.inner = inner
         self.transcript = transcript if transcript is not None else Transcript()
 
-    def complete(self, messages: list[dict[str, str]], *, seed: int = 0) -> str:
-        entry: dict[str, Any] = {"request": {"messages": list(messages), "seed": seed}}
+    def check(self, timeout_s: float) -> str | None:
+        check = getattr(self.inner, "check", None)
+        return check(timeout_s) if check is not None else None
+
+    def complete(
+        self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
+    ) -> str:
+        from qpservo.selectors.vision import digest_images
+
+        entry: dict[str, Any] = {"request": {"messages": digest_images(messages), "seed": seed}}
+        if schema is not None:
+            entry["request"]["schema"] = (schema.get("json_schema") or {}).get("name")
         try:
-            reply = self.inner.complete(messages, seed=seed)
+            reply = self.inner.complete(messages, seed=seed, schema=schema)
         except ChatError as exc:
             entry.update(reply=None, error={"kind": exc.kind, "message": str(exc)})
             self.transcript.exchanges.append(entry)
@@ -181,7 +351,11 @@ class ReplayChat:
         self.index = 0
         self.mismatches: list[int] = []
 
-    def complete(self, messages: list[dict[str, str]], *, seed: int = 0) -> str:
+    def complete(
+        self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
+    ) -> str:
+        from qpservo.selectors.vision import digest_images
+
         if self.index >= len(self.transcript.exchanges):
             raise ChatError(
                 "replay",
@@ -191,7 +365,7 @@ class ReplayChat:
         ex = self.transcript.exchanges[self.index]
         self.index += 1
         rec = (ex.get("request") or {}).get("messages")
-        if rec is not None and rec != messages:
+        if rec is not None and rec != digest_images(messages):
             self.mismatches.append(self.index - 1)
             if self.strict:
                 raise ChatError(

@@ -194,6 +194,8 @@ class GeometricSelector:
         seed: int = 0,
         observation: Observation | None = None,
         notes: tuple[str, ...] = (),
+        requested: str | None = None,
+        fallback: tuple[str, ...] = (),
     ) -> Selection:
         obs = observation if observation is not None else observe(task, images)
         per = {o: {v: select_object(obs[v], o) for v in VIEWS} for o in OBJECTS}
@@ -205,4 +207,6 @@ class GeometricSelector:
             params=task.params,
             backend=self.name,
             notes=notes,
+            requested=requested,
+            fallback=fallback,
         )

@@ -21,6 +21,7 @@ from qpservo.perception.observe import observe
 from qpservo.selectors.base import Selection
 from qpservo.selectors.geometric import GeometricSelector
 from qpservo.selectors.llm import LLMSelector
+from qpservo.selectors.vision import message_text
 
 _OBJECT = re.compile(r"\b(peg|hole) candidate points \(AKAZE\)")
 _VIEW = re.compile(r"this is the (left|right) camera")
@@ -61,8 +62,10 @@ class GeometricChat:
     def __init__(self, selection: Selection) -> None:
         self.selection = selection
 
-    def complete(self, messages: list[dict[str, str]], *, seed: int = 0) -> str:
-        prompt = next(m["content"] for m in messages if m.get("role") == "user")
+    def complete(
+        self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
+    ) -> str:
+        prompt = next(message_text(m) for m in messages if m.get("role") == "user")
         obj = _OBJECT.search(prompt)
         if obj is not None:
             view = _VIEW.search(prompt)

@@ -59,8 +59,32 @@ class PerceptionSettings(Section):
 class SelectorSettings(Section):
     backend: Literal["geometric", "llm", "replay"] = "geometric"
     fallback: Literal["geometric", "fail"] = "geometric"
-    retries: int = Field(2, ge=0)
-    timeout_s: float = Field(60.0, gt=0)
+    retries: int = Field(2, ge=0, description="llm: asks again this often per prompt")
+    timeout_s: float = Field(60.0, gt=0, description="llm: wait for one reply at most [s]")
+    health_timeout_s: float = Field(
+        5.0,
+        gt=0,
+        description="llm: the endpoint's models list must answer within this before the "
+        "first prompt, else the fallback starts at once [s]",
+    )
+    all_or_nothing: bool = Field(
+        False,
+        description="llm: one failed prompt makes the whole selection fall back (default: "
+        "only that part comes from the geometric selector)",
+    )
+    structured: Literal["auto", "on", "off"] = Field(
+        "auto",
+        description="llm: ask for JSON-schema structured output (auto: until the server "
+        "refuses it)",
+    )
+    images: bool = Field(
+        False,
+        description="llm: send both views as images with the points drawn and numbered "
+        "(for vision models); off: text only, as in the paper",
+    )
+    image_max_px: int = Field(
+        512, ge=64, le=4096, description="llm images: longest side after downscaling [px]"
+    )
     base_url: str | None = None
     model: str | None = None
     api_key: str | None = Field(

@@ -80,7 +80,10 @@ def test_good_reply_gives_the_semantic_points(scene):
     assert len(srv.requests) == 5  # 4 object prompts + 1 relation prompt
     assert srv.requests[0]["model"] == "fake"
     rel_prompt = srv.requests[4]["messages"][0]["content"]
-    assert "left peg_bottom_center: (" in rel_prompt and "right hole_top_center: (" in rel_prompt
+    # the prompt describes the points to track and lists numbered points, not the answer
+    assert "centre of the peg's bottom face" in rel_prompt and "#1 (u=" in rel_prompt
+    assert "peg_bottom_center" not in rel_prompt and "hole_top_center" not in rel_prompt
+    assert srv.model_requests == 1  # the health check
     assert "u=" in srv.requests[0]["messages"][0]["content"]  # the candidate listing
     for v in ("left", "right"):
         assert np.allclose(sel.point("peg", v), obs[v].semantic["peg"]["peg_bottom_center"])
@@ -134,8 +137,11 @@ def test_prompt_injection_does_not_move_the_points(scene):
     )
     with FakeOpenAI(script_of(obs, [inj, inj])) as srv:
         sel = LLMSelector().select(with_llm(task, srv.base_url), images)
-    assert sel.backend == "geometric"
+    # the object answers stay the model's; the tracked points and relations do not
+    assert sel.backend == "llm+geometric" and sel.sources["relations"] == "geometric"
+    assert sel.sources["peg/left"] == "llm"
     assert any("px from the centre of the peg's bottom face" in n for n in sel.notes)
+    assert len(sel.fallback) == 1 and sel.fallback[0].startswith("relations: no valid answer")
     for v in ("left", "right"):
         assert np.allclose(sel.point("peg", v), obs[v].semantic["peg"]["peg_bottom_center"])
 
@@ -152,7 +158,7 @@ def test_code_smuggled_into_a_relation_is_rejected(scene, tmp_path):
     with FakeOpenAI(script_of(obs, replies)) as srv:
         sel = LLMSelector().select(with_llm(task, srv.base_url), images)
     assert not marker.exists()
-    assert sel.backend == "geometric"
+    assert sel.backend == "llm+geometric" and sel.sources["relations"] == "geometric"
     assert any("rejected by the DSL" in n for n in sel.notes)
     assert any("cannot hold anywhere" in n for n in sel.notes)
     assert sel.relations["approach"] == task.phases[0].template
