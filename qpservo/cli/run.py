@@ -108,7 +108,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 2
     from qpservo.run.runner import print_summary
 
-    print_summary(report, out)
+    print_summary(report, out, video=not args.no_video)
     return 0 if report.get("success") else 1
 
 

@@ -202,6 +202,11 @@ def run_episode_file(
         )
         try:
             result = ep.run()
+            if ep.selection is not None:  # which selector was used, and any fallback
+                fields = selector_fields(ep.selection)
+                report.update(**fields)
+                report.flush()
+                result.update(fields)
         finally:
             if options.progress:
                 sys.stderr.write("\n")
@@ -218,8 +223,9 @@ def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -
     from qpservo.selectors import LLMSelector, make_selector
     from qpservo.selectors.recording import RecordedGeometricSelector
 
+    progress = _progress_printer() if options.progress else None
     if not options.record:
-        return make_selector(task)
+        return make_selector(task, progress=progress)
     if out_dir is None:
         raise ValueError("recording a transcript needs an output folder (--out)")
     path = Path(out_dir) / "transcript.json"
@@ -227,7 +233,7 @@ def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -
     if backend == "geometric":
         return RecordedGeometricSelector(path)
     if backend == "llm":
-        return _RecordingLLM(LLMSelector(), path)
+        return _RecordingLLM(LLMSelector(progress=progress), path)
     raise ValueError(f"--record works with the geometric or llm selector, not {backend!r}")
 
 
@@ -238,6 +244,28 @@ class _RecordingLLM:
     def select(self, task: Task, images: Any, **kw: Any) -> Any:
         sel = task.selector.model_copy(update={"record": str(self.path)})
         return self.llm.select(task.model_copy(update={"selector": sel}), images, **kw)
+
+
+def selector_fields(selection: Any) -> dict[str, Any]:
+    """Top-level report fields: the selector used, the one asked for, why it fell back."""
+    return {
+        "selector_used": selection.backend,
+        "selector_requested": selection.requested,
+        "selector_fallback": list(selection.fallback),
+    }
+
+
+def _selector_row(report: dict) -> tuple[str, list[str]]:
+    """('llm' / 'geometric (fallback from llm)' ..., the fallback reasons)."""
+    sel = report.get("selector") or {}
+    used = report.get("selector_used") or sel.get("backend") or "?"
+    asked = report.get("selector_requested") or sel.get("requested") or used
+    why = list(report.get("selector_fallback") or sel.get("fallback") or [])
+    if not why:
+        return used, []
+    if used == "geometric":
+        return f"geometric (fallback from {asked})", why
+    return f"{used} (partial fallback)", why
 
 
 def _annotated_pair(images, y_peg, y_hole, goal) -> np.ndarray:
@@ -306,21 +334,26 @@ def _row_views(A: np.ndarray) -> list[str]:
     return views
 
 
-def print_summary(report: dict, out_dir: str | Path) -> None:
-    """The end-of-run table."""
+def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> None:
+    """The end-of-run table (names the selector used and any fallback)."""
     from rich.console import Console
     from rich.table import Table
 
     def f(x: Any, nd: int = 2) -> str:
         return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
 
-    tab = Table(title=f"qpservo run — {'SUCCESS' if report.get('success') else 'FAILED'}")
+    used, why = _selector_row(report)
+    verdict = "SUCCESS" if report.get("success") else "FAILED"
+    if why:
+        verdict += " (selector fell back)"
+    tab = Table(title=f"qpservo run — {verdict}")
     tab.add_column("figure")
     tab.add_column("value", justify="right")
     sse = report.get("sse_px") or {}
     tsse = report.get("true_sse_px") or {}
     rows = [
         ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
+        ("selector", used),
         (
             "phases",
             " → ".join(
@@ -350,4 +383,10 @@ def print_summary(report: dict, out_dir: str | Path) -> None:
     for k, v in rows:
         tab.add_row(k, v)
     Console().print(tab)
-    print(f"report: {out_dir}/report.json, error.png, snapshots.png, episode.gif")
+    for line in why[:3]:
+        print(f"selector fallback: {line}")
+    if len(why) > 3:
+        print(f"selector fallback: ... and {len(why) - 3} more (report.json)")
+    names = ["error.png", "snapshots.png"] + (["episode.gif"] if video else [])
+    present = [n for n in names if (Path(out_dir) / n).exists()]
+    print(f"report: {out_dir}/report.json" + "".join(f", {n}" for n in present))

@@ -172,3 +172,57 @@ def test_a_curly_quote_inside_a_straight_quoted_name_is_kept():
     )
     feats, core = parse_object_reply(curly, "peg")
     assert feats == {"a": (1.0, 2.0)} and core == {"b": (3.0, 4.0)}
+
+
+def test_reasoning_blocks_are_dropped_before_parsing():
+    answer = "peg_feature_points = {'a': (1, 2)}\npeg_core_points = {'b': (3, 4)}"
+    think = "<think>\ncentroid = {'u': sum(p[0] for p in pts)}\npeg_core_points = {}\n</think>\n"
+    assert parse_object_reply(think + answer, "peg") == ({"a": (1.0, 2.0)}, {"b": (3.0, 4.0)})
+    for tag in ("reasoning", "thinking", "THINK"):
+        assert parse_object_reply(f"<{tag}>x = {{1: 2}}</{tag}>{answer}", "peg")[0] == {
+            "a": (1.0, 2.0)
+        }
+    # a template that puts <think> into the prompt: only the closing tag arrives
+    assert parse_object_reply("so the points are ... </think>" + answer, "peg")[1] == {
+        "b": (3.0, 4.0)
+    }
+    with pytest.raises(ReplyError, match="only reasoning"):
+        parse_assignments("<think>\nlet me see, peg_feature_points = {'a': (1, 2)}")
+    with pytest.raises(ReplyError, match="no answer after its reasoning"):
+        parse_assignments("<think>all of it</think>\n")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '```json\n{"peg_feature_points": {"a": [1, 2]}, "peg_core_points": {"b": [3, 4]}}\n```',
+        'Here: {"peg_feature_points": {"a": {"u": 1, "v": 2}}, "peg_core_points": {"b": [3, 4]}}',
+        "{'peg_feature_points': {'a': (1, 2)}, 'peg_core_points': {'b': (3, 4)}}",
+        '{"peg_feature_points": [{"name": "a", "u": 1, "v": 2}],'
+        ' "peg_core_points": [{"name": "b", "u": 3, "v": 4}]}',
+        '```json\n{"peg_feature_points": {"a": [1, 2]}}\n```\n```json\n'
+        '{"peg_core_points": {"b": [3, 4]}}\n```',
+    ],
+)
+def test_json_and_literal_dicts_are_accepted(text):
+    assert parse_object_reply(text, "peg") == ({"a": (1.0, 2.0)}, {"b": (3.0, 4.0)})
+
+
+def test_numbers_are_points_only_where_the_prompt_numbered_them():
+    text = (
+        '{"peg_feature_points": {"a": 3, "b": "#4"}, '
+        '"peg_core_points": [{"name": "c", "number": 5}]}'
+    )
+    assert parse_object_reply(text, "peg", numbered=True) == ({"a": 3, "b": 4}, {"c": 5})
+    with pytest.raises(ReplyError, match="expected a point"):
+        parse_object_reply(text, "peg")
+    with pytest.raises(ReplyError, match="no point #9"):
+        snap_to_candidates({"a": 9}, np.zeros((3, 2)), 4.0, "peg", numbered=True)
+
+
+def test_non_literal_errors_name_the_expression_not_a_repr():
+    text = "peg_feature_points = {'a': (1, 2) + (3, 4)}\npeg_core_points = {'b': (1, 2)}"
+    with pytest.raises(ReplyError) as e:
+        parse_object_reply(text, "peg")
+    msg = str(e.value)
+    assert "BinOp: `(1, 2) + (3, 4)`" in msg and "object at" not in msg
