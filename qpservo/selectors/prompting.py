@@ -77,7 +77,8 @@ def object_message(
         point_rule="give its number, or copy its u, v" if vision else "copy its u, v",
         point_form="number" if vision else "(u, v)",
         image_note=(
-            f"\nThe image shows this view with the {obj}'s candidate points drawn and numbered."
+            f"\nThe image shows this view (around the {obj}) with the {obj}'s candidate points "
+            "drawn and numbered."
             if vision
             else ""
         ),
@@ -85,7 +86,7 @@ def object_message(
     pics = []
     if vision:
         pts = [(i + 1, obj, (float(u), float(v))) for i, (u, v) in enumerate(cands)]
-        pics.append(annotated_view(images[view], pts, max_side_px=max_px))
+        pics.append(annotated_view(images[view], pts, max_side_px=max_px, crop=st.image_crop))
     return {"role": "user", "content": _content(text, pics)}
 
 
@@ -152,8 +153,8 @@ def relation_message(
         points="\n".join(lines),
         phase_lines=",\n    ".join(f'"{p.name}": "relation"' for p in phases),
         image_note=(
-            "\nThe two images (left view, then right view) show these points drawn and "
-            "numbered (peg points yellow, hole points blue)."
+            "\nThe two images (left view, then right view, each around the objects) show "
+            "these points drawn and numbered (peg points yellow, hole points blue)."
             if images is not None
             else ""
         ),
@@ -162,5 +163,5 @@ def relation_message(
     if images is not None:
         for view in VIEWS:
             pts = [(r.number, r.obj, r.uv) for r in listing[view]]
-            pics.append(annotated_view(images[view], pts, max_side_px=max_px))
+            pics.append(annotated_view(images[view], pts, max_side_px=max_px, crop=st.image_crop))
     return {"role": "user", "content": _content(text, pics)}

@@ -1,8 +1,9 @@
-"""What a vision model sees: a view, downscaled, with numbered points drawn on it.
+"""What a vision model sees: a view, cropped and scaled, with numbered points drawn.
 
 ``annotated_view(image, points, max_side_px=...)`` returns the picture (RGB uint8,
-longest side at most ``max_side_px``) with each listed point drawn as a dot and its
-number, in the object's colour; ``image_part`` wraps a picture as an OpenAI
+longest side at most ``max_side_px``: the region around the points, or with
+``crop=False`` the whole view downscaled) with each listed point drawn as a dot and
+its number, in the object's colour; ``image_part`` wraps a picture as an OpenAI
 ``image_url`` content part (base64 PNG data URL). Points stay in full-resolution
 pixels everywhere else: the picture only shows them.
 """
@@ -20,17 +21,30 @@ import numpy as np
 COLORS = {"peg": (255, 255, 0), "hole": (0, 200, 255)}
 
 
-def downscale(image: np.ndarray, max_side_px: int) -> tuple[np.ndarray, float]:
-    """(picture, scale): ``image`` (H, W, 3) uint8 shrunk so its longest side is at most
-    ``max_side_px`` (never enlarged); scale = new / old size."""
-    import cv2
-
-    h, w = image.shape[:2]
-    s = min(1.0, float(max_side_px) / max(h, w))
-    if s >= 1.0:
-        return np.ascontiguousarray(image).copy(), 1.0
-    size = (max(1, round(w * s)), max(1, round(h * s)))
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), s
+def view_window(
+    shape: tuple[int, ...],
+    uv: np.ndarray,
+    *,
+    max_side_px: int,
+    crop: bool = True,
+    margin: float = 0.6,
+    max_zoom: float = 4.0,
+) -> tuple[int, int, int, int, float]:
+    """The part of the view a picture shows: (x0, y0, x1, y1) [px, full size] and the
+    scale s (picture px per view px). With ``crop``: the box around the points ``uv``
+    (K, 2), grown by ``margin`` of its size (at least 24 px), zoomed so its longest
+    side is ``max_side_px`` (at most ``max_zoom`` times); else the whole view, shrunk."""
+    h, w = shape[:2]
+    x0, y0, x1, y1 = 0, 0, w, h
+    if crop and len(uv):
+        lo, hi = np.min(uv, axis=0), np.max(uv, axis=0)
+        pad = np.maximum(24.0, margin * (hi - lo).max())
+        x0, y0 = (max(0, int(np.floor(c - pad))) for c in lo)
+        x1, y1 = int(min(w, np.ceil(hi[0] + pad))), int(min(h, np.ceil(hi[1] + pad)))
+    side = max(x1 - x0, y1 - y0)
+    s = float(max_side_px) / side
+    s = min(s, max_zoom) if crop else min(s, 1.0)
+    return x0, y0, x1, y1, s
 
 
 def annotated_view(
@@ -38,18 +52,27 @@ def annotated_view(
     points: Sequence[tuple[int, str, tuple[float, float]]],
     *,
     max_side_px: int = 512,
+    crop: bool = True,
 ) -> np.ndarray:
     """The view with ``points`` [(number, object, (u, v) [px, full size])] drawn and
-    numbered; (h, w, 3) uint8 with max(h, w) <= max_side_px."""
+    numbered; (h, w, 3) uint8 with max(h, w) <= max_side_px. With ``crop`` the picture
+    shows the region around the points (see :func:`view_window`), so the numbers of
+    close points stay legible."""
     import cv2
 
-    pic, s = downscale(image, max_side_px)
-    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.35
+    uv = np.array([p[2] for p in points], float).reshape(-1, 2)
+    x0, y0, x1, y1, s = view_window(image.shape, uv, max_side_px=max_side_px, crop=crop)
+    part = np.ascontiguousarray(image[y0:y1, x0:x1])
+    size = (max(1, int(round((x1 - x0) * s))), max(1, int(round((y1 - y0) * s))))
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_CUBIC
+    pic = cv2.resize(part, size, interpolation=interp) if s != 1 else part.copy()
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.4
     for number, obj, (u, v) in points:
-        x, y = int(round(u * s)), int(round(v * s))
+        x, y = int(round((u - x0) * s)), int(round((v - y0) * s))
         color = COLORS.get(obj, (255, 255, 255))
+        cv2.circle(pic, (x, y), 3, (0, 0, 0), -1, cv2.LINE_AA)
         cv2.circle(pic, (x, y), 2, color, -1, cv2.LINE_AA)
-        org = (x + 3, y - 3)
+        org = (x + 4, y - 4)
         cv2.putText(pic, str(number), org, font, scale, (0, 0, 0), 2, cv2.LINE_AA)
         cv2.putText(pic, str(number), org, font, scale, color, 1, cv2.LINE_AA)
     return pic

@@ -85,6 +85,11 @@ class SelectorSettings(Section):
     image_max_px: int = Field(
         512, ge=64, le=4096, description="llm images: longest side after downscaling [px]"
     )
+    image_crop: bool = Field(
+        True,
+        description="llm images: show the region around the listed points (legible numbers) "
+        "rather than the whole view",
+    )
     base_url: str | None = None
     model: str | None = None
     api_key: str | None = Field(

@@ -2,11 +2,12 @@
 per-prompt fallback policy, against the loopback server on rendered images."""
 
 import json
+import re
 import time
 
 import numpy as np
 import pytest
-from fake_models import STYLES, StyleModel, decode_images
+from fake_models import STYLES, StyleModel, decode_images, text_of
 from fake_openai import FakeOpenAI, Scripted
 
 from qpservo.perception.observe import observe
@@ -56,28 +57,39 @@ def test_every_reply_style_is_accepted_as_the_model_chose(scene, style):
     if style == "vision":  # 4 object prompts with 1 view each, 1 relation prompt with 2
         assert len(model.images_seen) == 6
         assert all(max(wh) == 320 for wh in model.images_seen)
-        assert model.images_seen[-1] == (320, 240)
 
 
-def test_vision_images_show_the_numbered_points(scene):
+@pytest.mark.parametrize("crop", [True, False])
+def test_vision_images_show_the_numbered_points(scene, crop):
+    from qpservo.selectors.vision import view_window
+
     task, images, obs = scene
-    model = StyleModel("vision", obs)
-    with FakeOpenAI(model) as srv:
-        LLMSelector().select(with_llm(task, srv.base_url, images=True), images)
+    with FakeOpenAI(StyleModel("vision", obs)) as srv:
+        LLMSelector().select(with_llm(task, srv.base_url, images=True, image_crop=crop), images)
     rel = srv.requests[4]["messages"][0]
     left, right = decode_images(rel)
-    assert left.shape == (384, 512, 3)  # 640x480 downscaled to the default 512 px
-    # the annotated view differs from the plain downscaled view where points are drawn
+    assert max(left.shape[:2]) == 512  # the default image_max_px
+    if not crop:
+        assert left.shape == (384, 512, 3)  # 640x480 downscaled
+    # the picture is the view's window: the peg's bottom centre is marked where it maps
+    listed = [
+        (float(u), float(v))
+        for u, v in re.findall(
+            r"\(u=([0-9.]+), v=([0-9.]+)\)", text_of(rel).split("right view:")[0]
+        )
+    ]
+    x0, y0, x1, y1, s = view_window(
+        images["left"].shape, np.array(listed), max_side_px=512, crop=crop
+    )
+    view_bgr = images["left"][y0:y1, x0:x1][..., ::-1].astype(int)
     import cv2
 
-    plain = cv2.cvtColor(
-        cv2.resize(images["left"], (512, 384), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2BGR
-    )
+    plain = cv2.resize(view_bgr.astype(np.uint8), left.shape[1::-1], interpolation=cv2.INTER_AREA)
     diff = np.abs(left.astype(int) - plain.astype(int)).sum(axis=2) > 60
-    q = obs["left"].semantic["peg"]["peg_bottom_center"] * 0.8
-    y, x = int(q[1]), int(q[0])
-    assert diff[y - 3 : y + 4, x - 3 : x + 4].any(), "no mark drawn at the peg's point"
-    assert 0.001 < diff.mean() < 0.1
+    q = obs["left"].semantic["peg"]["peg_bottom_center"]
+    x, y = int(round((q[0] - x0) * s)), int(round((q[1] - y0) * s))
+    assert diff[y - 1 : y + 2, x - 1 : x + 2].all(), "no dot drawn at the peg's point"
+    assert 0.002 < diff.mean() < 0.3
 
 
 def test_structured_output_refused_falls_back_to_plain(scene):
