@@ -247,7 +247,8 @@ class LLMSelector:
                     },
                 ]
         kind = EndpointDown if transport else LLMFailure
-        raise kind(f"{what}: no valid answer after {retries + 1} attempts: " + "; ".join(errors))
+        last = errors[-1].split(": ", 1)[1]  # every attempt is in the notes
+        raise kind(f"{what}: no valid answer after {retries + 1} attempts; last: {last}")
 
     def _check(self, chat: Any, st: Any) -> None:
         """The endpoint's health check (clients without one, e.g. replay, skip it)."""

@@ -72,6 +72,7 @@ def run_one(style: str, obs, task_file: Path, out: Path) -> dict:
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
+    (out / style / "summary.txt").write_text(proc.stdout + proc.stderr[-2000:])
     rep = json.loads((out / style / "report.json").read_text())
     return {
         "style": style,
@@ -83,7 +84,7 @@ def run_one(style: str, obs, task_file: Path, out: Path) -> dict:
         "wall_s": round(wall, 1),
         "summary_mentions_gif": "episode.gif" in proc.stdout,
         "summary_selector_row": next(
-            (ln.strip() for ln in proc.stdout.splitlines() if "selector" in ln), None
+            (ln.strip() for ln in proc.stdout.splitlines() if ln.startswith("│ selector")), None
         ),
     }
 
