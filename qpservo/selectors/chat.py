@@ -31,10 +31,18 @@ class ChatError(RuntimeError):
     kind: timeout | rate_limit | http | connection | bad_body | empty | config | replay.
     The message is one line: what happened, where, what to check."""
 
-    def __init__(self, kind: str, message: str, *, retry_after_s: float | None = None):
+    def __init__(
+        self,
+        kind: str,
+        message: str,
+        *,
+        retry_after_s: float | None = None,
+        status: int | None = None,
+    ):
         super().__init__(" ".join(str(message).split()))
         self.kind = kind
         self.retry_after_s = retry_after_s
+        self.status = status  # the HTTP status, where there was one
 
     @property
     def transport(self) -> bool:
@@ -171,7 +179,7 @@ class OpenAIChat:
         try:
             return self._post(messages, seed, schema if use else None)
         except ChatError as exc:
-            code = getattr(exc, "status", None)
+            code = exc.status
             if not (use and self.structured == "auto" and code in (400, 404, 415, 422, 501)):
                 raise
             self.structured_refused = f"the server refused response_format (HTTP {code})"
@@ -213,11 +221,11 @@ class OpenAIChat:
         except oa.APIStatusError as exc:
             resp = exc.response
             ctype = resp.headers.get("content-type", "no content type")
-            err = ChatError(
-                "http", f"HTTP {exc.status_code} from {where} ({ctype}): {_snippet(resp.text)}"
-            )
-            err.status = exc.status_code  # type: ignore[attr-defined]
-            raise err from None
+            raise ChatError(
+                "http",
+                f"HTTP {exc.status_code} from {where} ({ctype}): {_snippet(resp.text)}",
+                status=exc.status_code,
+            ) from None
         except oa.APIConnectionError as exc:
             raise ChatError(
                 "connection", f"cannot reach {where}: {exc} (is the server running?)"

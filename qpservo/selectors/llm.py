@@ -29,6 +29,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ from qpservo.selectors.base import (
 )
 from qpservo.selectors.chat import ChatClient, ChatError, OpenAIChat, RecordingChat, Transcript
 from qpservo.selectors.geometric import GeometricSelector, select_object, template_relations
+from qpservo.selectors.policy import EndpointDown, FallbackPolicy, LLMFailure
 from qpservo.selectors.prompting import (
     PROMPTS_DIR,
     load_prompt,
@@ -83,14 +85,6 @@ __all__ = [
     "validate_chosen",
     "validate_object",
 ]
-
-
-class LLMFailure(SelectionError):
-    """The LLM gave no usable answer within the retries (the message lists why)."""
-
-
-class EndpointDown(LLMFailure):
-    """The endpoint itself failed (unreachable, timing out, not a chat completion)."""
 
 
 class LLMSelector:
@@ -274,9 +268,45 @@ class LLMSelector:
     ) -> Selection:
         st = task.selector
         self._check(chat, st)
-        vision = images is not None
-        kw = dict(retries=st.retries, seed=seed, notes=notes)
-        policy = _Policy(self.name, st, notes)
+        ctx = _Ctx(task, obs, images, chat, FallbackPolicy(self.name, st, notes), seed, notes)
+        per = self._objects(ctx)
+        chosen, rels = self._relations(ctx, per)
+        per_obj = {
+            o: {v: ObjectSelection(per[o][v][0], per[o][v][1], chosen[o][v]) for v in VIEWS}
+            for o in OBJECTS
+        }
+        refused = getattr(chat.inner, "structured_refused", None)
+        if refused:
+            notes.append(f"structured output off: {refused}")
+        return Selection(
+            peg=per_obj["peg"],
+            hole=per_obj["hole"],
+            relations=rels,
+            image_size=obs["left"].image_size,
+            params=task.params,
+            backend=ctx.policy.backend(),
+            notes=tuple(notes),
+            requested=self.name,
+            fallback=tuple(ctx.policy.reasons),
+            sources=ctx.policy.sources,
+        )
+
+    def _ask_in(self, ctx: _Ctx, msg: dict, parse: Callable[[str], Any], what: str, fmt: dict):
+        st = ctx.task.selector
+        return self._ask(
+            ctx.chat,
+            [msg],
+            parse,
+            retries=st.retries,
+            seed=ctx.seed,
+            what=what,
+            notes=ctx.notes,
+            schema=fmt,
+        )
+
+    def _objects(self, ctx: _Ctx) -> dict[str, dict[str, tuple[dict, dict]]]:
+        """{obj: {view: (features, core)}}: the object prompts, each falling back alone."""
+        st, obs, vision = ctx.task.selector, ctx.obs, ctx.images is not None
         per: dict[str, dict[str, tuple[dict, dict]]] = {o: {} for o in OBJECTS}
         for obj in OBJECTS:
             for view in VIEWS:
@@ -287,19 +317,24 @@ class LLMSelector:
                     f, c = parse_object_reply(reply, obj, numbered=vision)
                     return validate_object(vo, obj, f, c, snap_px=st.snap_px, numbered=vision)
 
-                msg = object_message(task, obs, obj, view, images=images, max_px=st.image_max_px)
+                msg = object_message(
+                    ctx.task, obs, obj, view, images=ctx.images, max_px=st.image_max_px
+                )
                 fmt = response_format(f"{obj}_points", object_schema(obj, numbered=vision))
-                got = policy.attempt(
+                got = ctx.policy.attempt(
                     f"{obj}/{view}",
                     what,
-                    lambda msg=msg, parse=parse, what=what, fmt=fmt: self._ask(
-                        chat, [msg], parse, what=what, schema=fmt, **kw
-                    ),
+                    lambda m=msg, p=parse, w=what, f=fmt: self._ask_in(ctx, m, p, w, f),
                 )
                 if got is None:
                     g = select_object(vo, obj)
                     got = (dict(g.features), dict(g.core))
                 per[obj][view] = got
+        return per
+
+    def _relations(self, ctx: _Ctx, per: dict) -> tuple[dict, dict[str, str]]:
+        """({obj: {view: ChosenPoint}}, {phase: relation}) from the relation prompt."""
+        task, obs, st = ctx.task, ctx.obs, ctx.task.selector
         phases = selector_phases(task)
         listing = relation_listing(obs, {o: {v: per[o][v][0] for v in VIEWS} for o in OBJECTS})
         listed = {v: [(r.obj, r.uv) for r in listing[v]] for v in VIEWS}
@@ -330,71 +365,27 @@ class LLMSelector:
                 rels[ph.name] = text
             return chosen, rels
 
-        msg = relation_message(task, obs, listing, phases, images=images, max_px=st.image_max_px)
+        msg = relation_message(
+            task, obs, listing, phases, images=ctx.images, max_px=st.image_max_px
+        )
         fmt = response_format("relations", relation_schema([p.name for p in phases]))
-        got = policy.attempt(
-            "relations",
-            "relations",
-            lambda: self._ask(chat, [msg], parse_rel, what="relations", schema=fmt, **kw),
+        got = ctx.policy.attempt(
+            "relations", "relations", lambda: self._ask_in(ctx, msg, parse_rel, "relations", fmt)
         )
         if got is None:
             chosen = {o: {v: select_object(obs[v], o).chosen for v in VIEWS} for o in OBJECTS}
             got = (chosen, template_relations(task))
-        chosen, rels = got
-        per_obj = {
-            o: {v: ObjectSelection(per[o][v][0], per[o][v][1], chosen[o][v]) for v in VIEWS}
-            for o in OBJECTS
-        }
-        refused = getattr(chat.inner, "structured_refused", None)
-        if refused:
-            notes.append(f"structured output off: {refused}")
-        return Selection(
-            peg=per_obj["peg"],
-            hole=per_obj["hole"],
-            relations=rels,
-            image_size=obs["left"].image_size,
-            params=task.params,
-            backend=policy.backend(),
-            notes=tuple(notes),
-            requested=self.name,
-            fallback=tuple(policy.reasons),
-            sources=policy.sources,
-        )
+        return got
 
 
-class _Policy:
-    """Per-prompt fallback bookkeeping: which part came from where, and why."""
+@dataclass(frozen=True)
+class _Ctx:
+    """One selection's inputs, passed between the steps."""
 
-    def __init__(self, name: str, st: Any, notes: list[str]) -> None:
-        self.name, self.st, self.notes = name, st, notes
-        self.sources: dict[str, str] = {}
-        self.reasons: list[str] = []
-        self.down: str | None = None
-
-    def attempt(self, part: str, what: str, ask: Callable[[], Any]) -> Any:
-        """``ask()``'s answer, or None when this part falls back to the geometric one."""
-        if self.down is None:
-            try:
-                out = ask()
-                self.sources[part] = self.name
-                return out
-            except LLMFailure as exc:
-                if self.st.fallback == "fail" or self.st.all_or_nothing:
-                    raise
-                if isinstance(exc, EndpointDown):
-                    self.down = what
-                reason = one_line(str(exc))
-        else:
-            reason = f"not asked: the endpoint failed at {self.down}"
-        self.reasons.append(reason if reason.startswith(what) else f"{what}: {reason}")
-        note = f"{what}: falling back to the geometric selector (selector.fallback: geometric)"
-        log.warning(note)
-        self.notes.append(note)
-        self.sources[part] = "geometric"
-        return None
-
-    def backend(self) -> str:
-        used = set(self.sources.values())
-        if used == {"geometric"}:
-            return "geometric"
-        return self.name if used == {self.name} else f"{self.name}+geometric"
+    task: Any
+    obs: Observation
+    images: Any
+    chat: RecordingChat
+    policy: FallbackPolicy
+    seed: int
+    notes: list[str]
