@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from qpservo.errors import QPServoError
+
 ENV_BASE_URL = "QPSERVO_LLM_BASE_URL"
 ENV_MODEL = "QPSERVO_LLM_MODEL"
 ENV_API_KEY = "QPSERVO_LLM_API_KEY"
@@ -25,7 +27,7 @@ TRANSCRIPT_VERSION = 1
 log = logging.getLogger("qpservo.selectors")
 
 
-class ChatError(RuntimeError):
+class ChatError(QPServoError, RuntimeError):
     """A chat request failed.
 
     kind: timeout | rate_limit | http | connection | bad_body | empty | config | replay.

@@ -30,6 +30,9 @@ import math
 import re
 from typing import Any
 
+from qpservo.errors import QPServoError
+from relations.names import VIEWS
+
 MAX_REPLY_CHARS = 50_000
 MAX_LITERAL_CHARS = 20_000
 
@@ -46,7 +49,7 @@ _LITERAL_NODES = (ast.Expression, ast.Dict, ast.Tuple, ast.List, ast.Set, ast.Co
 _LITERAL_NODES += (ast.UnaryOp, ast.USub, ast.UAdd, ast.Load)
 
 
-class ReplyError(ValueError):
+class ReplyError(QPServoError, ValueError):
     """The reply could not be used; the message says what to fix (sent back on retry)."""
 
 
@@ -346,7 +349,7 @@ def parse_object_reply(text: str, obj: str, *, numbered: bool = False) -> tuple[
 
 
 def parse_relation_reply(
-    text: str, views: tuple[str, ...] = ("left", "right"), *, numbered: bool = False
+    text: str, views: tuple[str, ...] = VIEWS, *, numbered: bool = False
 ) -> dict[str, Any]:
     """-> {'peg': {view: (name, point)}, 'hole': {...}, 'relations': {phase: text}}.
 

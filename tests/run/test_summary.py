@@ -1,6 +1,6 @@
 """The end-of-run table names the selector used and any fallback; no video, no gif."""
 
-from qpservo.run.runner import print_summary
+from qpservo.run.summary import print_summary
 
 
 def report(**kw):

@@ -12,7 +12,8 @@ from fake_models import StyleModel
 from fake_openai import FakeOpenAI
 
 from qpservo.perception.observe import observe
-from qpservo.run.runner import EpisodeOptions, open_world, print_summary, run_episode_file
+from qpservo.run.runner import EpisodeOptions, open_world, run_episode_file
+from qpservo.run.summary import print_summary
 from qpservo.task.spec import Task
 
 OPTS = EpisodeOptions(image_size=(320, 240), progress=False, video=False, seed=0)
