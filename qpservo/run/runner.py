@@ -180,6 +180,11 @@ def run_episode_file(
         )
         try:
             result = ep.run()
+            if ep.selection is not None:  # which selector was used, and any fallback
+                fields = selector_fields(ep.selection)
+                report.update(**fields)
+                report.flush()
+                result.update(fields)
         finally:
             if options.progress:
                 sys.stderr.write("\n")
@@ -196,8 +201,9 @@ def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -
     from qpservo.selectors import LLMSelector, make_selector
     from qpservo.selectors.recording import RecordedGeometricSelector
 
+    progress = _progress_printer() if options.progress else None
     if not options.record:
-        return make_selector(task)
+        return make_selector(task, progress=progress)
     if out_dir is None:
         raise ValueError("recording a transcript needs an output folder (--out)")
     path = Path(out_dir) / "transcript.json"
@@ -205,7 +211,7 @@ def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -
     if backend == "geometric":
         return RecordedGeometricSelector(path)
     if backend == "llm":
-        return _RecordingLLM(LLMSelector(), path)
+        return _RecordingLLM(LLMSelector(progress=progress), path)
     raise ValueError(f"--record works with the geometric or llm selector, not {backend!r}")
 
 
@@ -216,3 +222,12 @@ class _RecordingLLM:
     def select(self, task: Task, images: Any, **kw: Any) -> Any:
         sel = task.selector.model_copy(update={"record": str(self.path)})
         return self.llm.select(task.model_copy(update={"selector": sel}), images, **kw)
+
+
+def selector_fields(selection: Any) -> dict[str, Any]:
+    """Top-level report fields: the selector used, the one asked for, why it fell back."""
+    return {
+        "selector_used": selection.backend,
+        "selector_requested": selection.requested,
+        "selector_fallback": list(selection.fallback),
+    }

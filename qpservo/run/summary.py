@@ -6,21 +6,39 @@ from pathlib import Path
 from typing import Any
 
 
-def print_summary(report: dict, out_dir: str | Path) -> None:
-    """The end-of-run table."""
+def _selector_row(report: dict) -> tuple[str, list[str]]:
+    """('llm' / 'geometric (fallback from llm)' ..., the fallback reasons)."""
+    sel = report.get("selector") or {}
+    used = report.get("selector_used") or sel.get("backend") or "?"
+    asked = report.get("selector_requested") or sel.get("requested") or used
+    why = list(report.get("selector_fallback") or sel.get("fallback") or [])
+    if not why:
+        return used, []
+    if used == "geometric":
+        return f"geometric (fallback from {asked})", why
+    return f"{used} (partial fallback)", why
+
+
+def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> None:
+    """The end-of-run table (names the selector used and any fallback)."""
     from rich.console import Console
     from rich.table import Table
 
     def f(x: Any, nd: int = 2) -> str:
         return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
 
-    tab = Table(title=f"qpservo run — {'SUCCESS' if report.get('success') else 'FAILED'}")
+    used, why = _selector_row(report)
+    verdict = "SUCCESS" if report.get("success") else "FAILED"
+    if why:
+        verdict += " (selector fell back)"
+    tab = Table(title=f"qpservo run — {verdict}")
     tab.add_column("figure")
     tab.add_column("value", justify="right")
     sse = report.get("sse_px") or {}
     tsse = report.get("true_sse_px") or {}
     rows = [
         ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
+        ("selector", used),
         (
             "phases",
             " → ".join(
@@ -50,4 +68,10 @@ def print_summary(report: dict, out_dir: str | Path) -> None:
     for k, v in rows:
         tab.add_row(k, v)
     Console().print(tab)
-    print(f"report: {out_dir}/report.json, error.png, snapshots.png, episode.gif")
+    for line in why[:3]:
+        print(f"selector fallback: {line}")
+    if len(why) > 3:
+        print(f"selector fallback: ... and {len(why) - 3} more (report.json)")
+    names = ["error.png", "snapshots.png"] + (["episode.gif"] if video else [])
+    present = [n for n in names if (Path(out_dir) / n).exists()]
+    print(f"report: {out_dir}/report.json" + "".join(f", {n}" for n in present))
