@@ -1,0 +1,159 @@
+"""Image geometry the semantic points are built from: lines, polylines, polygons, conics,
+homographies, and a small robust least-squares refinement."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from qpservo.perception.points import SemanticError
+
+
+@dataclass(frozen=True)
+class Line:
+    """A 2D line through ``point`` with unit ``direction`` (both shape (2,))."""
+
+    point: np.ndarray
+    direction: np.ndarray
+
+    def distance(self, pts: np.ndarray) -> np.ndarray:
+        """Signed distance of (N, 2) points from the line, shape (N,)."""
+        n = np.array([-self.direction[1], self.direction[0]])
+        return (pts - self.point) @ n
+
+    def intersect(self, other: Line) -> np.ndarray | None:
+        a = np.column_stack([self.direction, -other.direction])
+        if abs(np.linalg.det(a)) < 1e-6:
+            return None
+        st = np.linalg.solve(a, other.point - self.point)
+        return self.point + st[0] * self.direction
+
+
+def fit_line(pts: np.ndarray) -> Line:
+    vx, vy, x0, y0 = cv2.fitLine(pts.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).ravel()
+    d = np.array([vx, vy], float)
+    if d[1] < 0:  # orient downwards (+v)
+        d = -d
+    return Line(np.array([x0, y0], float), d / np.linalg.norm(d))
+
+
+def polyline_distance(pts: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """Distance of each point (N, 2) to the open polyline through verts (K, 2)."""
+    if len(verts) < 2:
+        return np.full(len(pts), np.inf)
+    p, d = verts[:-1], np.diff(verts, axis=0)  # (K-1, 2) segment starts and vectors
+    rel = pts[:, None, :] - p[None]  # (N, K-1, 2)
+    t = np.clip((rel * d).sum(axis=2) / np.maximum((d * d).sum(axis=1), 1e-12), 0, 1)
+    off = rel - t[..., None] * d
+    return np.sqrt((off * off).sum(axis=2).min(axis=1))
+
+
+def unit_polygon(n_sides: int) -> np.ndarray:
+    ang = 2 * np.pi * np.arange(n_sides) / n_sides
+    return np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def apply_homography(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    q = np.c_[pts, np.ones(len(pts))] @ h.T
+    return q[:, :2] / q[:, 2:]
+
+
+def refine_robust(resid, x0: np.ndarray, *, iters: int = 6, f_scale: float = 3.0, tol=1e-4):
+    """A few Levenberg-Marquardt steps on a soft-l1 loss (re-weighted least squares,
+    forward-difference Jacobian) from a good start, until a step is below ``tol`` (in
+    the units of x); None if it diverges."""
+
+    def cost(rr: np.ndarray) -> float:
+        return float(np.sum(np.sqrt(1 + (rr / f_scale) ** 2) - 1))
+
+    x, lam = x0.copy(), 1e-3
+    r = resid(x)
+    for _ in range(iters):
+        w = (1 + (r / f_scale) ** 2) ** -0.25  # square root of the soft-l1 IRLS weight
+        h = 1e-6 * np.maximum(1.0, np.abs(x))
+        jac = np.column_stack(
+            [(resid(x + hi * e) - r) / hi for hi, e in zip(h, np.eye(len(x)), strict=True)]
+        )
+        jw, rw = jac * w[:, None], r * w
+        a = jw.T @ jw
+        step = np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), -(jw.T @ rw))
+        r_new = resid(x + step)
+        if cost(r_new) <= cost(r):
+            x, r, lam = x + step, r_new, lam * 0.3
+            if np.abs(step).max() < tol:
+                break
+        else:
+            lam *= 10
+    return x if np.all(np.isfinite(x)) else None
+
+
+def closed_polygon_vertices(contour: np.ndarray, n_sides: int) -> np.ndarray:
+    """The n corners (in contour order) of a closed polygonal contour (M, 2), each the
+    intersection of the lines fitted to its two edges; raises SemanticError."""
+    c32 = contour.astype(np.float32).reshape(-1, 1, 2)
+    peri = cv2.arcLength(c32, True)
+    approx = None
+    for frac in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05, 0.07):
+        a = cv2.approxPolyDP(c32, frac * peri / n_sides * 2, True).reshape(-1, 2)
+        if len(a) == n_sides:
+            approx = a.astype(float)
+            break
+    if approx is None:
+        raise SemanticError(f"hole opening is not a {n_sides}-gon in this view")
+    lines = []
+    for i in range(n_sides):
+        p, q = approx[i], approx[(i + 1) % n_sides]
+        d = q - p
+        length = np.hypot(*d)
+        d = d / length
+        u = (contour - p) @ d
+        off = np.abs(Line(p, d).distance(contour))
+        sel = (u > 0.15 * length) & (u < 0.85 * length) & (off < 2.0)
+        lines.append(fit_line(contour[sel]) if np.count_nonzero(sel) >= 4 else Line(p, d))
+    verts = []
+    for i in range(n_sides):
+        x = lines[i - 1].intersect(lines[i])
+        verts.append(approx[i] if x is None or np.hypot(*(x - approx[i])) > 5 else x)
+    return np.array(verts)
+
+
+def diagonals_intersection(verts: np.ndarray) -> np.ndarray:
+    """Least-squares meeting point of the long diagonals V_i V_{i+n/2} of an even polygon
+    image (n, 2): the image of its centre, exact under perspective."""
+    n = len(verts)
+    rows, rhs = [], []
+    for i in range(n // 2):
+        p, q = verts[i], verts[i + n // 2]
+        d = (q - p) / np.hypot(*(q - p))
+        nrm = np.array([-d[1], d[0]])
+        rows.append(nrm)
+        rhs.append(nrm @ p)
+    x, *_ = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)
+    return x
+
+
+def plane_conic(hole_inner: np.ndarray) -> np.ndarray:
+    """Shape of a horizontal circle's image near the hole: the (2, 2) matrix Q of the
+    ellipse fitted to the opening's rim, x^T Q x = 1 about its centre [1/px^2].
+
+    (A regular polygon's fitted ellipse is the image of a circle too, by symmetry.)
+    Used to give the peg's bottom face the same foreshortening as the hole's top."""
+    if len(hole_inner) < 6:
+        raise SemanticError("hole opening too small for an ellipse fit")
+    (_, _), (w, h), ang = cv2.fitEllipseDirect(hole_inner.astype(np.float32))
+    if min(w, h) <= 0:
+        raise SemanticError("degenerate hole opening")
+    t = np.radians(ang)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    return rot @ np.diag([4.0 / w**2, 4.0 / h**2]) @ rot.T
+
+
+def quarter_turn(conic: np.ndarray) -> np.ndarray:
+    """J = A R90 A^-1 with A A^T = Q^-1: maps the image of a horizontal edge vector to the
+    image of the perpendicular edge of the same length (for a plane of shape ``conic``)."""
+    evals, evecs = np.linalg.eigh(np.linalg.inv(conic))
+    a = evecs @ np.diag(np.sqrt(evals)) @ evecs.T
+    r90 = np.array([[0.0, -1.0], [1.0, 0.0]])
+    return a @ r90 @ np.linalg.inv(a)

@@ -1,0 +1,147 @@
+"""The hole's semantic points and its top plane (the opening's conic and, for a polygonal
+opening, its homography) from the fixture's mask.
+
+The fixture's top face is red and the hole's walls and bottom are not, so the red mask has
+an inner contour, the opening's top rim. Its area centroid is the opening centre (affine
+images keep centroids; a polygonal rim's centre is its diagonals' meeting point, exact
+under perspective); rim points next to the peg are treated as occluded, and a partly
+occluded round rim is fitted with an ellipse on the visible arc. A polygonal rim that is
+occluded gives no value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from qpservo.perception.geometry import (
+    apply_homography,
+    closed_polygon_vertices,
+    diagonals_intersection,
+    plane_conic,
+    polyline_distance,
+    unit_polygon,
+)
+from qpservo.perception.points import SemanticError
+
+
+@dataclass(frozen=True)
+class HolePlane:
+    """The hole fixture's top plane as one view sees it.
+
+    conic: ``plane_conic`` (2, 2), the opening's ellipse (its foreshortening);
+    homography: ``plane_homography`` (3, 3) for a polygonal opening, else None."""
+
+    conic: np.ndarray
+    homography: np.ndarray | None = None
+
+
+def hole_plane(rim: np.ndarray, shape: str) -> HolePlane:
+    """HolePlane from the opening's rim contour (M, 2) [px] and the hole's shape name."""
+    n_sides = {"square": 4, "hexagon": 6}.get(shape)
+    homography = None
+    if n_sides is not None:
+        try:
+            homography = plane_homography(rim, n_sides)
+        except SemanticError:
+            homography = None
+    return HolePlane(plane_conic(rim), homography)
+
+
+def plane_homography(hole_inner: np.ndarray, n_sides: int) -> np.ndarray:
+    """Homography (3, 3) from the hole's top plane to the image, the plane in units of
+    the opening's circumradius about its centre, fitted to a polygonal opening's rim
+    contour (M, 2) [px] (corners first, then the whole rim); raises SemanticError.
+
+    Every horizontal plane's image is this homography composed with a planar
+    similarity: parallel planes share the vanishing line, and the homology between
+    their images only scales and shifts the plane's coordinates. That makes the fit of
+    the peg's bottom face (``fit_polygon_projective``) exact under perspective."""
+    from scipy.optimize import least_squares
+
+    verts = closed_polygon_vertices(hole_inner, n_sides)
+    unit = unit_polygon(n_sides)
+    h, _ = cv2.findHomography(unit, verts, 0)
+    if h is None or abs(h[2, 2]) < 1e-12:
+        raise SemanticError("degenerate hole opening: no homography to its corners")
+    closed = np.vstack([unit, unit[:1]])
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        return polyline_distance(
+            hole_inner, apply_homography(np.append(x, 1.0).reshape(3, 3), closed)
+        )
+
+    r = least_squares(resid, (h / h[2, 2]).ravel()[:8], loss="soft_l1", f_scale=1.0, x_scale="jac")
+    return np.append(r.x, 1.0).reshape(3, 3)
+
+
+def hole_points(
+    inner: list[np.ndarray],
+    shape: str,
+    *,
+    occluder: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    occlusion_margin_px: int = 3,
+    min_visible: float = 0.6,
+) -> dict[str, np.ndarray]:
+    """Named semantic points of the hole opening from the red mask's inner contours.
+
+    inner: inner contours of the fixture's mask, largest first, each (M, 2) [px].
+    occluder: (H, W) bool mask of whatever may cover the rim (the peg), or None.
+    mask: the fixture's (H, W) bool mask; with an occluder, the opening is taken from
+    (mask | occluder) so a peg that cuts the red ring still leaves an inner contour.
+    Raises SemanticError when the opening is not visible enough.
+    """
+    if mask is not None and occluder is not None and occluder.any():
+        # the peg may cut the red ring: close it with the peg's pixels, whose rim points
+        # then count as occluded
+        from qpservo.perception.segmentation import contours_of, largest_component
+
+        both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
+        _, inner = contours_of(both)
+    if not inner or len(inner[0]) < 12:
+        raise SemanticError(
+            "hole fixture mask has no inner contour (the opening is not visible, or the "
+            "hole's walls are segmented as red too)"
+        )
+    rim = inner[0]
+    visible = np.ones(len(rim), bool)
+    if occluder is not None and occluder.any():
+        k = 2 * occlusion_margin_px + 3
+        occ = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+        h, w = occ.shape
+        ui = np.clip(np.round(rim[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.round(rim[:, 1]).astype(int), 0, h - 1)
+        visible = ~occ[vi, ui]
+    frac = visible.mean()
+    pts: dict[str, np.ndarray] = {}
+    n_sides = {"square": 4, "hexagon": 6}.get(shape)
+    if frac > 0.995 and n_sides is not None:
+        verts = closed_polygon_vertices(rim, n_sides)
+        center = diagonals_intersection(verts)
+        vis = rim
+    elif frac > 0.995:
+        m = cv2.moments(rim.astype(np.float32))
+        if m["m00"] <= 0:
+            raise SemanticError("hole opening has zero area")
+        center = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        vis = rim
+    elif shape == "cylinder" and frac >= min_visible and visible.sum() >= 12:
+        (cx, cy), _, _ = cv2.fitEllipseDirect(rim[visible].astype(np.float32))
+        center = np.array([cx, cy], float)
+        vis = rim[visible]
+    else:
+        raise SemanticError(
+            f"hole opening is {100 * (1 - frac):.0f}% occluded; cannot measure its centre"
+        )
+    pts["hole_top_center"] = center
+    for name, idx in (
+        ("hole_far_rim", np.argmin(vis[:, 1])),
+        ("hole_near_rim", np.argmax(vis[:, 1])),
+        ("hole_left_rim", np.argmin(vis[:, 0])),
+        ("hole_right_rim", np.argmax(vis[:, 0])),
+    ):
+        pts[name] = vis[idx].astype(float)
+    return pts

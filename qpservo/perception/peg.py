@@ -1,0 +1,176 @@
+"""The peg's semantic points from its outer contour.
+
+In an affine (weak-perspective) image the side lines touch the bottom outline at two
+antipodal points of the (centrally symmetric) bottom face, so the face centre is the
+midpoint of the two bottom silhouette corners. For a square or hexagonal peg those corners
+are sharp (:mod:`qpservo.perception.peg_polygon`); for a cylinder they are tangent points
+(ill-defined along the line), so the bottom arc is fitted instead: in the frame (t across,
+s along the axis) the bottom ellipse is ``s = s_c + b sqrt(1 - (t / w)^2)``, linear in
+(s_c, b).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpservo.perception.geometry import Line
+from qpservo.perception.hole import HolePlane
+from qpservo.perception.peg_outline import PegGeometry, axis_of, bottom_chain, side_lines
+from qpservo.perception.peg_polygon import (
+    chain_between,
+    fit_polygon_projective,
+    polygon_center_affine,
+)
+from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
+
+PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
+
+
+def peg_geometry(
+    contour: np.ndarray,
+    shape: str,
+    *,
+    plane: HolePlane | None = None,
+    image_size: tuple[int, int] | None = None,
+    face_hint: np.ndarray | None = None,
+) -> PegGeometry:
+    """Semantic points of a peg from its outer contour (N, 2) [px] and its shape name.
+
+    plane: optional ``hole_plane`` of this view. With a polygonal opening's homography a
+    polygonal peg's bottom face is fitted under full perspective (``fit_polygon_projective``);
+    otherwise the opening's ellipse regularises a cylinder's bottom-ellipse height (the
+    arc alone fixes it poorly) and a polygon's affine fit, and a square peg showing a
+    single bottom edge (seen face-on) gets its centre half a side behind that edge.
+    face_hint: the ``face`` of the previous frame's PegGeometry, to start the projective
+    fit from (a tracker's warm start; the fit falls back to a full search).
+    """
+    conic = plane.conic if plane is not None else None
+    if len(contour) < 20:
+        raise SemanticError(f"peg contour too small ({len(contour)} points)")
+    (left, left_low), (right, right_low) = side_lines(contour, image_size=image_size)
+    v0, v1 = contour[:, 1].min(), contour[:, 1].max()
+    axis = axis_of(left, right, (v0, v1))
+    n_axis = np.array([-axis.direction[1], axis.direction[0]])
+    chain, s, t, _ = bottom_chain(contour, axis, left, right, margin=1.0)
+    if len(chain) < 6:
+        raise SemanticError("peg silhouette has no visible bottom edge")
+    if shape == "cylinder":
+        pts, face = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic), None
+    else:
+        sides = ((left, left_low), (right, right_low))
+        pts, face = _polygon_points(contour, shape, chain, s, t, sides, axis, plane, face_hint)
+    s_all = (contour - axis.point) @ axis.direction
+    pts["peg_axis_top"] = axis.point + s_all.min() * axis.direction
+    return PegGeometry(left=left, right=right, axis=axis, points=pts, face=face)
+
+
+def peg_points(
+    contour: np.ndarray,
+    shape: str,
+    *,
+    plane: HolePlane | None = None,
+    image_size: tuple[int, int] | None = None,
+) -> dict[str, np.ndarray]:
+    """Named semantic points of a peg (see DESCRIPTIONS), each (2,) [px].
+
+    image_size (width, height) [px] sharpens the test that the side lines are images of
+    vertical edges (meeting below the image, near its vertical centre line)."""
+    return peg_geometry(contour, shape, plane=plane, image_size=image_size).points
+
+
+def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_axis, conic):
+    """A cylinder's bottom corners, centre and lowest point from its bottom arc."""
+    pts: dict[str, np.ndarray] = {}
+
+    # bottom arc: s = s_c + b * sqrt(1 - (t/w)^2), least squares in (s_c, b), with t
+    # and w measured across the (converging) side lines at each point's level
+    def across(p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        row = Line(p, n_axis)
+        pl, pr = left.intersect(row), right.intersect(row)
+        return None if pl is None or pr is None else (pl, pr)
+
+    ts, ss, ws = [], [], []
+    for p, sp in zip(chain, s, strict=True):
+        lr = across(p)
+        if lr is None:
+            continue
+        pl, pr = lr
+        w_loc = 0.5 * np.hypot(*(pr - pl))
+        tt = (p - 0.5 * (pl + pr)) @ ((pr - pl) / (2 * w_loc))
+        if abs(tt) < 0.92 * w_loc:
+            ts.append(tt / w_loc)
+            ss.append(sp)
+            ws.append(w_loc)
+    if len(ts) < 6:
+        raise SemanticError("peg bottom edge too short to fit")
+    ts, ss = np.array(ts), np.array(ss)
+    w = float(np.median(ws))
+    # the arc rises at most one half-width above its lowest point (b <= w): drop the rest
+    keep = ss > ss.max() - 1.1 * w
+    ts, ss = ts[keep], ss[keep]
+    prior = None
+    if conic is not None:
+        # same foreshortening as the hole's opening: b / w = (a^T Q a)^-1/2 / (n^T Q^-1 n)^1/2
+        w_h = np.sqrt(n_axis @ np.linalg.inv(conic) @ n_axis)
+        b_h = 1.0 / np.sqrt(axis.direction @ conic @ axis.direction)
+        prior = (b_h / w_h) * w
+    # the contour's noise is per pixel of outline: denser points (a finer render's
+    # contour) each weigh less, so the prior on b weighs the same at any density
+    spacing = float(np.median(np.hypot(*np.diff(contour, axis=0).T)))
+    sigma_pt = CONTOUR_SIGMA_PX / np.sqrt(np.clip(spacing, 0.1, 1.0))
+    for _ in range(3):  # least squares with outlier rejection (and the prior on b)
+        a = np.column_stack([np.ones(len(ts)), np.sqrt(np.clip(1 - ts**2, 0, 1))])
+        a_w, y_w = a / sigma_pt, ss / sigma_pt
+        if prior is not None:
+            sig = PRIOR_REL_SIGMA * prior + 0.2
+            a_w = np.vstack([a_w, [0.0, 1.0 / sig]])
+            y_w = np.append(y_w, prior / sig)
+        (s_c, b), *_ = np.linalg.lstsq(a_w, y_w, rcond=None)
+        res = np.abs(a @ np.array([s_c, b]) - ss)
+        good = res < max(1.0, 3 * np.median(res))
+        if good.all() or good.sum() < 6:
+            break
+        ts, ss = ts[good], ss[good]
+    lr = across(axis.point + s_c * axis.direction)
+    if lr is None:
+        raise SemanticError("peg side lines are parallel to the axis normal")
+    pts["peg_bottom_left"], pts["peg_bottom_right"] = lr
+    center = 0.5 * (lr[0] + lr[1])
+    pts["peg_bottom_center"] = center
+    pts["peg_lowest"] = center + b * axis.direction
+    return pts
+
+
+def _polygon_points(contour, shape: str, chain, s, t, sides, axis: Line, plane, face_hint):
+    """A polygonal peg's bottom corners, centre (projective fit, else affine) and lowest
+    point; also the projective solution (or None)."""
+    (left, left_low), (right, right_low) = sides
+    conic = plane.conic if plane is not None else None
+    pts: dict[str, np.ndarray] = {}
+    face = None
+    n_sides = {"square": 4, "hexagon": 6}.get(shape)
+    if n_sides is None:
+        raise SemanticError(f"unknown peg shape {shape!r} (cylinder, square, hexagon)")
+    arc = chain_between(contour, left_low, right_low, axis)
+    fit = None
+    if plane is not None and plane.homography is not None:
+        bottom = arc[(np.abs(left.distance(arc)) > 1.0) & (np.abs(right.distance(arc)) > 1.0)]
+        if len(bottom) >= 8:
+            fit = fit_polygon_projective(
+                bottom, n_sides, plane.homography, left, right, axis, hint=face_hint
+            )
+    if fit is not None:
+        pts["peg_bottom_center"], corners, face = fit
+        pts["peg_bottom_left"], pts["peg_bottom_right"] = corners
+    else:
+        polygon_center_affine(
+            contour, arc, left, right, left_low, right_low, axis, n_sides, conic, pts
+        )
+    ks = int(np.argmax(s))
+    on_axis = np.abs(t) < 2.0
+    if on_axis.any():
+        j = np.argmax(np.where(on_axis, s, -np.inf))
+        pts["peg_lowest"] = axis.point + s[j] * axis.direction
+    else:
+        pts["peg_lowest"] = chain[ks]
+    return pts, face

@@ -1,0 +1,165 @@
+"""A peg silhouette's straight sides, its axis and its bottom outline.
+
+The silhouette of a vertical prism or cylinder is bounded by two straight side lines and,
+at the bottom, by the near half of the bottom face's outline. The sides are images of
+vertical edges, so (camera looking down, no roll) they converge downwards to a vanishing
+point below the image, or are parallel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from qpservo.perception.geometry import Line, fit_line
+from qpservo.perception.points import SemanticError
+
+
+def side_lines(
+    contour: np.ndarray,
+    *,
+    image_size: tuple[int, int] | None = None,
+    max_tilt_deg: float = 40.0,
+    min_len_frac: float = 0.15,
+    max_roll_deg: float = 8.0,
+) -> tuple[tuple[Line, np.ndarray], tuple[Line, np.ndarray]]:
+    """The two straight silhouette sides of a peg contour (N, 2): ((left, corner), (right,
+    corner)) with a rough bottom corner a few px up each side.
+
+    The sides are images of vertical edges, so (camera looking down, no roll) they
+    converge downwards to a vanishing point below the image, or are parallel. Among
+    the long near-vertical hull edges left and right of the silhouette, the pair that
+    satisfies this and sits lowest is taken: edges higher up may be occlusion
+    boundaries (the gripper's fingers); steep edges of the bottom outline fail the
+    vanishing-point test. With ``image_size`` (width, height) the vanishing point must
+    also lie below the image centre within ``max_roll_deg`` (upright cameras).
+    """
+    hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2).astype(float)
+    poly = cv2.approxPolyDP(hull.astype(np.float32).reshape(-1, 1, 2), 1.0, True)
+    poly = poly.reshape(-1, 2).astype(float)
+    n = len(poly)
+    v_top, v_bot = contour[:, 1].min(), contour[:, 1].max()
+    height = v_bot - v_top
+    cu = contour[:, 0].mean()
+    v_lim = float(image_size[1]) if image_size else v_bot + 2 * height
+    cand: dict[str, list[tuple[np.ndarray, np.ndarray, Line]]] = {"left": [], "right": []}
+    for i in range(n):
+        p, q = poly[i], poly[(i + 1) % n]
+        d = q - p
+        length = np.hypot(*d)
+        tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
+        if tilt > max_tilt_deg or length < min_len_frac * height:
+            continue
+        side = "left" if (p[0] + q[0]) / 2 < cu else "right"
+        cand[side].append((p, q, fit_line(np.array([p, q]))))
+    best = None
+    for pl, ql, ll in cand["left"]:
+        for pr, qr, lr in cand["right"]:
+            cross = ll.direction[0] * lr.direction[1] - ll.direction[1] * lr.direction[0]
+            x = ll.intersect(lr) if abs(cross) > np.sin(np.radians(3.0)) else None
+            if x is not None and x[1] < v_lim:
+                continue  # they meet above the image bottom: not two vertical edges
+            if x is not None and image_size is not None:
+                # an upright camera (no roll) sees the vertical vanishing point at u = cx
+                cx, cy = (image_size[0] - 1) / 2, (image_size[1] - 1) / 2
+                if abs(x[0] - cx) > np.tan(np.radians(max_roll_deg)) * (x[1] - cy):
+                    continue
+            low = max(pl[1], ql[1]) + max(pr[1], qr[1])
+            length = min(np.hypot(*(ql - pl)), np.hypot(*(qr - pr)))
+            score = low + 0.1 * length
+            if best is None or score > best[0]:
+                best = (score, (pl, ql), (pr, qr))
+    if best is None:
+        raise SemanticError(
+            "peg silhouette has no two straight sides converging downwards (is the peg "
+            "upright and unoccluded?)"
+        )
+    found = [best[1], best[2]]
+    found.sort(key=lambda pq: pq[0][0] + pq[1][0])  # left first
+    lines = []
+    for p, q in found:
+        rough = fit_line(np.array([p, q]))
+        s = (contour - rough.point) @ rough.direction
+        sp, sq = sorted(((p - rough.point) @ rough.direction, (q - rough.point) @ rough.direction))
+        sel = (np.abs(rough.distance(contour)) < 1.5) & (s > sp + 2) & (s < sq - 2)
+        pts = contour[sel] if np.count_nonzero(sel) >= 4 else np.array([p, q])
+        line = grow_from_bottom(pts, rough) if len(pts) >= 16 else fit_line(pts)
+        # rough bottom corner: a little above the edge's lower end, so the bottom arc starts
+        # on the side line and the corner is found by intersection
+        low_end = p if p[1] > q[1] else q
+        s_low = (low_end - line.point) @ line.direction
+        lines.append((line, line.point + (s_low - 6.0) * line.direction))
+    return lines[0], lines[1]
+
+
+def grow_from_bottom(pts: np.ndarray, rough: Line, *, tol: float = 0.6) -> Line:
+    """Line through a side's contour points (N, 2), grown upwards from its lowest part:
+    the top of a side may be an occluding finger's edge a pixel or two off the side's
+    line, and the lower end, next to the bottom face, matters most."""
+    order = np.argsort(-((pts - rough.point) @ rough.direction))  # lowest first
+    pts = pts[order]
+    n0 = max(8, len(pts) // 3)
+    line = fit_line(pts[:n0])
+    d = np.abs(line.distance(pts))
+    bad = np.nonzero(d[n0:] > tol)[0]
+    # stop at the first of three consecutive points off the line
+    runs = [b for b in bad if {b, b + 1, b + 2} <= set(bad)]
+    end = n0 + (runs[0] if runs else len(pts) - n0)
+    return fit_line(pts[:end])
+
+
+@dataclass(frozen=True)
+class PegGeometry:
+    """Intermediate geometry of a peg silhouette (all in pixels)."""
+
+    left: Line
+    right: Line
+    axis: Line
+    points: dict[str, np.ndarray]
+    face: np.ndarray | None = None  # projective bottom-face fit (c_x, c_y, sigma, psi), if any
+
+
+def axis_of(left: Line, right: Line, v_levels: tuple[float, float]) -> Line:
+    """Midline of the two side lines: through their midpoints at two image rows."""
+    mids = []
+    for v in v_levels:
+        row = Line(np.array([0.0, v]), np.array([1.0, 0.0]))
+        pl, pr = left.intersect(row), right.intersect(row)
+        if pl is None or pr is None:
+            raise SemanticError("peg side lines are horizontal")
+        mids.append(0.5 * (pl + pr))
+    d = mids[1] - mids[0]
+    return Line(mids[0], d / np.linalg.norm(d))
+
+
+def bottom_chain(contour: np.ndarray, axis: Line, left: Line, right: Line, margin: float):
+    """Contour points below the silhouette's mid-height and strictly between the sides."""
+    s = (contour - axis.point) @ axis.direction
+    # inside between the side lines, with a margin
+    inside_l = np.abs(left.distance(contour)) > margin
+    inside_r = np.abs(right.distance(contour)) > margin
+    t = axis.distance(contour)
+    w_l, w_r = (
+        np.abs(axis.distance(left.point[None])[0]),
+        np.abs(axis.distance(right.point[None])[0]),
+    )
+    w = 0.5 * (w_l + w_r)
+    between = np.abs(t) < w - margin
+    low = s > np.median(s)
+    sel = inside_l & inside_r & between & low
+    return contour[sel], s[sel], t[sel], w
+
+
+def chain_between(contour: np.ndarray, a: np.ndarray, b: np.ndarray, axis: Line) -> np.ndarray:
+    """The contour arc from the point nearest ``a`` to the one nearest ``b`` that passes
+    through the lowest point along ``axis``; shape (K, 2)."""
+    ia = int(np.argmin(np.hypot(*(contour - a).T)))
+    ib = int(np.argmin(np.hypot(*(contour - b).T)))
+    n = len(contour)
+    arc1 = contour[np.arange(ia, ia + ((ib - ia) % n) + 1) % n]
+    arc2 = contour[np.arange(ib, ib + ((ia - ib) % n) + 1) % n][::-1]
+    s1 = ((arc1 - axis.point) @ axis.direction).max()
+    s2 = ((arc2 - axis.point) @ axis.direction).max()
+    return arc1 if s1 >= s2 else arc2

@@ -1,0 +1,361 @@
+"""The bottom-face centre of a polygonal peg (square, hexagon) from its silhouette.
+
+With the opening's homography the face is fitted under full perspective
+(:func:`fit_polygon_projective`); otherwise an affine model: the bottom corners found by
+intersecting the side lines with the bottom edges, the centre of the regular polygon
+through them, guarded by a fit regularised by the opening's conic.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from qpservo.perception.geometry import (
+    Line,
+    apply_homography,
+    fit_line,
+    polyline_distance,
+    quarter_turn,
+    refine_robust,
+    unit_polygon,
+)
+from qpservo.perception.peg_outline import chain_between
+from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
+
+CORNER_FIT_PX = 0.8  # corner polygon explains the outline this well (mean distance) [px]
+
+
+CORNER_AGREE_PX = 2.5  # corner-based and plane-fitted polygon centres must agree this well
+
+
+STRETCH_SIGMA = 0.3  # prior on a polygon's foreshortening relative to the hole's
+PROJECTIVE_TOUCH_PX = 1.0  # the fitted bottom polygon must touch both side lines this well
+
+
+PROJECTIVE_SPREAD_PX = 0.75  # ... and explain the bottom outline this well (median)
+
+
+PROJECTIVE_MAX_POINTS = 40  # outline points used by the fit (evenly subsampled)
+
+
+def polygon_center_affine(
+    contour: np.ndarray,
+    chain: np.ndarray,
+    left: Line,
+    right: Line,
+    left_low: np.ndarray,
+    right_low: np.ndarray,
+    axis: Line,
+    n_sides: int,
+    conic: np.ndarray | None,
+    pts: dict[str, np.ndarray],
+) -> None:
+    """Polygonal peg without the opening's homography (affine image model): the bottom
+    corners, then the centre from the corners or a plane-regularised fit; fills
+    ``pts`` (peg_bottom_left/right/center)."""
+    verts = _bottom_vertices(
+        contour, left, right, left_low, right_low, axis, max_vertices=n_sides // 2 + 1
+    )
+    pts["peg_bottom_left"], pts["peg_bottom_right"] = verts[0], verts[-1]
+    inner = (np.abs(left.distance(chain)) > 1.5) & (np.abs(right.distance(chain)) > 1.5)
+    by_corners, corner_cost = None, np.inf
+    if len(verts) >= 3 and np.count_nonzero(inner) >= 4:
+        hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
+        by_corners, corner_cost = _regular_polygon_center(
+            verts, n_sides, chain[inner], hull, return_cost=True
+        )
+    fitted = None
+    if corner_cost >= CORNER_FIT_PX and conic is not None and np.count_nonzero(inner) >= 8:
+        fitted = _fit_polygon_with_plane(chain[inner], n_sides, conic, left, right, verts)
+    if by_corners is not None and (
+        fitted is None
+        or corner_cost < CORNER_FIT_PX
+        or np.hypot(*(by_corners - fitted)) <= CORNER_AGREE_PX
+    ):
+        # the corners alone are unbiased; the plane-regularised fit guards them
+        pts["peg_bottom_center"] = by_corners
+    elif fitted is not None:
+        pts["peg_bottom_center"] = fitted
+    elif len(verts) == 2 and n_sides == 4 and conic is not None:
+        # one edge seen face-on: the centre is half a side behind its midpoint
+        off = 0.5 * quarter_turn(conic) @ (verts[1] - verts[0])
+        if off[1] > 0:  # behind = up in the image
+            off = -off
+        pts["peg_bottom_center"] = verts.mean(axis=0) + off
+    else:
+        hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2)
+        pts["peg_bottom_center"] = _regular_polygon_center(verts, n_sides, chain[inner], hull)
+
+
+def _bottom_vertices(
+    contour: np.ndarray,
+    left: Line,
+    right: Line,
+    left_low: np.ndarray,
+    right_low: np.ndarray,
+    axis: Line,
+    *,
+    max_vertices: int,
+) -> np.ndarray:
+    """Vertices of the visible bottom outline of a polygonal peg, left corner to right
+    corner; (K, 2).
+
+    The arc between the rough corners is split into straight edges (Douglas-Peucker),
+    short edges (split corners, anti-aliasing) and pieces running along a side line
+    are dropped, every edge is refitted to its contour points, and the vertices are the
+    intersections of consecutive lines in [left side, edges..., right side].
+    """
+    chain = chain_between(contour, left_low, right_low, axis)
+    approx = cv2.approxPolyDP(chain.astype(np.float32).reshape(-1, 1, 2), 1.5, False)
+    approx = approx.reshape(-1, 2).astype(float)
+    idx = [int(np.argmin(np.hypot(*(chain - p).T))) for p in approx]
+    segs = [chain[i : j + 1] for i, j in zip(idx[:-1], idx[1:], strict=True) if j > i]
+    # merge neighbours that are one straight edge (pixel staircases split by Douglas-Peucker)
+    merged = True
+    while merged and len(segs) > 1:
+        merged = False
+        for i in range(len(segs) - 1):
+            both = np.vstack([segs[i], segs[i + 1]])
+            if np.abs(fit_line(both).distance(both)).max() < 1.0:
+                segs[i : i + 2] = [both]
+                merged = True
+                break
+    edges = []
+    for seg in segs:
+        if np.hypot(*(seg[-1] - seg[0])) < 5.0:
+            continue
+        edges.append(fit_line(seg[1:-1]) if len(seg) >= 6 else fit_line(seg))
+    # model selection: which edges (dropping spurious ones at either end, where the
+    # outline runs into the side lines) give the polyline that best explains the arc
+    best = None
+    for k0 in range(min(3, len(edges) + 1)):
+        for k1 in range(min(3, len(edges) - k0 + 1)):
+            inner = edges[k0 : len(edges) - k1]
+            lines = [left, *inner, right]
+            verts = []
+            for la, lb in zip(lines[:-1], lines[1:], strict=True):
+                x = la.intersect(lb)
+                if x is None:
+                    break
+                verts.append(x)
+            if len(verts) != len(lines) - 1:
+                continue
+            verts = np.array(verts)
+            if len(verts) > max_vertices:
+                continue
+            off = max(np.hypot(*(chain - v).T).min() for v in verts)
+            # a corner off the silhouette means a wrong edge set
+            cost = polyline_distance(chain, verts).mean() + 0.1 * len(verts) + max(0, off - 2)
+            if best is None or cost < best[0]:
+                best = (cost, verts)
+    if best is None:
+        raise SemanticError(
+            "peg bottom outline does not fit a polygon with its corners on the silhouette "
+            "(is the peg occluded?)"
+        )
+    verts = best[1]
+    return verts
+
+
+def _fit_polygon_with_plane(
+    chain: np.ndarray,
+    n_sides: int,
+    plane: np.ndarray,
+    left: Line,
+    right: Line,
+    verts: np.ndarray,
+) -> np.ndarray | None:
+    """Centre of the peg's bottom n-gon fitted to its visible outline.
+
+    The polygon is the unit n-gon mapped by sigma * Q^-1/2 R(psi) + c: the foreshortening
+    Q of a horizontal plane comes from the hole's opening (``plane_conic``), so only
+    scale, rotation and centre (4 numbers) are fitted: to the bottom outline points
+    (robust loss) and to the two side lines, which must touch the polygon. Returns None
+    when the fit does not explain the outline (then the corner method is used)."""
+    from scipy.optimize import least_squares
+
+    evals, evecs = np.linalg.eigh(np.linalg.inv(plane))
+    a0 = evecs @ np.diag(np.sqrt(evals)) @ evecs.T  # A A^T = Q^-1 (unit circle -> opening)
+    ang = 2 * np.pi * np.arange(n_sides) / n_sides
+    unit = np.column_stack([np.cos(ang), np.sin(ang)])
+    if n_sides == 6:
+        unit = unit  # circumradius 1
+    nl = np.array([-left.direction[1], left.direction[0]])
+    nr = np.array([-right.direction[1], right.direction[0]])
+
+    ax = left.direction + right.direction
+    ax = ax / np.linalg.norm(ax)
+    nx = np.array([-ax[1], ax[0]])
+
+    def polygon(x: np.ndarray) -> np.ndarray:
+        sig, psi, cu, cv, eps, gam = x
+        r = np.array([[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]])
+        # foreshortening (stretch along the axis) and skew differ from the hole's
+        stretch = np.eye(2) + eps * np.outer(ax, ax) + gam * np.outer(nx, ax)
+        return (sig * (stretch @ a0 @ r @ unit.T)).T + [cu, cv]
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        q = polygon(x)
+        d = polyline_distance(chain, np.vstack([q, q[:1]]))
+        # the side lines are support lines of the polygon: extreme vertex on each line
+        dl = (q - left.point) @ nl
+        dr = (q - right.point) @ nr
+        sl = dl.max() if (dl.max() > -dl.min()) else dl.min()
+        sr = dr.max() if (dr.max() > -dr.min()) else dr.min()
+        return np.concatenate(
+            [d / CONTOUR_SIGMA_PX, [sl / 0.5, sr / 0.5, x[4] / STRETCH_SIGMA, x[5] / STRETCH_SIGMA]]
+        )
+
+    w = 0.5 * abs((right.point - left.point) @ nl)
+    # scale: the opening's ellipse has support half-width sqrt(n^T Q^-1 n) for sig = 1
+    sig0 = w / max(np.sqrt(nl @ np.linalg.inv(plane) @ nl), 1e-9)
+    c0 = 0.5 * (verts[0] + verts[-1])
+    best = None
+    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 8, endpoint=False):
+        x0 = np.array([sig0, psi0, c0[0], c0[1] - 0.3 * w, 0.0, 0.0])
+        try:
+            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=200)
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return None
+    d = polyline_distance(chain, np.vstack([polygon(best.x), polygon(best.x)[:1]]))
+    if np.median(d) > 1.0 or np.mean(d < 1.5) < 0.8:
+        return None
+    return best.x[2:4].copy()
+
+
+def _regular_polygon_center(
+    verts: np.ndarray,
+    n_sides: int,
+    chain: np.ndarray | None = None,
+    hull: np.ndarray | None = None,
+    *,
+    return_cost: bool = False,
+):
+    """Centre of a regular n-gon from the images of visible bottom vertices (K, 2).
+
+    The vertices are consecutive corners of the polygon except that a corner may hide
+    in a nearly straight join (an edge seen end-on), so every increasing assignment of
+    polygon indices is tried: each gives an affine image of the unit n-gon (exact for
+    3 vertices, least squares for more), scored by how well its boundary explains the
+    visible bottom outline ``chain`` and whether its hidden corners stay inside the
+    silhouette ``hull``. With two vertices the midpoint is returned.
+    """
+
+    k = len(verts)
+    if k > n_sides // 2 + 2:
+        raise SemanticError(
+            f"peg bottom outline has {k} corners; a {n_sides}-gon shows at most "
+            f"{n_sides // 2 + 2} (is the peg occluded?)"
+        )
+    if k < 3:
+        return verts.mean(axis=0)
+    ang_all = 2 * np.pi * np.arange(n_sides) / n_sides
+    model_all = np.column_stack([np.cos(ang_all), np.sin(ang_all), np.ones(n_sides)])
+    best = None
+    for idx in [tuple(range(k))]:
+        coef, *_ = np.linalg.lstsq(model_all[list(idx)], verts, rcond=None)
+        if chain is None:
+            return coef[2]
+        q = model_all @ coef
+        cost = polyline_distance(chain, np.vstack([q, q[:1]])).mean()
+        cost += 0.2 * np.linalg.norm(model_all[list(idx)] @ coef - verts, axis=1).mean()
+        if hull is not None:
+            h32 = hull.astype(np.float32).reshape(-1, 1, 2)
+            out = [-cv2.pointPolygonTest(h32, (float(x), float(y)), True) for x, y in q]
+            cost += sum(max(0.0, o - 1.0) for o in out)
+        if best is None or cost < best[0]:
+            best = (cost, coef[2])
+    if return_cost:
+        return best[1], best[0]
+    return best[1]
+
+
+def fit_polygon_projective(
+    chain: np.ndarray,
+    n_sides: int,
+    homography: np.ndarray,
+    left: Line,
+    right: Line,
+    axis: Line,
+    *,
+    hint: np.ndarray | None = None,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray] | None:
+    """Centre image of a polygonal peg's bottom face under full perspective.
+
+    The face is homography(c + sigma R(psi) unit n-gon) (see ``plane_homography``):
+    four numbers, fitted so that both side lines touch the polygon and the polygon's
+    boundary between its two touching corners, on the lower side, explains the visible
+    bottom outline ``chain`` (N, 2) [px] (robust loss). ``hint``: a previous solution
+    to start from; otherwise (or when it fails) six rotations are tried briefly and the
+    best one is refined. Returns (centre (2,), (left corner, right corner)) [px] and the
+    solution (4,), or None when the fit does not explain the silhouette."""
+    from scipy.optimize import least_squares
+
+    if len(chain) > PROJECTIVE_MAX_POINTS:
+        chain = chain[np.linspace(0, len(chain) - 1, PROJECTIVE_MAX_POINTS).round().astype(int)]
+    unit = unit_polygon(n_sides)
+    nl = np.array([-left.direction[1], left.direction[0]])
+    nr = np.array([-right.direction[1], right.direction[0]])
+    nl = nl * np.sign((right.point - left.point) @ nl)  # both normals point inwards
+    nr = nr * np.sign((left.point - right.point) @ nr)
+
+    def polygon(x: np.ndarray) -> np.ndarray:
+        cu, cv, sig, psi = x
+        c, s = np.cos(psi), np.sin(psi)
+        return apply_homography(homography, sig * unit @ np.array([[c, s], [-s, c]]) + [cu, cv])
+
+    def lower_arc(q: np.ndarray) -> tuple[np.ndarray, float, float]:
+        dl, dr = (q - left.point) @ nl, (q - right.point) @ nr
+        il, ir = int(np.argmin(dl)), int(np.argmin(dr))
+        n = len(q)
+        a1 = q[np.arange(il, il + (ir - il) % n + 1) % n]
+        a2 = q[np.arange(ir, ir + (il - ir) % n + 1) % n]
+        # left corner first
+        lower = a1 if (a1 @ axis.direction).mean() >= (a2 @ axis.direction).mean() else a2[::-1]
+        return lower, dl[il], dr[ir]
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        arc, dl, dr = lower_arc(polygon(x))
+        d = polyline_distance(chain, arc) / CONTOUR_SIGMA_PX
+        return np.concatenate([d, [dl / 0.3, dr / 0.3]])
+
+    def accept(x: np.ndarray) -> bool:
+        arc, dl, dr = lower_arc(polygon(x))
+        return (
+            max(abs(dl), abs(dr)) <= PROJECTIVE_TOUCH_PX
+            and np.median(polyline_distance(chain, arc)) <= PROJECTIVE_SPREAD_PX
+        )
+
+    def fit(x0: np.ndarray, nfev: int):
+        try:
+            return least_squares(
+                resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=nfev, xtol=1e-5, ftol=1e-5
+            )
+        except ValueError:
+            return None
+
+    # warm start: a few damped Gauss-Newton steps from the last frame's solution
+    x = refine_robust(resid, np.asarray(hint, float)) if hint is not None else None
+    if x is None or not accept(x):
+        c0 = apply_homography(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
+        width = abs((right.point - left.point) @ nl)
+        tries = []
+        for psi0 in np.linspace(0, 2 * np.pi / n_sides, 6, endpoint=False):
+            x0 = np.array([c0[0], c0[1], 1.0, psi0])
+            x0[2] = width / max(float(np.ptp(polygon(x0) @ nl)), 1e-9)  # scale: the sides' gap
+            r = fit(x0, 12)
+            if r is not None:
+                tries.append(r)
+        if not tries:
+            return None
+        best = fit(min(tries, key=lambda r: r.cost).x, 60)
+        if best is None or not accept(best.x):
+            return None
+        x = best.x
+    arc, _, _ = lower_arc(polygon(x))
+    return apply_homography(homography, x[None, :2])[0], (arc[0], arc[-1]), x.copy()
