@@ -20,7 +20,8 @@ Nothing in the input is ever evaluated or executed.
 """
 
 from relations import ast
-from relations.compiler import MAX_ABS_TERMS, Compiled, Residuals, Row, compile, compile_ast
+from relations.compiled import Compiled, Residuals, Row
+from relations.compiler import MAX_ABS_TERMS, compile, compile_ast
 from relations.errors import REASONS, RelationError
 from relations.names import COLUMNS, QUANTITIES, VARIABLES, VIEWS
 from relations.normalize import normalize
