@@ -141,10 +141,18 @@ def joint_velocity(
     """Joint velocity (n,) realising ``p_dot`` (3,) with zero angular velocity when ``J_w``
     (3, n) is given (damped least squares on the stacked ``[J_p; J_w]``), else ``J_p^+ p_dot``."""
     if J_w is not None:
-        J = np.concatenate([J_p, J_w])
-        t = np.concatenate([p_dot, _ZERO3])
-    else:
-        J, t = J_p, p_dot
+        return held_joint_velocity(p_dot, np.concatenate([J_p, J_w]), damping=damping)
+    return _damped_least_squares(J_p, p_dot, damping)
+
+
+def held_joint_velocity(p_dot: np.ndarray, J: np.ndarray, *, damping: float = 1e-6) -> np.ndarray:
+    """:func:`joint_velocity` with the orientation held, given the stacked Jacobian
+    ``J = [J_p; J_w]`` (6, n) (as the one-pass kinematics returns it)."""
+    return _damped_least_squares(J, np.concatenate((p_dot, _ZERO3)), damping)
+
+
+def _damped_least_squares(J: np.ndarray, t: np.ndarray, damping: float) -> np.ndarray:
+    """``J^T (J J^T + damping I)^-1 t`` (n,) for ``J`` (m, n), ``t`` (m,)."""
     JJt = J @ J.T
-    JJt.flat[:: JJt.shape[0] + 1] += damping
+    JJt.ravel()[:: JJt.shape[0] + 1] += damping  # JJt is a new C-ordered array: a view
     return J.T @ solve_spd(JJt, t)

@@ -19,6 +19,7 @@ sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import NamedTuple
@@ -44,7 +45,7 @@ from qpservo.qp import (
     QPResult,
     RelationBarrier,
     TickContext,
-    View,
+    ViewStack,
     build,
     make_solver,
     solve,
@@ -55,13 +56,21 @@ from qpservo.settings.controller import ControllerSettings
 _MIN_DEPTH_M = 1e-6
 
 
-class _Views(NamedTuple):
-    """This tick's per-view quantities, views stacked in :data:`SIDES` order."""
+class _Cameras(NamedTuple):
+    """The matrices in use, views stacked in :data:`SIDES` order, and the parts the tick
+    reads (made again only when an estimate changes)."""
 
-    D: np.ndarray  # (2, 2, 3) depth-independent interaction D_hat(y)
-    p3: np.ndarray  # (2, 3) third rows' left blocks of the matrices in use
-    z: np.ndarray  # (2,) estimated depths [m]
-    B: np.ndarray  # (2, 2, n) image Jacobians D_hat J_p / z_hat [px/rad]
+    Ms: tuple[np.ndarray, ...]  # the (3, 4) matrices the stack was made from
+    P2: np.ndarray  # (2, 2, 3) left blocks of the first two rows
+    p3: np.ndarray  # (2, 3) left blocks of the third rows
+    p3b: np.ndarray  # (2, 1, 3) the same, broadcastable against (2, 2, 1)
+    m34: np.ndarray  # (2,) the third rows' last entries
+
+
+def _cameras(Ms: tuple[np.ndarray, ...]) -> _Cameras:
+    Mst = np.array(Ms)  # (2, 3, 4)
+    p3 = Mst[:, 2, :3]
+    return _Cameras(Ms, Mst[:, :2, :3], p3, p3[:, None, :], Mst[:, 2, 3])
 
 
 class StereoServo:
@@ -93,6 +102,7 @@ class StereoServo:
             "left": ProjectionEstimator(M0_left, s.estimator),
             "right": ProjectionEstimator(M0_right, s.estimator),
         }
+        self._estimator_list = [self.estimators[k] for k in SIDES]
         self.solver = make_solver(s.solver)
         self._static: list[Provider] = [
             JointVelocityLimit(model.qd_max),
@@ -107,11 +117,13 @@ class StereoServo:
         ]
         if s.hold_orientation:
             self._static.append(OrientationHold())
-        self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier] | None = None
-        self._eye = np.eye(model.dof)
+        # per goal rows: (A, b, the barrier, the providers in order)
+        self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier, list] | None = None
+        self._joint_weight_eye = s.joint_weight * np.eye(model.dof)
+        self._cams: _Cameras | None = None
         self._K: np.ndarray | None = None
         self._p_prev: np.ndarray | None = None
-        self._dy_prev: dict[str, np.ndarray] = {}
+        self._dy_prev: np.ndarray | None = None  # (2, 2) last tick's errors [px]
         #: the last tick's built QP (inspect rows/slacks with ``.describe(qd)``)
         self.last_problem: QPProblem | None = None
 
@@ -148,18 +160,17 @@ class StereoServo:
             if side not in y_peg or side not in y_hole:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
-        Y = np.array([np.asarray(y_peg[k], float)[:2] for k in SIDES])  # (2, 2) [px]
-        yh = {k: np.asarray(y_hole[k], float)[:2] for k in SIDES}
+        Y = np.array([y_peg[k][:2] for k in SIDES], dtype=float)  # (2, 2) [px]
+        YH = np.array([y_hole[k][:2] for k in SIDES], dtype=float)  # (2, 2) [px]
         kin = self._kinematics(q)
-        Ms = self._estimate(kin.p, Y, dt)
-        vs = self._views(Ms, Y, kin)
+        cams = self._estimate(kin.p, Y, dt)
+        views = self._views(cams, Y, YH, kin)
         dY = self._errors(Y, goal)
-        qd_nom = self._nominal(Ms, kin, Y, vs, dY, goal)
+        qd_nom = self._nominal(cams, kin, views, dY, goal)
         t1 = time.perf_counter()
-        views = {k: View(Y[i], yh[k], vs.D[i], vs.z[i], vs.B[i]) for i, k in enumerate(SIDES)}
         ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size)
-        barrier = self._barrier_for(goal)
-        problem = self._build(ctx, qd_nom, barrier)
+        barrier, providers = self._providers_for(goal)
+        problem = self._build(ctx, qd_nom, providers)
         t2 = time.perf_counter()
         s = self.settings
         res = solve(
@@ -168,56 +179,63 @@ class StereoServo:
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
-        rec = self._record(res, problem, ctx, vs, dY, qd_nom, (t0, t1, t2, t3), barrier)
+        rec = self._record(res, problem, ctx, dY, qd_nom, (t0, t1, t2, t3), barrier)
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
-    def _estimate(self, p: np.ndarray, Y: np.ndarray, dt: float) -> Mapping[str, np.ndarray]:
+    def _estimate(self, p: np.ndarray, Y: np.ndarray, dt: float) -> _Cameras:
         """Fold this tick's sample (``p`` (3,) [m], ``Y`` (2, 2) [px], views in
         :data:`SIDES` order) into both estimates (the paper's Lyapunov term uses the last
-        tick's error); return the matrices the law and the QP use this tick."""
+        tick's error); return the matrices the law and the QP use this tick, stacked."""
         s = self.settings
-        p_dot = None if self._p_prev is None else (p - self._p_prev) / dt
-        self._p_prev = p
+        p_prev, self._p_prev = self._p_prev, p
         if s.law == "calibrated":
             assert self._M_true is not None
-            return self._M_true
-        for i, (side, est) in enumerate(self.estimators.items()):
-            est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=self._dy_prev.get(side), K=self._K)
-        return {k: e.M for k, e in self.estimators.items()}
+            Ms = tuple(self._M_true[k] for k in SIDES)
+        else:
+            # only the gradient method's Lyapunov term reads p_dot, dy and K
+            lyapunov = s.estimator.method == "gradient"
+            p_dot = (p - p_prev) / dt if lyapunov and p_prev is not None else None
+            dY = self._dy_prev if lyapunov else None
+            for i, est in enumerate(self._estimator_list):
+                est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
+            Ms = tuple(e.M for e in self._estimator_list)
+        c = self._cams
+        if c is None or any(a is not b for a, b in zip(c.Ms, Ms, strict=True)):
+            self._cams = c = _cameras(Ms)
+        return c
 
-    def _views(self, Ms: Mapping[str, np.ndarray], Y: np.ndarray, kin: PointKinematics) -> _Views:
+    def _views(self, cams: _Cameras, Y: np.ndarray, YH: np.ndarray, kin) -> ViewStack:
         """Both views at once: ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians
-        ``D_hat J_p / z_hat`` (2, 2, n)."""
-        Mst = np.array([Ms[k] for k in SIDES])  # (2, 3, 4)
-        p3 = Mst[:, 2, :3]
-        D = Mst[:, :2, :3] - Y[:, :, None] * p3[:, None, :]
-        z = np.maximum(p3 @ kin.p + Mst[:, 2, 3], _MIN_DEPTH_M)
+        ``D_hat J_p / z_hat`` (4, n)."""
+        D = cams.P2 - Y[:, :, None] * cams.p3b
+        z = np.maximum(cams.p3 @ kin.p + cams.m34, _MIN_DEPTH_M)
         n = kin.J_p.shape[1]
         B = (D.reshape(-1, 3) @ kin.J_p).reshape(-1, 2, n) / z[:, None, None]
-        return _Views(D, p3, z, B)
+        return ViewStack(SIDES, Y, YH, D, z, B.reshape(-1, n))
 
     def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
         """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""
-        dY = Y - np.array([np.asarray(goal.y_star[k], float)[:2] for k in SIDES])
+        dY = Y - np.array([goal.y_star[k][:2] for k in SIDES], dtype=float)
         if goal.mask is not None:
             dY *= np.array([goal.mask.get(k, (1.0, 1.0)) for k in SIDES], dtype=float)
-        self._dy_prev = dict(zip(SIDES, dY, strict=True))
+        self._dy_prev = dY
         return dY
 
     def _nominal(
-        self, Ms, kin: PointKinematics, Y: np.ndarray, vs: _Views, dY: np.ndarray, goal: Goal
+        self, cams: _Cameras, kin: PointKinematics, vs: ViewStack, dY: np.ndarray, goal: Goal
     ) -> np.ndarray:
         """The nominal joint velocity (n,): the law's ``p_dot``, the insertion feed-forward,
         then damped least squares with the orientation held."""
         s = self.settings
         if s.law == "adaptive":
-            K = self._gain(Ms, Y, kin.p)
-            v = laws.eq21_sum(vs.D, vs.p3, dY, K)
+            K = self._gain(cams, vs.y_peg, kin.p)
+            v = laws.eq21_sum(vs.D, cams.p3, dY, K)
             if s.law_metric == "gauss_newton":
-                v = laws.solve_spd(laws.gauss_newton_matrix(vs.D, vs.z), v)
+                v = laws.solve_spd(laws.gauss_newton_matrix(vs.D, vs.depth), v)
         else:
-            yp = dict(zip(SIDES, Y, strict=True))
+            Ms = dict(zip(SIDES, cams.Ms, strict=True))
+            yp = dict(zip(SIDES, vs.y_peg, strict=True))
             v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, s.gain, mask=goal.mask)
         if goal.feedforward_m_s is not None:
             ff = np.asarray(goal.feedforward_m_s, float)
@@ -225,33 +243,29 @@ class StereoServo:
             if nff > 0:
                 a = ff / nff
                 v = v - a * (a @ v) + ff
-        return laws.joint_velocity(v, kin.J_p, kin.J_w if s.hold_orientation else None)
+        if not s.hold_orientation:
+            return laws.joint_velocity(v, kin.J_p)
+        if kin.J is None:
+            return laws.joint_velocity(v, kin.J_p, kin.J_w)
+        return laws.held_joint_velocity(v, kin.J)
 
-    def _gain(self, Ms, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _gain(self, cams: _Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``K`` (2, 2): ``gain I`` for the Gauss-Newton metric, else fixed at the first tick."""
         s = self.settings
         if self._K is not None:
             return self._K
-        if s.law_metric == "gauss_newton":
+        if s.law_metric == "gauss_newton" or not s.gain_normalisation:
             self._K = s.gain * np.eye(2)
         else:
-            self._K = (
-                laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, s.gain)
-                if s.gain_normalisation
-                else s.gain * np.eye(2)
-            )
+            Ms = dict(zip(SIDES, cams.Ms, strict=True))
+            self._K = laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, s.gain)
         return self._K
 
-    def _build(
-        self, ctx: TickContext, qd_nom: np.ndarray, barrier: RelationBarrier | None
-    ) -> QPProblem:
+    def _build(self, ctx: TickContext, qd_nom: np.ndarray, providers: list[Provider]) -> QPProblem:
         s = self.settings
-        providers: list[Provider] = list(self._static)
-        if barrier is not None:
-            providers.insert(0, barrier)
         W = None
         if s.objective == "task":
-            W = ctx.J_p.T @ ctx.J_p + s.joint_weight * self._eye
+            W = ctx.J_p.T @ ctx.J_p + self._joint_weight_eye
         objective = velocity_tracking(
             qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
         )
@@ -259,31 +273,40 @@ class StereoServo:
         self.last_problem = problem
         return problem
 
-    def _barrier_for(self, goal: Goal) -> RelationBarrier | None:
-        """The relation rows of ``goal`` (rebuilt only when the goal's rows change)."""
+    def _providers_for(self, goal: Goal) -> tuple[RelationBarrier | None, list[Provider]]:
+        """The relation rows of ``goal`` (rebuilt only when the goal's rows change) and the
+        providers in order (the relation rows first)."""
         if goal.A.shape[0] == 0:
-            return None
+            return None, self._static
         c = self._barrier_cache
         if c is None or c[0] is not goal.A or c[1] is not goal.b:
             barrier = RelationBarrier(goal.A, goal.b, gamma=self.settings.barrier_gamma)
-            self._barrier_cache = c = (goal.A, goal.b, barrier)
-        return c[2]
+            self._barrier_cache = c = (goal.A, goal.b, barrier, [barrier, *self._static])
+        return c[2], c[3]
 
     def _record(
         self,
         res: QPResult,
         problem: QPProblem,
         ctx: TickContext,
-        vs: _Views,
         dY: np.ndarray,
         qd_nom: np.ndarray,
         times: tuple[float, float, float, float],
         barrier: RelationBarrier | None,
     ) -> TickRecord:
+        """The tick's record; the barrier values are the ones its rows computed."""
         t0, t1, t2, t3 = times
-        hmin = float(np.min(barrier.values(ctx))) if barrier is not None else float("inf")
-        slack_rows = np.flatnonzero(res.slack > 0) if res.status != "optimal" else ()
-        err = np.sqrt((dY * dY).sum(axis=1))
+        hmin = float(barrier.values(ctx).min()) if barrier is not None else float("inf")
+        if res.status == "optimal":  # no slack
+            max_slack, slack_px = 0.0, {}
+        else:
+            max_slack = float(np.max(res.slack)) if res.slack.size else 0.0
+            slack_px = {
+                problem.labels[i]: float(res.slack[i] * problem.row_scale[i])
+                for i in np.flatnonzero(res.slack > 0)
+            }
+        ul, vl, ur, vr = dY.ravel().tolist()
+        zl, zr = ctx.views.depth.tolist()
         return TickRecord(
             status=res.status,
             solver_status=res.solver_status,
@@ -291,13 +314,14 @@ class StereoServo:
             build_time_s=t2 - t1,
             tick_time_s=t3 - t0,
             result=res,
-            max_slack=float(np.max(res.slack)) if res.slack.size else 0.0,
-            slack_px={
-                problem.labels[i]: float(res.slack[i] * problem.row_scale[i]) for i in slack_rows
-            },
+            max_slack=max_slack,
+            slack_px=slack_px,
             max_violation=res.max_violation,
-            depth_m={k: float(vs.z[i]) for i, k in enumerate(SIDES)},
-            error_px={k: float(err[i]) for i, k in enumerate(SIDES)},
+            depth_m={SIDES[0]: zl, SIDES[1]: zr},
+            error_px={
+                SIDES[0]: math.sqrt(ul * ul + vl * vl),
+                SIDES[1]: math.sqrt(ur * ur + vr * vr),
+            },
             barrier_min_px=hmin,
             qd=res.x,
             qd_nom=qd_nom,

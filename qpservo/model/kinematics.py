@@ -24,6 +24,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -35,6 +37,8 @@ class PointKinematics(NamedTuple):
     p: np.ndarray  # (3,) tracked point [m]
     J_p: np.ndarray  # (3, dof) point Jacobian, p_dot = J_p q_dot [m/rad]
     J_w: np.ndarray  # (3, dof) angular Jacobian, base-frame axes [1/s per rad/s]
+    #: (6, dof) ``[J_p; J_w]`` stacked (C order), or None (then stack the two)
+    J: np.ndarray | None = None
 
 
 class RobotModel:
@@ -83,6 +87,7 @@ class RobotModel:
         )
         self._data = model.createData()
         self._point_data = self._point_model.createData()
+        self._point_oMf = self._point_data.oMf  # the frames' placements (updated in place)
         self.tip_frame = tip_frame
         self.point_offset = offset
         self.point_offset.setflags(write=False)
@@ -153,14 +158,10 @@ class RobotModel:
         """``p``, ``J_p`` and ``J_w`` of the tracked point in one pass (what a control tick
         needs); equal to :meth:`point`, :meth:`point_jacobian` and ``frame_jacobian[3:]``."""
         J = pin.computeFrameJacobian(
-            self._point_model,
-            self._point_data,
-            self._q(q),
-            self._point_id,
-            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+            self._point_model, self._point_data, self._q(q), self._point_id, _LWA
         )
-        p = np.array(self._point_data.oMf[self._point_id].translation)
-        return PointKinematics(p, J[:3], J[3:])
+        p = np.array(self._point_oMf[self._point_id].translation)  # (a view into data: copy)
+        return PointKinematics(p, J[:3], J[3:], J)
 
     def point_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Jacobian of the tracked point, shape (3, dof): ``p_dot = J q_dot`` (base frame)."""

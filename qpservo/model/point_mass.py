@@ -46,8 +46,9 @@ class PointMassModel:
     """A free point moved by its velocity (``q = p``, ``J_p = I``, no orientation): the
     kinematic stereo simulation's "robot"."""
 
-    _J_P = np.eye(3)
-    _J_W = np.zeros((3, 3))
+    _J = np.vstack([np.eye(3), np.zeros((3, 3))])
+    _J.setflags(write=False)
+    _J_P, _J_W = _J[:3], _J[3:]
 
     def __init__(self, *, qd_max: float = 1.0, extent_m: float = 10.0) -> None:
         self.dof = 3
@@ -59,7 +60,7 @@ class PointMassModel:
         return np.asarray(q, float).copy()
 
     def kinematics(self, q: np.ndarray) -> PointKinematics:
-        return PointKinematics(self.point(q), self._J_P, self._J_W)
+        return PointKinematics(self.point(q), self._J_P, self._J_W, self._J)
 
     def point_jacobian(self, q: np.ndarray) -> np.ndarray:
         return np.eye(3)

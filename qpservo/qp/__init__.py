@@ -11,7 +11,16 @@ from qpservo.qp.problem import QPProblem, build
 from qpservo.qp.relation_barrier import RelationBarrier, as_inequalities
 from qpservo.qp.solve import InfeasibleTick, QPResult, solve
 from qpservo.qp.solvers import make_solver
-from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext, View
+from qpservo.qp.types import (
+    Bounds,
+    Constraint,
+    Equality,
+    Objective,
+    Provider,
+    TickContext,
+    View,
+    ViewStack,
+)
 
 __all__ = [
     "Bounds",
@@ -30,6 +39,7 @@ __all__ = [
     "RelationBarrier",
     "TickContext",
     "View",
+    "ViewStack",
     "as_inequalities",
     "build",
     "make_solver",

@@ -38,7 +38,7 @@ class FieldOfView:
     def rows(self, ctx: TickContext) -> Constraint | None:
         if not ctx.views:
             return None
-        S, c, labels = self._for(tuple(ctx.views), ctx.image_size)
+        S, c, labels = self._for(ctx.views.sides, ctx.image_size)
         G = S @ ctx.peg_jacobian
         h = self.gamma * (c - S @ ctx.peg_points)
         return Constraint(G, h, labels)

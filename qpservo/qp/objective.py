@@ -18,4 +18,8 @@ def velocity_tracking(
         W = np.eye(n)
     else:
         W = np.diag(weight) if np.ndim(weight) == 1 else np.asarray(weight, float)
-    return Objective(W + regularisation * np.eye(n), -W @ qd_nom)
+    H = np.array(W, dtype=float)  # W + regularisation * I, added on the diagonal only
+    H.ravel()[:: n + 1] += regularisation
+    c = W @ qd_nom
+    c *= -1.0
+    return Objective(H, c)

@@ -52,9 +52,11 @@ class RelationBarrier:
         self.gamma = float(gamma)
         self.name = name
         # the peg's columns per view; the views a row set uses must be measured
-        self._peg = {v: self.A[:, peg_columns(v)].copy() for v in VIEWS}
+        self._peg: dict[str, np.ndarray] = {v: self.A[:, peg_columns(v)].copy() for v in VIEWS}
         self._used = tuple(v for v in VIEWS if np.any(self._peg[v]))
         self._stacked: dict[tuple[str, ...], np.ndarray] = {}
+        # the last context's values: the tick's record reads what its rows computed
+        self._last: tuple[TickContext, np.ndarray] | None = None
         self.labels = labels or tuple(f"{name}[{i}]" for i in range(self.A.shape[0]))
 
     @classmethod
@@ -65,16 +67,23 @@ class RelationBarrier:
         return cls(A, b, gamma=gamma, name=name)
 
     def values(self, ctx: TickContext) -> np.ndarray:
-        """Barrier values ``h = b - A s`` (m,) [px]; negative means violated."""
-        return self.b - self.A @ ctx.s_vector()
+        """Barrier values ``h = b - A s`` (m,) [px]; negative means violated. Computed from
+        ``ctx`` (kept for that same context only, so the record reuses the rows' values)."""
+        last = self._last
+        if last is not None and last[0] is ctx:
+            return last[1]
+        h = self.b - self.A @ ctx.s_vector()
+        h.setflags(write=False)
+        self._last = (ctx, h)
+        return h
 
     def rows(self, ctx: TickContext) -> Constraint | None:
         if self.A.shape[0] == 0:
             return None
         for side in self._used:
-            if side not in ctx.views:
+            if side not in ctx.views.sides:
                 raise ValueError(f"relation rows use the {side} view, which has no measurement")
-        sides = tuple(ctx.views)
+        sides = ctx.views.sides
         A_peg = self._stacked.get(sides)
         if A_peg is None:  # the peg columns in the order of the context's views
             A_peg = self._stacked[sides] = np.concatenate([self._peg[v] for v in sides], axis=1)

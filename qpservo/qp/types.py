@@ -7,13 +7,18 @@ objective is an :class:`Objective` (``1/2 qd^T H qd + c^T qd``). The QP module o
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from relations.names import N_COLUMNS, view_columns
+from relations.names import N_COLUMNS, QUANTITIES, VIEWS, view_columns
+
+#: the column order is view-major with the peg's then the hole's (u, v) in each view
+_VIEW_MAJOR = QUANTITIES == ("u_peg", "v_peg", "u_hole", "v_hole") and all(
+    view_columns(v) == slice(4 * i, 4 * i + 4) for i, v in enumerate(VIEWS)
+)
 
 
 class Objective(NamedTuple):
@@ -50,17 +55,97 @@ class View:
     B: np.ndarray  # (2, n) estimated image Jacobian D_hat J_p / z_hat [px/rad]
 
 
+class ViewStack(Mapping[str, View]):
+    """This tick's views stacked on the first axis (``c`` views, in ``sides`` order); a
+    read-only mapping ``{side: View}`` whose :class:`View` objects are made when asked for.
+
+    ``y_peg``, ``y_hole`` (c, 2) [px]; ``D`` (c, 2, 3); ``depth`` (c,) [m]; ``B`` (2c, n)
+    [px/rad] (view ``i``'s image Jacobian is ``B[2i:2i+2]``). The arrays are not copied."""
+
+    __slots__ = ("sides", "y_peg", "y_hole", "D", "depth", "B", "_s")
+
+    def __init__(self, sides, y_peg, y_hole, D, depth, B) -> None:
+        self.sides: tuple[str, ...] = sides
+        self.y_peg: np.ndarray = y_peg
+        self.y_hole: np.ndarray = y_hole
+        self.D: np.ndarray = D
+        self.depth: np.ndarray = depth
+        self.B: np.ndarray = B
+        self._s: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, views: Mapping[str, View], n: int) -> ViewStack:
+        """Stack per-view :class:`View` objects (``n`` joints)."""
+        if isinstance(views, ViewStack):
+            return views
+        vs = list(views.values())
+        if not vs:
+            z2, z = np.zeros((0, 2)), np.zeros(0)
+            return cls((), z2, z2, np.zeros((0, 2, 3)), z, np.zeros((0, n)))
+        return cls(
+            tuple(views),
+            np.array([np.asarray(v.y_peg, float)[:2] for v in vs]),
+            np.array([np.asarray(v.y_hole, float)[:2] for v in vs]),
+            np.array([v.D for v in vs], dtype=float),
+            np.array([v.depth for v in vs], dtype=float),
+            np.concatenate([v.B for v in vs]).astype(float, copy=False),
+        )
+
+    def __getitem__(self, side: str) -> View:
+        i = self.sides.index(side) if side in self.sides else -1
+        if i < 0:
+            raise KeyError(side)
+        return View(
+            self.y_peg[i],
+            self.y_hole[i],
+            self.D[i],
+            float(self.depth[i]),
+            self.B[2 * i : 2 * i + 2],
+        )
+
+    def __contains__(self, side: object) -> bool:
+        return side in self.sides
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.sides)
+
+    def __len__(self) -> int:
+        return len(self.sides)
+
+    def s_vector(self) -> np.ndarray:
+        """The compiled relations' variables (8,) in ``relations`` column order (a view
+        without a measurement contributes zeros); made once, read-only."""
+        s = self._s
+        if s is None:
+            if self.sides == VIEWS and _VIEW_MAJOR:  # [peg u v, hole u v] per view, in order
+                s = np.concatenate((self.y_peg, self.y_hole), axis=1).reshape(N_COLUMNS)
+            else:
+                s = np.zeros(N_COLUMNS)
+                for i, view in enumerate(self.sides):
+                    cols = view_columns(view)  # type: ignore[arg-type]
+                    s[cols] = (*self.y_peg[i], *self.y_hole[i])
+            s.setflags(write=False)
+            self._s = s
+        return s
+
+
 @dataclass(frozen=True)
 class TickContext:
     """Everything a provider may read at one tick; computed from the tick's inputs
-    (never cached on ``q``: the rows depend on the image measurements too)."""
+    (never cached on ``q``: the rows depend on the image measurements too).
+
+    ``views`` may be given as ``{side: View}``; it is kept as a :class:`ViewStack`."""
 
     q: np.ndarray  # (n,) [rad]
     J_p: np.ndarray  # (3, n) point Jacobian [m/rad]
     J_w: np.ndarray  # (3, n) angular Jacobian (world-aligned) [1/s per rad/s]
     dt: float  # control period [s]
-    views: dict[str, View] = field(default_factory=dict)
+    views: ViewStack = field(default_factory=dict)  # type: ignore[assignment]
     image_size: tuple[int, int] = (640, 480)
+
+    def __post_init__(self) -> None:
+        if type(self.views) is not ViewStack:
+            object.__setattr__(self, "views", ViewStack.of(self.views, self.q.shape[0]))
 
     @property
     def n(self) -> int:
@@ -70,26 +155,17 @@ class TickContext:
         """The compiled relations' variables (8,) in ``relations`` column order:
         ``u_peg_l v_peg_l u_hole_l v_hole_l u_peg_r v_peg_r u_hole_r v_hole_r`` (a view
         without a measurement contributes zeros). Computed once per context."""
-        return self._s
+        return self.views.s_vector()
 
-    @cached_property
+    @property
     def peg_jacobian(self) -> np.ndarray:
         """The views' image Jacobians stacked in view order, (2 * views, n) [px/rad]."""
-        return np.concatenate([v.B for v in self.views.values()])
+        return self.views.B
 
-    @cached_property
+    @property
     def peg_points(self) -> np.ndarray:
         """The views' measured peg points stacked in view order, (2 * views,) [px]."""
-        return np.concatenate([v.y_peg for v in self.views.values()])
-
-    @cached_property
-    def _s(self) -> np.ndarray:
-        s = np.zeros(N_COLUMNS)
-        for view, v in self.views.items():
-            cols = view_columns(view)  # type: ignore[arg-type]
-            s[cols] = (*v.y_peg[:2], *v.y_hole[:2])
-        s.setflags(write=False)
-        return s
+        return self.views.y_peg.reshape(-1)
 
 
 class Provider(Protocol):

@@ -58,3 +58,16 @@ def test_tick_reproduces_the_recorded_commands():
     rec = ur3e_loop.record(ROOT / "sim" / "assets" / "ur3e.urdf", 300)
     qd = np.array([r.qd for r in rec.records])
     np.testing.assert_allclose(qd, ref[:300], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_joint_velocity_holds_orientation_and_matches_the_stacked_form(seed):
+    rng = np.random.default_rng(seed)
+    J = rng.normal(size=(6, 6))
+    p_dot = rng.normal(size=3)
+    qd = laws.joint_velocity(p_dot, J[:3], J[3:], damping=0.0)
+    np.testing.assert_allclose(J @ qd, np.r_[p_dot, 0, 0, 0], atol=1e-9)  # exact for full rank
+    np.testing.assert_array_equal(laws.held_joint_velocity(p_dot, J, damping=0.0), qd)
+    # without the orientation: the minimum-norm solution (pseudo-inverse)
+    qd3 = laws.joint_velocity(p_dot, J[:3], damping=0.0)
+    np.testing.assert_allclose(qd3, np.linalg.pinv(J[:3]) @ p_dot, atol=1e-10)
