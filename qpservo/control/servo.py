@@ -201,7 +201,7 @@ class StereoServo:
                 est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
             Ms = tuple(e.M for e in self._estimator_list)
         c = self._cams
-        if c is None or any(a is not b for a, b in zip(c.Ms, Ms, strict=True)):
+        if c is None or c.Ms[0] is not Ms[0] or c.Ms[1] is not Ms[1]:
             self._cams = c = _cameras(Ms)
         return c
 

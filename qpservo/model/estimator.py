@@ -88,7 +88,7 @@ class ProjectionEstimator:
         self._win_y = np.zeros((s.window, 2))
         self._win_n = 0
         self._win_i = 0
-        self._last_p: np.ndarray | None = None
+        self._last_p: list[float] | None = None  # the last sample's point [m]
         self._samples = 0
         self._all_p: list[np.ndarray] = []
         # rls state (in centred coordinates, 11 parameters)
@@ -136,15 +136,21 @@ class ProjectionEstimator:
             return self._M
         p = np.asarray(p, float)
         y = np.asarray(y, float)[:2]
-        if not math.isfinite(p.sum() + y.sum()):  # a NaN or inf anywhere (one reduction)
+        if p.shape != (3,) or y.shape != (2,):
+            raise ValueError(f"a sample is a point (3,) and a pixel (2,), got {p.shape}, {y.shape}")
+        # plain floats: the common tick (no new sample) is a few scalar operations
+        px, py, pz = pl = p.tolist()
+        u, v = y.tolist()
+        if not math.isfinite(px + py + pz + u + v):  # a NaN or inf anywhere
             return self._M
-        if self._last_p is None:
+        last = self._last_p
+        if last is None:
             new_sample = True
         else:
-            d = p - self._last_p
-            new_sample = math.sqrt(d @ d) >= s.min_spacing_m
+            dx, dy_, dz = px - last[0], py - last[1], pz - last[2]
+            new_sample = math.sqrt(dx * dx + dy_ * dy_ + dz * dz) >= s.min_spacing_m
         if new_sample:
-            self._last_p = p.copy()
+            self._last_p = pl
             self._samples += 1
             if len(self._all_p) < 4096:
                 self._all_p.append(p.copy())

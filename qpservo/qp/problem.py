@@ -8,13 +8,14 @@ Inequality rows are scaled to unit norm, so violations are in the units of ``qd`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
 from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext
 
 BIG = 1e20  # "no bound" for the variable bounds
+NO_LOWER = -1e30  # the inequality rows' lower bound in the stacked form (none)
 
 
 def _flat_labels(parts: tuple[tuple[str, int, tuple[str, ...]], ...]) -> tuple[str, ...]:
@@ -42,6 +43,13 @@ class QPProblem:
     eq_label_parts: tuple[tuple[str, int, tuple[str, ...]], ...] = ()
     #: per inequality block: may its rows get a slack in the least-violating problem
     slack_parts: tuple[bool, ...] = ()
+    #: the same rows stacked (what ``build`` allocates once; ``G``, ``A``, ``h``, ``b``,
+    #: ``lb``, ``ub`` are views of these): ``lower <= C x <= upper`` with ``C = [I; G; A]``
+    #: (n + m + k, n), ``upper = [ub; h; b]``, ``lower = [lb; NO_LOWER; b]``; None when the
+    #: problem was put together by hand
+    C: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    lower: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -96,8 +104,8 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     As: list[np.ndarray] = []
     bs: list[np.ndarray] = []
     eq_parts: list[tuple[str, int, tuple[str, ...]]] = []
-    lb: np.ndarray | None = None
-    ub: np.ndarray | None = None
+    lbs: list[np.ndarray] = []
+    ubs: list[np.ndarray] = []
     for p in providers:
         r = p.rows(ctx)
         if r is None:
@@ -111,19 +119,24 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
             parts.append((p.name, m, r.labels))
             slack.append(p.slackable)
         elif isinstance(r, Equality):
+            if r.A.shape != (r.b.shape[0], n):
+                raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
             As.append(r.A)
             bs.append(r.b)
             eq_parts.append((p.name, r.b.shape[0], r.labels))
         elif isinstance(r, Bounds):
-            if lb is None or ub is None:
-                lb, ub = np.array(r.lower, dtype=float), np.array(r.upper, dtype=float)
-            else:
-                np.maximum(lb, r.lower, out=lb)
-                np.minimum(ub, r.upper, out=ub)
+            if r.lower.shape != (n,) or r.upper.shape != (n,):
+                raise ValueError(f"provider {p.name}: bounds must have shape ({n},)")
+            lbs.append(r.lower)
+            ubs.append(r.upper)
         else:
             raise TypeError(f"provider {p.name} returned {type(r).__name__}")
-    G = np.concatenate(Gs) if Gs else np.zeros((0, n))
-    h = np.concatenate(hs) if hs else np.zeros(0)
+    m = sum(p[1] for p in parts)
+    # one allocation each for the rows, the upper and the lower bounds
+    C = np.concatenate([_identity(n), *Gs, *As])
+    upper = np.concatenate([_intersect(ubs, np.minimum, BIG, n), *hs, *bs])
+    lower = np.concatenate([_intersect(lbs, np.maximum, -BIG, n), _no_lower(m), *bs])
+    G, h = C[n : n + m], upper[n : n + m]
     scale = np.sqrt(np.einsum("ij,ij->i", G, G))
     if scale.size and scale.min() < 1e-12:
         scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
@@ -134,12 +147,39 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
         c=objective.c,
         G=G,
         h=h,
-        A=np.concatenate(As) if As else np.zeros((0, n)),
-        b=np.concatenate(bs) if bs else np.zeros(0),
-        lb=np.full(n, -BIG) if lb is None else lb,
-        ub=np.full(n, BIG) if ub is None else ub,
+        A=C[n + m :],
+        b=upper[n + m :],
+        lb=lower[:n],
+        ub=upper[:n],
         row_scale=scale,
         label_parts=tuple(parts),
         eq_label_parts=tuple(eq_parts),
         slack_parts=tuple(slack),
+        C=C,
+        upper=upper,
+        lower=lower,
     )
+
+
+def _intersect(bounds: list[np.ndarray], pick, none: float, n: int) -> np.ndarray:
+    """The elementwise ``pick`` (``np.maximum``/``np.minimum``) of ``bounds`` (each (n,))."""
+    if not bounds:
+        return np.full(n, none)
+    out = bounds[0]
+    for a in bounds[1:]:
+        out = pick(out, a)
+    return out
+
+
+@lru_cache(maxsize=16)
+def _identity(n: int) -> np.ndarray:
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
+@lru_cache(maxsize=64)
+def _no_lower(m: int) -> np.ndarray:
+    a = np.full(m, NO_LOWER)
+    a.setflags(write=False)
+    return a

@@ -8,7 +8,8 @@ which rows cannot hold and by how much, and ``on_infeasible`` decides the comman
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -18,6 +19,7 @@ from qpservo.qp.problem import BIG, QPProblem
 
 Status = Literal["optimal", "infeasible", "failed"]
 _NO_ROWS = np.zeros(0, dtype=np.intp)
+_NO_ROWS.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -29,8 +31,17 @@ class QPResult:
     max_violation: float  # of the hard problem at x, units of qd
     slack: np.ndarray  # (m,) least-violating slack (zeros when feasible)
     violated: tuple[str, ...]  # rows the command violates (infeasible ticks)
-    active_rows: np.ndarray = field(default_factory=lambda: _NO_ROWS)  # indices into G
-    problem: QPProblem | None = field(default=None, repr=False)
+    problem: QPProblem | None = None
+    #: (m,) ``G x - h`` at ``x`` (optimal ticks; the active rows are read from it)
+    residual: np.ndarray | None = None
+    active_tol: float = 1e-7
+
+    @cached_property
+    def active_rows(self) -> np.ndarray:
+        """Indices into ``G`` of the rows holding with equality (within ``active_tol``)."""
+        if self.residual is None:
+            return _NO_ROWS
+        return (self.residual > -self.active_tol).nonzero()[0]
 
     @property
     def active(self) -> tuple[str, ...]:
@@ -62,6 +73,27 @@ def _hard_violation(P: QPProblem, x: np.ndarray, r: np.ndarray) -> float:
     return float(v)
 
 
+def _residual(P: QPProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
+    """``r = G x - h`` (m,) and the largest violation (>= 0) of the hard rows at ``x``
+    (inequalities, bounds, equalities), from the stacked rows when the problem has them."""
+    if P.C is None or P.upper is None or P.lower is None:
+        r = P.G @ x - P.h
+        return r, _hard_violation(P, x, r)
+    Cx = P.C @ x
+    over = Cx - P.upper
+    v = float(np.maximum(over, P.lower - Cx).max())
+    n = x.shape[0]
+    return over[n : n + P.h.shape[0]], max(v, 0.0)
+
+
+def _solve_hard(P: QPProblem, solver) -> tuple[np.ndarray | None, str]:
+    """The hard problem, through the solver's stacked form when both have it."""
+    stacked = getattr(solver, "solve_stacked", None)
+    if stacked is not None and P.C is not None:
+        return stacked(P.H, P.c, P.C[P.n :], P.upper, P.lower, n_eq=P.A.shape[0])
+    return solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
+
+
 def solve(
     problem: QPProblem,
     solver,
@@ -76,22 +108,13 @@ def solve(
     a failure of the hard problem (never returned as optimal)."""
     P = problem
     t0 = time.perf_counter()
-    x, sstat = solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
+    x, sstat = _solve_hard(P, solver)
     if x is not None:
-        r = P.G @ x - P.h
-        v = _hard_violation(P, x, r)
+        r, v = _residual(P, x)
         if v <= accuracy:
-            return QPResult(
-                x,
-                "optimal",
-                time.perf_counter() - t0,
-                sstat,
-                v,
-                np.zeros(r.shape[0]),
-                (),
-                (r > -active_tol).nonzero()[0],
-                P,
-            )
+            dt = time.perf_counter() - t0
+            m = r.shape[0]
+            return QPResult(x, "optimal", dt, sstat, v, np.zeros(m), (), P, r, active_tol)
         sstat = f"{sstat} (violation {v:.2e} > {accuracy:g})"
     return _least_violating(P, solver, sstat, t0, on_infeasible, slack_weight, accuracy)
 

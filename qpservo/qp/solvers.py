@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_INF = 1e30
+from qpservo.qp.problem import NO_LOWER
 
 
 class DaqpSolver:
@@ -21,23 +21,29 @@ class DaqpSolver:
 
         self._daqp = daqp
         self.primal_tol = primal_tol
-        self._layout: tuple[tuple[int, int, int], np.ndarray, np.ndarray] | None = None
+        self._layout: tuple[tuple[int, int, int], np.ndarray] | None = None
 
-    def _sense_and_lower(self, n: int, m: int, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """daqp's constraint kinds (bounds, inequalities, equalities = 5) and the fixed part
-        of the lower bounds, kept while the problem's shape stays the same."""
+    def _sense(self, n: int, m: int, k: int) -> np.ndarray:
+        """daqp's constraint kinds (bounds, inequalities, equalities = 5), kept while the
+        problem's shape stays the same."""
         if self._layout is None or self._layout[0] != (n, m, k):
             sense = np.zeros(n + m + k, dtype=np.int32)
             sense[n + m :] = 5
-            self._layout = ((n, m, k), sense, np.full(m, -_INF))
-        return self._layout[1], self._layout[2]
+            self._layout = ((n, m, k), sense)
+        return self._layout[1]
 
     def solve(self, H, c, G, h, A, b, lb, ub):
-        n, m, k = H.shape[0], G.shape[0], A.shape[0]
-        sense, minus_inf = self._sense_and_lower(n, m, k)
+        m, k = G.shape[0], A.shape[0]
         M = np.concatenate([G, A]) if k else G
         upper = np.concatenate([ub, h, b])
-        lower = np.concatenate([lb, minus_inf, b])
+        lower = np.concatenate([lb, np.full(m, NO_LOWER), b])
+        return self.solve_stacked(H, c, M, upper, lower, n_eq=k)
+
+    def solve_stacked(self, H, c, M, upper, lower, *, n_eq: int):
+        """daqp's own layout: ``lower <= [x; M x] <= upper`` with ``M = [G; A]``
+        (m + k, n), the last ``n_eq`` rows equalities (what ``build`` stacks)."""
+        n = H.shape[0]
+        sense = self._sense(n, M.shape[0] - n_eq, n_eq)
         # daqp works in place on the sense array: give it a copy
         x, _, flag, _ = self._daqp.solve(
             H, c, M, upper, lower, sense.copy(), primal_tol=self.primal_tol

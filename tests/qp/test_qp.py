@@ -128,3 +128,26 @@ def test_unknown_solver_is_a_clear_error():
         make_solver("gurobi")
     with pytest.raises(ValueError, match="not installed"):
         make_solver("qpsolvers:nonexistent")
+
+
+def test_stacked_rows_are_the_problem_and_give_the_same_solution():
+    """``build`` keeps ``lower <= [I; G; A] x <= upper``; daqp on that stacked form and on the
+    separate arrays agree, and the stacked residual equals the row-by-row violation."""
+    from qpservo.qp.problem import NO_LOWER
+    from qpservo.qp.solve import _hard_violation, _residual
+
+    rng = np.random.default_rng(4)
+    daqp = make_solver("daqp")
+    for _ in range(5):
+        P = random_problem(rng)
+        n, m, k = P.n, P.G.shape[0], P.A.shape[0]
+        np.testing.assert_array_equal(P.C, np.vstack([np.eye(n), P.G, P.A]))
+        np.testing.assert_array_equal(P.upper, np.r_[P.ub, P.h, P.b])
+        np.testing.assert_array_equal(P.lower, np.r_[P.lb, np.full(m, NO_LOWER), P.b])
+        x1, _ = daqp.solve(P.H, P.c, P.G.copy(), P.h.copy(), P.A.copy(), P.b.copy(), P.lb, P.ub)
+        x2, _ = daqp.solve_stacked(P.H, P.c, P.C[n:], P.upper, P.lower, n_eq=k)
+        np.testing.assert_array_equal(x1, x2)
+        x = rng.normal(size=n)  # any point, feasible or not
+        r, v = _residual(P, x)
+        np.testing.assert_allclose(r, P.G @ x - P.h, atol=1e-12)
+        assert v == pytest.approx(_hard_violation(P, x, P.G @ x - P.h), abs=1e-12)
