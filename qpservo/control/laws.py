@@ -12,6 +12,7 @@ orientation held.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack
@@ -20,6 +21,8 @@ from qpservo.model.camera import depth, interaction
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+_HALF2 = np.full(2, 0.5)  # (a @ _HALF2) == 0.5 * (a0 + a1) exactly
+_HALF2.setflags(write=False)
 
 
 def image_errors(
@@ -42,7 +45,7 @@ def eq21_sum(D: np.ndarray, p3: np.ndarray, dy: np.ndarray, K: np.ndarray) -> np
     ``dy`` (c, 2) image errors [px]; ``K`` (2, 2)."""
     Kdy = dy @ K.T  # (c, 2)
     w = -(D.reshape(-1, 3).T @ Kdy.ravel())
-    w -= (0.5 * (dy * Kdy).sum(axis=1)) @ p3
+    w -= ((dy * Kdy) @ _HALF2) @ p3  # 1/2 dy_c^T K dy_c per view, times p3_c
     return w
 
 
@@ -85,7 +88,8 @@ def gauss_newton_matrix(D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3) -> n
     ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``."""
     D2 = D.reshape(-1, 3)
     S = D2.T @ (D / z[:, None, None]).reshape(-1, 3)
-    S.flat[::4] += eps * (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0
+    diag = S.ravel()[::4]  # a view of the diagonal (S is a new C-ordered array)
+    diag += eps * diag.sum() / 3.0
     return S
 
 
@@ -153,6 +157,12 @@ def held_joint_velocity(p_dot: np.ndarray, J: np.ndarray, *, damping: float = 1e
 
 def _damped_least_squares(J: np.ndarray, t: np.ndarray, damping: float) -> np.ndarray:
     """``J^T (J J^T + damping I)^-1 t`` (n,) for ``J`` (m, n), ``t`` (m,)."""
-    JJt = J @ J.T
-    JJt.ravel()[:: JJt.shape[0] + 1] += damping  # JJt is a new C-ordered array: a view
-    return J.T @ solve_spd(JJt, t)
+    return J.T @ solve_spd(J @ J.T + _scaled_identity(J.shape[0], damping), t)
+
+
+@lru_cache(maxsize=16)
+def _scaled_identity(m: int, scale: float) -> np.ndarray:
+    """``scale * I`` (m, m), read-only (adding it changes only the diagonal, exactly)."""
+    a = scale * np.eye(m)
+    a.setflags(write=False)
+    return a

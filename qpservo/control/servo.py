@@ -51,9 +51,13 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
+from qpservo.qp.types import VIEW_MAJOR
 from qpservo.settings.controller import ControllerSettings
+from relations.names import VIEWS
 
 _MIN_DEPTH_M = 1e-6
+#: the tick's (2, 4) points array, flattened, is the relations' variable vector
+_POINTS_ARE_COLUMNS = SIDES == VIEWS and VIEW_MAJOR
 
 
 class _Cameras(NamedTuple):
@@ -160,11 +164,15 @@ class StereoServo:
             if side not in y_peg or side not in y_hole:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
-        Y = np.array([y_peg[k][:2] for k in SIDES], dtype=float)  # (2, 2) [px]
-        YH = np.array([y_hole[k][:2] for k in SIDES], dtype=float)  # (2, 2) [px]
+        # (2, 4) [px]: per view u, v of the peg then of the hole (the relation columns)
+        pts = np.concatenate(
+            [y_peg[SIDES[0]][:2], y_hole[SIDES[0]][:2], y_peg[SIDES[1]][:2], y_hole[SIDES[1]][:2]],
+            dtype=float,
+        ).reshape(2, 4)
+        Y = pts[:, :2]  # (2, 2) [px]
         kin = self._kinematics(q)
         cams = self._estimate(kin.p, Y, dt)
-        views = self._views(cams, Y, YH, kin)
+        views = self._views(cams, pts, kin)
         dY = self._errors(Y, goal)
         qd_nom = self._nominal(cams, kin, views, dY, goal)
         t1 = time.perf_counter()
@@ -205,14 +213,16 @@ class StereoServo:
             self._cams = c = _cameras(Ms)
         return c
 
-    def _views(self, cams: _Cameras, Y: np.ndarray, YH: np.ndarray, kin) -> ViewStack:
-        """Both views at once: ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians
-        ``D_hat J_p / z_hat`` (4, n)."""
+    def _views(self, cams: _Cameras, pts: np.ndarray, kin: PointKinematics) -> ViewStack:
+        """Both views at once (``pts`` (2, 4) [px] peg and hole points per view):
+        ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians ``D_hat J_p / z_hat`` (4, n)."""
+        Y = pts[:, :2]
         D = cams.P2 - Y[:, :, None] * cams.p3b
         z = np.maximum(cams.p3 @ kin.p + cams.m34, _MIN_DEPTH_M)
         n = kin.J_p.shape[1]
         B = (D.reshape(-1, 3) @ kin.J_p).reshape(-1, 2, n) / z[:, None, None]
-        return ViewStack(SIDES, Y, YH, D, z, B.reshape(-1, n))
+        s = pts.reshape(-1) if _POINTS_ARE_COLUMNS else None
+        return ViewStack(SIDES, Y, pts[:, 2:], D, z, B.reshape(-1, n), s=s)
 
     def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
         """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""

@@ -21,9 +21,9 @@ class JointPositionLimit:
             raise ValueError("joint position limits (with margin) are empty for some joint")
         self.gain = float(gain)
         self._labels = tuple(f"q[{i}]" for i in range(self.q_min.shape[0]))
+        self._limits = np.stack([self.q_min, self.q_max])  # (2, n): both bounds in one step
+        self._limits.setflags(write=False)
 
     def rows(self, ctx: TickContext) -> Bounds:
-        k = self.gain / ctx.dt
-        lower = k * (self.q_min - ctx.q)
-        upper = k * (self.q_max - ctx.q)
+        lower, upper = (self.gain / ctx.dt) * (self._limits - ctx.q)
         return Bounds(lower, upper, self._labels)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from qpservo.qp.types import Objective
@@ -15,11 +17,17 @@ def velocity_tracking(
     ``weight`` (n, n) or (n,) defaults to the identity (joint-space distance)."""
     n = qd_nom.shape[0]
     if weight is None:
-        W = np.eye(n)
+        W = _scaled_identity(n, 1.0)
     else:
-        W = np.diag(weight) if np.ndim(weight) == 1 else np.asarray(weight, float)
-    H = np.array(W, dtype=float)  # W + regularisation * I, added on the diagonal only
-    H.ravel()[:: n + 1] += regularisation
-    c = W @ qd_nom
-    c *= -1.0
-    return Objective(H, c)
+        W = np.asarray(weight, float)
+        if W.ndim == 1:
+            W = np.diag(W)
+    # W + regularisation * I: the identity's zeros leave the off-diagonal exactly as is
+    return Objective(W + _scaled_identity(n, regularisation), -(W @ qd_nom))
+
+
+@lru_cache(maxsize=16)
+def _scaled_identity(n: int, scale: float) -> np.ndarray:
+    a = scale * np.eye(n)
+    a.setflags(write=False)
+    return a

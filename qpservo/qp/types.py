@@ -13,10 +13,11 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from qpservo.qp.frozen import one_step_init
 from relations.names import N_COLUMNS, QUANTITIES, VIEWS, view_columns
 
 #: the column order is view-major with the peg's then the hole's (u, v) in each view
-_VIEW_MAJOR = QUANTITIES == ("u_peg", "v_peg", "u_hole", "v_hole") and all(
+VIEW_MAJOR = QUANTITIES == ("u_peg", "v_peg", "u_hole", "v_hole") and all(
     view_columns(v) == slice(4 * i, 4 * i + 4) for i, v in enumerate(VIEWS)
 )
 
@@ -60,18 +61,22 @@ class ViewStack(Mapping[str, View]):
     read-only mapping ``{side: View}`` whose :class:`View` objects are made when asked for.
 
     ``y_peg``, ``y_hole`` (c, 2) [px]; ``D`` (c, 2, 3); ``depth`` (c,) [m]; ``B`` (2c, n)
-    [px/rad] (view ``i``'s image Jacobian is ``B[2i:2i+2]``). The arrays are not copied."""
+    [px/rad] (view ``i``'s image Jacobian is ``B[2i:2i+2]``); ``s`` the relation variables
+    (8,) when the caller has them stacked already (else made when first asked for). The
+    arrays are not copied."""
 
     __slots__ = ("sides", "y_peg", "y_hole", "D", "depth", "B", "_s")
 
-    def __init__(self, sides, y_peg, y_hole, D, depth, B) -> None:
+    def __init__(self, sides, y_peg, y_hole, D, depth, B, *, s=None) -> None:
         self.sides: tuple[str, ...] = sides
         self.y_peg: np.ndarray = y_peg
         self.y_hole: np.ndarray = y_hole
         self.D: np.ndarray = D
         self.depth: np.ndarray = depth
         self.B: np.ndarray = B
-        self._s: np.ndarray | None = None
+        if s is not None:
+            s.setflags(write=False)
+        self._s: np.ndarray | None = s
 
     @classmethod
     def of(cls, views: Mapping[str, View], n: int) -> ViewStack:
@@ -117,7 +122,7 @@ class ViewStack(Mapping[str, View]):
         without a measurement contributes zeros); made once, read-only."""
         s = self._s
         if s is None:
-            if self.sides == VIEWS and _VIEW_MAJOR:  # [peg u v, hole u v] per view, in order
+            if self.sides == VIEWS and VIEW_MAJOR:  # [peg u v, hole u v] per view, in order
                 s = np.concatenate((self.y_peg, self.y_hole), axis=1).reshape(N_COLUMNS)
             else:
                 s = np.zeros(N_COLUMNS)
@@ -129,6 +134,7 @@ class ViewStack(Mapping[str, View]):
         return s
 
 
+@one_step_init
 @dataclass(frozen=True)
 class TickContext:
     """Everything a provider may read at one tick; computed from the tick's inputs
