@@ -25,5 +25,5 @@ class JointPositionLimit:
         self._limits.setflags(write=False)
 
     def rows(self, ctx: TickContext) -> Bounds:
-        lower, upper = (self.gain / ctx.dt) * (self._limits - ctx.q)
-        return Bounds(lower, upper, self._labels)
+        both = (self.gain / ctx.dt) * (self._limits - ctx.q)
+        return Bounds(both[0], both[1], self._labels)

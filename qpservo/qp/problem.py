@@ -103,44 +103,37 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     hs: list[np.ndarray] = []
     parts: list[tuple[str, int, tuple[str, ...]]] = []
     slack: list[bool] = []
-    As: list[np.ndarray] = []
-    bs: list[np.ndarray] = []
-    eq_parts: list[tuple[str, int, tuple[str, ...]]] = []
-    lbs: list[np.ndarray] = []
-    ubs: list[np.ndarray] = []
+    eqs: list[tuple[Provider, Equality]] = []
+    bounds: list[tuple[Provider, Bounds]] = []
+    m = 0
     for p in providers:
         r = p.rows(ctx)
         if r is None:
             continue
         if isinstance(r, Constraint):
-            m = r.h.shape[0]
-            if r.G.shape != (m, n):
+            mi = r.h.shape[0]
+            if r.G.shape != (mi, n):
                 raise ValueError(f"provider {p.name}: G {r.G.shape} does not match h/n")
             Gs.append(r.G)
             hs.append(r.h)
-            parts.append((p.name, m, r.labels))
+            parts.append((p.name, mi, r.labels))
             slack.append(p.slackable)
+            m += mi
         elif isinstance(r, Equality):
-            if r.A.shape != (r.b.shape[0], n):
-                raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
-            As.append(r.A)
-            bs.append(r.b)
-            eq_parts.append((p.name, r.b.shape[0], r.labels))
+            eqs.append((p, r))
         elif isinstance(r, Bounds):
-            if r.lower.shape != (n,) or r.upper.shape != (n,):
-                raise ValueError(f"provider {p.name}: bounds must have shape ({n},)")
-            lbs.append(r.lower)
-            ubs.append(r.upper)
+            bounds.append((p, r))
         else:
             raise TypeError(f"provider {p.name} returned {type(r).__name__}")
-    m = sum(p[1] for p in parts)
+    As, bs, eq_parts = _equalities(eqs, n)
+    lb, ub = _intersect(bounds, n)
     # one allocation each for the rows, the upper and the lower bounds
     C = np.concatenate([_identity(n), *Gs, *As])
-    upper = np.concatenate([_intersect(ubs, np.minimum, BIG, n), *hs, *bs])
-    lower = np.concatenate([_intersect(lbs, np.maximum, -BIG, n), _no_lower(m), *bs])
+    upper = np.concatenate([ub, *hs, *bs])
+    lower = np.concatenate([lb, _no_lower(m), *bs])
     G, h = C[n : n + m], upper[n : n + m]
-    scale = np.sqrt(np.einsum("ij,ij->i", G, G))
-    if scale.size and scale.min() < 1e-12:
+    scale = np.sqrt(np.add.reduce(G * G, axis=1))
+    if m and scale.min() < 1e-12:
         scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
     G /= scale[:, None]
     h /= scale
@@ -155,7 +148,7 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
         ub=upper[:n],
         row_scale=scale,
         label_parts=tuple(parts),
-        eq_label_parts=tuple(eq_parts),
+        eq_label_parts=eq_parts,
         slack_parts=tuple(slack),
         C=C,
         upper=upper,
@@ -163,14 +156,27 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     )
 
 
-def _intersect(bounds: list[np.ndarray], pick, none: float, n: int) -> np.ndarray:
-    """The elementwise ``pick`` (``np.maximum``/``np.minimum``) of ``bounds`` (each (n,))."""
+def _equalities(eqs: list[tuple[Provider, Equality]], n: int):
+    """The equality blocks' ``A``s, ``b``s and label parts (shapes checked)."""
+    for p, r in eqs:
+        if r.A.shape != (r.b.shape[0], n):
+            raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
+    parts = tuple((p.name, r.b.shape[0], r.labels) for p, r in eqs)
+    return [r.A for _, r in eqs], [r.b for _, r in eqs], parts
+
+
+def _intersect(bounds: list[tuple[Provider, Bounds]], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The intersection ``(lower, upper)`` (n,) of the providers' bounds (none: +-BIG)."""
     if not bounds:
-        return np.full(n, none)
-    out = bounds[0]
-    for a in bounds[1:]:
-        out = pick(out, a)
-    return out
+        return np.full(n, -BIG), np.full(n, BIG)
+    for p, r in bounds:
+        if r.lower.shape != (n,) or r.upper.shape != (n,):
+            raise ValueError(f"provider {p.name}: bounds must have shape ({n},)")
+    lb, ub = bounds[0][1].lower, bounds[0][1].upper
+    for _, r in bounds[1:]:
+        lb = np.maximum(lb, r.lower)
+        ub = np.minimum(ub, r.upper)
+    return lb, ub
 
 
 @lru_cache(maxsize=16)
