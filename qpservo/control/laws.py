@@ -83,11 +83,14 @@ def adaptive_stereo(
     return w if metric is None else metric @ w
 
 
-def gauss_newton_matrix(D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3) -> np.ndarray:
+def gauss_newton_matrix(
+    D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3, D_over_z: np.ndarray | None = None
+) -> np.ndarray:
     """``S = sum_c D_c^T D_c / z_c + eps * tr/3 I`` (3, 3) for ``D`` (c, 2, 3) and depths
-    ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``."""
-    D2 = D.reshape(-1, 3)
-    S = D2.T @ (D / z[:, None, None]).reshape(-1, 3)
+    ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``. ``D_over_z``: ``D / z`` (c, 2, 3)
+    when the caller has it already (the tick does: its image Jacobians are ``D / z J_p``)."""
+    Dz = D / z[:, None, None] if D_over_z is None else D_over_z
+    S = D.reshape(-1, 3).T @ Dz.reshape(-1, 3)
     diag = S.ravel()[::4]  # a view of the diagonal (S is a new C-ordered array)
     diag += eps * diag.sum() / 3.0
     return S

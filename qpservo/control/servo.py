@@ -219,14 +219,14 @@ class StereoServo:
         Y = pts[:, :2]
         D = cams.P2 - Y[:, :, None] * cams.p3b
         z = np.maximum(cams.p3 @ kin.p + cams.m34, _MIN_DEPTH_M)
-        n = kin.J_p.shape[1]
-        B = (D.reshape(-1, 3) @ kin.J_p).reshape(-1, 2, n) / z[:, None, None]
+        Dz = D / z[:, None, None]  # (2, 2, 3), also the Gauss-Newton metric's
         s = pts.reshape(-1) if _POINTS_ARE_COLUMNS else None
-        return ViewStack(SIDES, Y, pts[:, 2:], D, z, B.reshape(-1, n), s=s)
+        return ViewStack(SIDES, Y, pts[:, 2:], D, z, Dz.reshape(-1, 3) @ kin.J_p, s=s, D_over_z=Dz)
 
     def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
         """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""
-        dY = Y - np.array([goal.y_star[k][:2] for k in SIDES], dtype=float)
+        ys = goal.y_star
+        dY = Y - np.array((ys[SIDES[0]][:2], ys[SIDES[1]][:2]), dtype=float)
         if goal.mask is not None:
             dY *= np.array([goal.mask.get(k, (1.0, 1.0)) for k in SIDES], dtype=float)
         self._dy_prev = dY
@@ -242,7 +242,8 @@ class StereoServo:
             K = self._gain(cams, vs.y_peg, kin.p)
             v = laws.eq21_sum(vs.D, cams.p3, dY, K)
             if s.law_metric == "gauss_newton":
-                v = laws.solve_spd(laws.gauss_newton_matrix(vs.D, vs.depth), v)
+                S = laws.gauss_newton_matrix(vs.D, vs.depth, D_over_z=vs.D_over_z)
+                v = laws.solve_spd(S, v)
         else:
             Ms = dict(zip(SIDES, cams.Ms, strict=True))
             yp = dict(zip(SIDES, vs.y_peg, strict=True))

@@ -62,12 +62,12 @@ class ViewStack(Mapping[str, View]):
 
     ``y_peg``, ``y_hole`` (c, 2) [px]; ``D`` (c, 2, 3); ``depth`` (c,) [m]; ``B`` (2c, n)
     [px/rad] (view ``i``'s image Jacobian is ``B[2i:2i+2]``); ``s`` the relation variables
-    (8,) when the caller has them stacked already (else made when first asked for). The
-    arrays are not copied."""
+    (8,) and ``D_over_z`` (c, 2, 3) when the caller has them already (else made when first
+    asked for). The arrays are not copied."""
 
-    __slots__ = ("sides", "y_peg", "y_hole", "D", "depth", "B", "_s")
+    __slots__ = ("sides", "y_peg", "y_hole", "D", "depth", "B", "_s", "_Dz")
 
-    def __init__(self, sides, y_peg, y_hole, D, depth, B, *, s=None) -> None:
+    def __init__(self, sides, y_peg, y_hole, D, depth, B, *, s=None, D_over_z=None) -> None:
         self.sides: tuple[str, ...] = sides
         self.y_peg: np.ndarray = y_peg
         self.y_hole: np.ndarray = y_hole
@@ -77,6 +77,7 @@ class ViewStack(Mapping[str, View]):
         if s is not None:
             s.setflags(write=False)
         self._s: np.ndarray | None = s
+        self._Dz: np.ndarray | None = D_over_z
 
     @classmethod
     def of(cls, views: Mapping[str, View], n: int) -> ViewStack:
@@ -95,6 +96,13 @@ class ViewStack(Mapping[str, View]):
             np.array([v.depth for v in vs], dtype=float),
             np.concatenate([v.B for v in vs]).astype(float, copy=False),
         )
+
+    @property
+    def D_over_z(self) -> np.ndarray:
+        """``D / depth`` (c, 2, 3) [px/m] (given by the caller or made when asked for)."""
+        if self._Dz is None:
+            self._Dz = self.D / self.depth[:, None, None]
+        return self._Dz
 
     def __getitem__(self, side: str) -> View:
         i = self.sides.index(side) if side in self.sides else -1
