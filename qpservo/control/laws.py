@@ -92,7 +92,7 @@ def gauss_newton_matrix(
     Dz = D / z[:, None, None] if D_over_z is None else D_over_z
     S = D.reshape(-1, 3).T @ Dz.reshape(-1, 3)
     diag = S.ravel()[::4]  # a view of the diagonal (S is a new C-ordered array)
-    diag += eps * diag.sum() / 3.0
+    diag += eps * np.add.reduce(diag) / 3.0
     return S
 
 

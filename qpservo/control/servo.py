@@ -207,7 +207,7 @@ class StereoServo:
             dY = self._dy_prev if lyapunov else None
             for i, est in enumerate(self._estimator_list):
                 est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
-            Ms = tuple(e.M for e in self._estimator_list)
+            Ms = (self._estimator_list[0].M, self._estimator_list[1].M)
         c = self._cams
         if c is None or c.Ms[0] is not Ms[0] or c.Ms[1] is not Ms[1]:
             self._cams = c = _cameras(Ms)
@@ -307,7 +307,7 @@ class StereoServo:
     ) -> TickRecord:
         """The tick's record; the barrier values are the ones its rows computed."""
         t0, t1, t2, t3 = times
-        hmin = float(barrier.values(ctx).min()) if barrier is not None else float("inf")
+        hmin = float(np.minimum.reduce(barrier.values(ctx))) if barrier else float("inf")
         if res.status == "optimal":  # no slack
             max_slack, slack_px = 0.0, {}
         else:

@@ -71,6 +71,7 @@ class RobotModel:
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"point_offset must be 3 finite numbers [m], got {point_offset!r}")
         self._model = model
+        self._q_shape = (model.nq,)
         self._tip_id = model.getFrameId(tip_frame)
         # a private copy with an operational frame at the tracked point: one
         # computeFrameJacobian call then gives p, J_p and J_w together
@@ -127,7 +128,7 @@ class RobotModel:
 
     def _q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=np.float64)
-        if q.shape != (self.dof,):
+        if q.shape != self._q_shape:
             raise ValueError(f"q must have shape ({self.dof},), got {q.shape}")
         return q
 

@@ -36,7 +36,7 @@ class FieldOfView:
         return self._layout[key]
 
     def rows(self, ctx: TickContext) -> Constraint | None:
-        if not ctx.views:
+        if not ctx.views.sides:
             return None
         S, c, labels = self._for(ctx.views.sides, ctx.image_size)
         G = S @ ctx.peg_jacobian

@@ -103,7 +103,9 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     hs: list[np.ndarray] = []
     parts: list[tuple[str, int, tuple[str, ...]]] = []
     slack: list[bool] = []
-    eqs: list[tuple[Provider, Equality]] = []
+    As: list[np.ndarray] = []
+    bs: list[np.ndarray] = []
+    eq_parts: list[tuple[str, int, tuple[str, ...]]] = []
     bounds: list[tuple[Provider, Bounds]] = []
     m = 0
     for p in providers:
@@ -120,12 +122,15 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
             slack.append(p.slackable)
             m += mi
         elif isinstance(r, Equality):
-            eqs.append((p, r))
+            if r.A.shape != (r.b.shape[0], n):
+                raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
+            As.append(r.A)
+            bs.append(r.b)
+            eq_parts.append((p.name, r.b.shape[0], r.labels))
         elif isinstance(r, Bounds):
             bounds.append((p, r))
         else:
             raise TypeError(f"provider {p.name} returned {type(r).__name__}")
-    As, bs, eq_parts = _equalities(eqs, n)
     lb, ub = _intersect(bounds, n)
     # one allocation each for the rows, the upper and the lower bounds
     C = np.concatenate([_identity(n), *Gs, *As])
@@ -133,7 +138,7 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     lower = np.concatenate([lb, _no_lower(m), *bs])
     G, h = C[n : n + m], upper[n : n + m]
     scale = np.sqrt(np.add.reduce(G * G, axis=1))
-    if m and scale.min() < 1e-12:
+    if m and np.minimum.reduce(scale) < 1e-12:
         scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
     G /= scale[:, None]
     h /= scale
@@ -148,21 +153,12 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
         ub=upper[:n],
         row_scale=scale,
         label_parts=tuple(parts),
-        eq_label_parts=eq_parts,
+        eq_label_parts=tuple(eq_parts),
         slack_parts=tuple(slack),
         C=C,
         upper=upper,
         lower=lower,
     )
-
-
-def _equalities(eqs: list[tuple[Provider, Equality]], n: int):
-    """The equality blocks' ``A``s, ``b``s and label parts (shapes checked)."""
-    for p, r in eqs:
-        if r.A.shape != (r.b.shape[0], n):
-            raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
-    parts = tuple((p.name, r.b.shape[0], r.labels) for p, r in eqs)
-    return [r.A for _, r in eqs], [r.b for _, r in eqs], parts
 
 
 def _intersect(bounds: list[tuple[Provider, Bounds]], n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -72,7 +72,7 @@ class RelationBarrier:
         last = self._last
         if last is not None and last[0] is ctx:
             return last[1]
-        h = self.b - self.A @ ctx.s_vector()
+        h = self.b - self.A @ ctx.views.s_vector()
         h.setflags(write=False)
         self._last = (ctx, h)
         return h

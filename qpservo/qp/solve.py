@@ -83,17 +83,9 @@ def _residual(P: QPProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
         return r, _hard_violation(P, x, r)
     Cx = P.C @ x
     over = Cx - P.upper
-    v = float(np.maximum(over, P.lower - Cx).max())
+    v = float(np.maximum.reduce(np.maximum(over, P.lower - Cx)))
     n = x.shape[0]
     return over[n : n + P.h.shape[0]], max(v, 0.0)
-
-
-def _solve_hard(P: QPProblem, solver) -> tuple[np.ndarray | None, str]:
-    """The hard problem, through the solver's stacked form when both have it."""
-    stacked = getattr(solver, "solve_stacked", None)
-    if stacked is not None and P.C is not None:
-        return stacked(P.H, P.c, P.C[P.n :], P.upper, P.lower, n_eq=P.A.shape[0])
-    return solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
 
 
 def solve(
@@ -110,7 +102,11 @@ def solve(
     a failure of the hard problem (never returned as optimal)."""
     P = problem
     t0 = time.perf_counter()
-    x, sstat = _solve_hard(P, solver)
+    stacked = getattr(solver, "solve_stacked", None)  # the stacked form when both have it
+    if stacked is not None and P.C is not None:
+        x, sstat = stacked(P.H, P.c, P.C[P.n :], P.upper, P.lower, n_eq=P.A.shape[0])
+    else:
+        x, sstat = solver.solve(P.H, P.c, P.G, P.h, P.A, P.b, P.lb, P.ub)
     if x is not None:
         r, v = _residual(P, x)
         if v <= accuracy:

@@ -148,7 +148,10 @@ class TickContext:
     """Everything a provider may read at one tick; computed from the tick's inputs
     (never cached on ``q``: the rows depend on the image measurements too).
 
-    ``views`` may be given as ``{side: View}``; it is kept as a :class:`ViewStack`."""
+    ``views`` may be given as ``{side: View}``; it is kept as a :class:`ViewStack`.
+    Derived (plain attributes, made once): ``n`` joints, ``peg_jacobian`` the views' image
+    Jacobians stacked in view order (2 * views, n) [px/rad], ``peg_points`` the views'
+    measured peg points stacked in view order (2 * views,) [px]."""
 
     q: np.ndarray  # (n,) [rad]
     J_p: np.ndarray  # (3, n) point Jacobian [m/rad]
@@ -156,30 +159,25 @@ class TickContext:
     dt: float  # control period [s]
     views: ViewStack = field(default_factory=dict)  # type: ignore[assignment]
     image_size: tuple[int, int] = (640, 480)
+    n: int = field(init=False, repr=False, compare=False)
+    peg_jacobian: np.ndarray = field(init=False, repr=False, compare=False)
+    peg_points: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if type(self.views) is not ViewStack:
-            object.__setattr__(self, "views", ViewStack.of(self.views, self.q.shape[0]))
-
-    @property
-    def n(self) -> int:
-        return int(self.q.shape[0])
+        n = self.q.shape[0]
+        views = self.views
+        if type(views) is not ViewStack:
+            views = ViewStack.of(views, n)
+        # set once here (the dataclass is frozen), read as plain attributes by providers
+        self.__dict__.update(
+            views=views, n=n, peg_jacobian=views.B, peg_points=views.y_peg.reshape(-1)
+        )
 
     def s_vector(self) -> np.ndarray:
         """The compiled relations' variables (8,) in ``relations`` column order:
         ``u_peg_l v_peg_l u_hole_l v_hole_l u_peg_r v_peg_r u_hole_r v_hole_r`` (a view
         without a measurement contributes zeros). Computed once per context."""
         return self.views.s_vector()
-
-    @property
-    def peg_jacobian(self) -> np.ndarray:
-        """The views' image Jacobians stacked in view order, (2 * views, n) [px/rad]."""
-        return self.views.B
-
-    @property
-    def peg_points(self) -> np.ndarray:
-        """The views' measured peg points stacked in view order, (2 * views,) [px]."""
-        return self.views.y_peg.reshape(-1)
 
 
 class Provider(Protocol):
