@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import warnings
@@ -88,6 +89,7 @@ def main(argv=None) -> int:
     for r in recs:
         statuses[r.status] = statuses.get(r.status, 0) + 1
     res = {
+        "load_average": os.getloadavg()[0],
         "tick_us_median": float(np.median(tick)),
         "tick_us_p99": float(np.percentile(tick, 99)),
         "build_us_median": float(np.median(build)),
@@ -100,6 +102,7 @@ def main(argv=None) -> int:
         "solvers": {},
     }
     print(f"UR3e loop: {args.ticks} ticks, QP sizes (n, inequalities, equalities) {sorted(sizes)}")
+    print(f"load average {res['load_average']:.2f} on {os.cpu_count()} cores")
     print(f"statuses {statuses}")
     print(f"{'solver':22s} {'median us':>10s} {'p99 us':>10s} {'max viol':>10s} {'fails':>6s}")
     for name, solver in backends():

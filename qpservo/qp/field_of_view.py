@@ -38,7 +38,8 @@ class FieldOfView:
     def rows(self, ctx: TickContext) -> Constraint | None:
         if not ctx.views.sides:
             return None
-        S, c, labels = self._for(ctx.views.sides, ctx.image_size)
+        layout = self._layout.get((ctx.views.sides, ctx.image_size))
+        S, c, labels = layout or self._for(ctx.views.sides, ctx.image_size)
         G = S @ ctx.peg_jacobian
         h = self.gamma * (c - S @ ctx.peg_points)
         return Constraint(G, h, labels)

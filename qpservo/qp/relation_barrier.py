@@ -59,6 +59,15 @@ class RelationBarrier:
         self._last: tuple[TickContext, np.ndarray] | None = None
         self.labels = labels or tuple(f"{name}[{i}]" for i in range(self.A.shape[0]))
 
+    def _peg_columns_for(self, sides: tuple[str, ...]) -> np.ndarray:
+        """The peg columns in the order of ``sides`` (m, 2 * views), kept per ``sides``;
+        the views the rows use must be measured."""
+        for side in self._used:
+            if side not in sides:
+                raise ValueError(f"relation rows use the {side} view, which has no measurement")
+        A_peg = self._stacked[sides] = np.concatenate([self._peg[v] for v in sides], axis=1)
+        return A_peg
+
     @classmethod
     def from_compiled(
         cls, compiled: Any, *, gamma: float, name: str = "relation"
@@ -80,12 +89,8 @@ class RelationBarrier:
     def rows(self, ctx: TickContext) -> Constraint | None:
         if self.A.shape[0] == 0:
             return None
-        for side in self._used:
-            if side not in ctx.views.sides:
-                raise ValueError(f"relation rows use the {side} view, which has no measurement")
-        sides = ctx.views.sides
-        A_peg = self._stacked.get(sides)
-        if A_peg is None:  # the peg columns in the order of the context's views
-            A_peg = self._stacked[sides] = np.concatenate([self._peg[v] for v in sides], axis=1)
+        A_peg = self._stacked.get(ctx.views.sides)
+        if A_peg is None:
+            A_peg = self._peg_columns_for(ctx.views.sides)
         G = A_peg @ ctx.peg_jacobian
         return Constraint(G, self.gamma * self.values(ctx), self.labels)
