@@ -137,11 +137,7 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     upper = np.concatenate([ub, *hs, *bs])
     lower = np.concatenate([lb, _no_lower(m), *bs])
     G, h = C[n : n + m], upper[n : n + m]
-    scale = np.sqrt(np.add.reduce(G * G, axis=1))
-    if m and np.minimum.reduce(scale) < 1e-12:
-        scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
-    G /= scale[:, None]
-    h /= scale
+    scale = _to_unit_rows(G, h)
     return QPProblem(
         H=objective.H,
         c=objective.c,
@@ -159,6 +155,16 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
         upper=upper,
         lower=lower,
     )
+
+
+def _to_unit_rows(G: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Divide the rows of ``G x <= h`` by their norms, in place; return the norms (m,)."""
+    scale = np.sqrt(np.add.reduce(G * G, axis=1))
+    if scale.shape[0] and np.minimum.reduce(scale) < 1e-12:
+        scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
+    G /= scale[:, None]
+    h /= scale
+    return scale
 
 
 def _intersect(bounds: list[tuple[Provider, Bounds]], n: int) -> tuple[np.ndarray, np.ndarray]:
