@@ -12,6 +12,7 @@ orientation held.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack
@@ -20,6 +21,8 @@ from qpservo.model.camera import depth, interaction
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+_HALF2 = np.full(2, 0.5)  # (a @ _HALF2) == 0.5 * (a0 + a1) exactly
+_HALF2.setflags(write=False)
 
 
 def image_errors(
@@ -42,7 +45,7 @@ def eq21_sum(D: np.ndarray, p3: np.ndarray, dy: np.ndarray, K: np.ndarray) -> np
     ``dy`` (c, 2) image errors [px]; ``K`` (2, 2)."""
     Kdy = dy @ K.T  # (c, 2)
     w = -(D.reshape(-1, 3).T @ Kdy.ravel())
-    w -= (0.5 * (dy * Kdy).sum(axis=1)) @ p3
+    w -= ((dy * Kdy) @ _HALF2) @ p3  # 1/2 dy_c^T K dy_c per view, times p3_c
     return w
 
 
@@ -80,12 +83,16 @@ def adaptive_stereo(
     return w if metric is None else metric @ w
 
 
-def gauss_newton_matrix(D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3) -> np.ndarray:
+def gauss_newton_matrix(
+    D: np.ndarray, z: np.ndarray, *, eps: float = 1e-3, D_over_z: np.ndarray | None = None
+) -> np.ndarray:
     """``S = sum_c D_c^T D_c / z_c + eps * tr/3 I`` (3, 3) for ``D`` (c, 2, 3) and depths
-    ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``."""
-    D2 = D.reshape(-1, 3)
-    S = D2.T @ (D / z[:, None, None]).reshape(-1, 3)
-    S.flat[::4] += eps * (S[0, 0] + S[1, 1] + S[2, 2]) / 3.0
+    ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``. ``D_over_z``: ``D / z`` (c, 2, 3)
+    when the caller has it already (the tick does: its image Jacobians are ``D / z J_p``)."""
+    Dz = D / z[:, None, None] if D_over_z is None else D_over_z
+    S = D.reshape(-1, 3).T @ Dz.reshape(-1, 3)
+    diag = S.ravel()[::4]  # a view of the diagonal (S is a new C-ordered array)
+    diag += eps * np.add.reduce(diag) / 3.0
     return S
 
 
@@ -141,10 +148,24 @@ def joint_velocity(
     """Joint velocity (n,) realising ``p_dot`` (3,) with zero angular velocity when ``J_w``
     (3, n) is given (damped least squares on the stacked ``[J_p; J_w]``), else ``J_p^+ p_dot``."""
     if J_w is not None:
-        J = np.concatenate([J_p, J_w])
-        t = np.concatenate([p_dot, _ZERO3])
-    else:
-        J, t = J_p, p_dot
-    JJt = J @ J.T
-    JJt.flat[:: JJt.shape[0] + 1] += damping
-    return J.T @ solve_spd(JJt, t)
+        return held_joint_velocity(p_dot, np.concatenate([J_p, J_w]), damping=damping)
+    return _damped_least_squares(J_p, p_dot, damping)
+
+
+def held_joint_velocity(p_dot: np.ndarray, J: np.ndarray, *, damping: float = 1e-6) -> np.ndarray:
+    """:func:`joint_velocity` with the orientation held, given the stacked Jacobian
+    ``J = [J_p; J_w]`` (6, n) (as the one-pass kinematics returns it)."""
+    return _damped_least_squares(J, np.concatenate((p_dot, _ZERO3)), damping)
+
+
+def _damped_least_squares(J: np.ndarray, t: np.ndarray, damping: float) -> np.ndarray:
+    """``J^T (J J^T + damping I)^-1 t`` (n,) for ``J`` (m, n), ``t`` (m,)."""
+    return J.T @ solve_spd(J @ J.T + _scaled_identity(J.shape[0], damping), t)
+
+
+@lru_cache(maxsize=16)
+def _scaled_identity(m: int, scale: float) -> np.ndarray:
+    """``scale * I`` (m, m), read-only (adding it changes only the diagonal, exactly)."""
+    a = scale * np.eye(m)
+    a.setflags(write=False)
+    return a

@@ -36,9 +36,10 @@ class FieldOfView:
         return self._layout[key]
 
     def rows(self, ctx: TickContext) -> Constraint | None:
-        if not ctx.views:
+        if not ctx.views.sides:
             return None
-        S, c, labels = self._for(tuple(ctx.views), ctx.image_size)
+        layout = self._layout.get((ctx.views.sides, ctx.image_size))
+        S, c, labels = layout or self._for(ctx.views.sides, ctx.image_size)
         G = S @ ctx.peg_jacobian
         h = self.gamma * (c - S @ ctx.peg_points)
         return Constraint(G, h, labels)

@@ -8,13 +8,15 @@ Inequality rows are scaled to unit norm, so violations are in the units of ``qd`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
+from qpservo.qp.frozen import one_step_init
 from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext
 
 BIG = 1e20  # "no bound" for the variable bounds
+NO_LOWER = -1e30  # the inequality rows' lower bound in the stacked form (none)
 
 
 def _flat_labels(parts: tuple[tuple[str, int, tuple[str, ...]], ...]) -> tuple[str, ...]:
@@ -24,6 +26,7 @@ def _flat_labels(parts: tuple[tuple[str, int, tuple[str, ...]], ...]) -> tuple[s
     return tuple(out)
 
 
+@one_step_init
 @dataclass(frozen=True)
 class QPProblem:
     """``min 1/2 x^T H x + c^T x  s.t.  G x <= h,  A x = b,  lb <= x <= ub``."""
@@ -42,6 +45,13 @@ class QPProblem:
     eq_label_parts: tuple[tuple[str, int, tuple[str, ...]], ...] = ()
     #: per inequality block: may its rows get a slack in the least-violating problem
     slack_parts: tuple[bool, ...] = ()
+    #: the same rows stacked (what ``build`` allocates once; ``G``, ``A``, ``h``, ``b``,
+    #: ``lb``, ``ub`` are views of these): ``lower <= C x <= upper`` with ``C = [I; G; A]``
+    #: (n + m + k, n), ``upper = [ub; h; b]``, ``lower = [lb; NO_LOWER; b]``; None when the
+    #: problem was put together by hand
+    C: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    lower: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -96,50 +106,90 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
     As: list[np.ndarray] = []
     bs: list[np.ndarray] = []
     eq_parts: list[tuple[str, int, tuple[str, ...]]] = []
-    lb: np.ndarray | None = None
-    ub: np.ndarray | None = None
+    bounds: list[tuple[Provider, Bounds]] = []
+    m = 0
     for p in providers:
         r = p.rows(ctx)
         if r is None:
             continue
         if isinstance(r, Constraint):
-            m = r.h.shape[0]
-            if r.G.shape != (m, n):
+            mi = r.h.shape[0]
+            if r.G.shape != (mi, n):
                 raise ValueError(f"provider {p.name}: G {r.G.shape} does not match h/n")
             Gs.append(r.G)
             hs.append(r.h)
-            parts.append((p.name, m, r.labels))
+            parts.append((p.name, mi, r.labels))
             slack.append(p.slackable)
+            m += mi
         elif isinstance(r, Equality):
+            if r.A.shape != (r.b.shape[0], n):
+                raise ValueError(f"provider {p.name}: A {r.A.shape} does not match b/n")
             As.append(r.A)
             bs.append(r.b)
             eq_parts.append((p.name, r.b.shape[0], r.labels))
         elif isinstance(r, Bounds):
-            if lb is None or ub is None:
-                lb, ub = np.array(r.lower, dtype=float), np.array(r.upper, dtype=float)
-            else:
-                np.maximum(lb, r.lower, out=lb)
-                np.minimum(ub, r.upper, out=ub)
+            bounds.append((p, r))
         else:
             raise TypeError(f"provider {p.name} returned {type(r).__name__}")
-    G = np.concatenate(Gs) if Gs else np.zeros((0, n))
-    h = np.concatenate(hs) if hs else np.zeros(0)
-    scale = np.sqrt(np.einsum("ij,ij->i", G, G))
-    if scale.size and scale.min() < 1e-12:
-        scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
-    G /= scale[:, None]
-    h /= scale
+    lb, ub = _intersect(bounds, n)
+    # one allocation each for the rows, the upper and the lower bounds
+    C = np.concatenate([_identity(n), *Gs, *As])
+    upper = np.concatenate([ub, *hs, *bs])
+    lower = np.concatenate([lb, _no_lower(m), *bs])
+    G, h = C[n : n + m], upper[n : n + m]
+    scale = _to_unit_rows(G, h)
     return QPProblem(
         H=objective.H,
         c=objective.c,
         G=G,
         h=h,
-        A=np.concatenate(As) if As else np.zeros((0, n)),
-        b=np.concatenate(bs) if bs else np.zeros(0),
-        lb=np.full(n, -BIG) if lb is None else lb,
-        ub=np.full(n, BIG) if ub is None else ub,
+        A=C[n + m :],
+        b=upper[n + m :],
+        lb=lower[:n],
+        ub=upper[:n],
         row_scale=scale,
         label_parts=tuple(parts),
         eq_label_parts=tuple(eq_parts),
         slack_parts=tuple(slack),
+        C=C,
+        upper=upper,
+        lower=lower,
     )
+
+
+def _to_unit_rows(G: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Divide the rows of ``G x <= h`` by their norms, in place; return the norms (m,)."""
+    scale = np.sqrt(np.add.reduce(G * G, axis=1))
+    if scale.shape[0] and np.minimum.reduce(scale) < 1e-12:
+        scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
+    G /= scale[:, None]
+    h /= scale
+    return scale
+
+
+def _intersect(bounds: list[tuple[Provider, Bounds]], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The intersection ``(lower, upper)`` (n,) of the providers' bounds (none: +-BIG)."""
+    if not bounds:
+        return np.full(n, -BIG), np.full(n, BIG)
+    for p, r in bounds:
+        if r.lower.shape != (n,) or r.upper.shape != (n,):
+            raise ValueError(f"provider {p.name}: bounds must have shape ({n},)")
+    lb, ub = bounds[0][1].lower, bounds[0][1].upper
+    for _, r in bounds[1:]:
+        lb = np.maximum(lb, r.lower)
+        ub = np.minimum(ub, r.upper)
+    return lb, ub
+
+
+@lru_cache(maxsize=16)
+def _identity(n: int) -> np.ndarray:
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
+@lru_cache(maxsize=64)
+def _no_lower(m: int) -> np.ndarray:
+    a = np.full(m, NO_LOWER)
+    a.setflags(write=False)
+    return a
