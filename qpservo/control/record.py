@@ -7,10 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpservo.qp import QPResult
-from qpservo.qp.frozen import one_step_init
 
 
-@one_step_init
 @dataclass(frozen=True)
 class TickRecord:
     """Log record of one tick (the rows' labels are made only when asked for)."""

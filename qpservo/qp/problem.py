@@ -12,7 +12,6 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from qpservo.qp.frozen import one_step_init
 from qpservo.qp.types import Bounds, Constraint, Equality, Objective, Provider, TickContext
 
 BIG = 1e20  # "no bound" for the variable bounds
@@ -26,7 +25,6 @@ def _flat_labels(parts: tuple[tuple[str, int, tuple[str, ...]], ...]) -> tuple[s
     return tuple(out)
 
 
-@one_step_init
 @dataclass(frozen=True)
 class QPProblem:
     """``min 1/2 x^T H x + c^T x  s.t.  G x <= h,  A x = b,  lb <= x <= ub``."""

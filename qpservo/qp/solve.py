@@ -15,7 +15,6 @@ from typing import Literal
 import numpy as np
 
 from qpservo.errors import QPServoError
-from qpservo.qp.frozen import one_step_init
 from qpservo.qp.problem import BIG, QPProblem
 
 Status = Literal["optimal", "infeasible", "failed"]
@@ -23,7 +22,6 @@ _NO_ROWS = np.zeros(0, dtype=np.intp)
 _NO_ROWS.setflags(write=False)
 
 
-@one_step_init
 @dataclass(frozen=True)
 class QPResult:
     x: np.ndarray  # (n,) the command (zeros when stopped)

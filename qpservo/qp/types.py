@@ -13,7 +13,6 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from qpservo.qp.frozen import one_step_init
 from relations.names import N_COLUMNS, QUANTITIES, VIEWS, view_columns
 
 #: the column order is view-major with the peg's then the hole's (u, v) in each view
@@ -142,7 +141,6 @@ class ViewStack(Mapping[str, View]):
         return s
 
 
-@one_step_init
 @dataclass(frozen=True)
 class TickContext:
     """Everything a provider may read at one tick; computed from the tick's inputs
