@@ -124,8 +124,8 @@ def _progress_printer() -> Any:
     return show
 
 
-def run_episode_file(
-    task_path: str | Path | Task,
+def run_episode(
+    task: str | Path | Task,
     *,
     out_dir: str | Path | None,
     options: EpisodeOptions = EpisodeOptions(),
@@ -136,68 +136,72 @@ def run_episode_file(
         out_dir,
         version=__version__,
         seed=options.seed,
-        task=task_path.name if isinstance(task_path, Task) else str(task_path),
+        task=task.name if isinstance(task, Task) else str(task),
         controller=options.controller,
         trial=options.trial,
     )
     try:
-        task = _task_for(task_path, options)
+        spec = _task_for(task, options)
     except Exception as exc:
         report.finish("failed", f"{type(exc).__name__}: {exc}")
         raise
     world = open_world(
-        options.world, task, seed=options.seed, trial=options.trial, image_size=options.image_size
+        options.world, spec, seed=options.seed, trial=options.trial, image_size=options.image_size
     )
     try:
-        w, h = world.image_size
-        settings = task.controller.model_copy(update={"image_size": (w, h)})
-        model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
-        servo = _servo(world, model, settings, options)
-        frames: list[np.ndarray] = []
-
-        def frame_hook(t, images, y_peg, y_hole, goal) -> None:
-            if (
-                options.video
-                and len(frames) < 600
-                and int(round(t / world.control_period_s)) % 3 == 0
-            ):
-                frames.append(annotated_pair(images, y_peg, y_hole, goal))
-
-        ep = Episode(
-            task,
-            world,
-            world,
-            world,
-            servo=servo,
-            selector=_selector(task, out_dir, options),
-            tracker_factory=make_tracker,
-            scoring=world,
-            report=report,
-            seed=options.seed,
-            limits=LoopLimits(max_time_s=options.max_time_s),
-            progress=_progress_printer() if options.progress else None,
-            frame_hook=frame_hook,
-        )
-        try:
-            result = ep.run()
-            if ep.selection is not None:  # which selector was used, and any fallback
-                fields = selector_fields(ep.selection)
-                report.update(**fields)
-                report.flush()
-                result.update(fields)
-        finally:
-            if options.progress:
-                sys.stderr.write("\n")
-            if out_dir is not None and options.plots and ep.log.t:
-                write_pictures(Path(out_dir), ep, frames)
-        return result
+        return _run_in(world, spec, report, out_dir, options)
     finally:
         world.close()
 
 
+#: the name of the first build, kept for existing scripts
+run_episode_file = run_episode
+
+
+def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: EpisodeOptions) -> dict:
+    """Build the controller and the loop in an open world, run, write the pictures."""
+    settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
+    model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
+    frames: list[np.ndarray] = []
+
+    def frame_hook(t, images, y_peg, y_hole, goal) -> None:
+        every_third = int(round(t / world.control_period_s)) % 3 == 0
+        if options.video and len(frames) < 600 and every_third:
+            frames.append(annotated_pair(images, y_peg, y_hole, goal))
+
+    ep = Episode(
+        task,
+        world,
+        world,
+        world,
+        servo=_servo(world, model, settings, options),
+        selector=_selector(task, out_dir, options),
+        tracker_factory=make_tracker,
+        scoring=world,
+        report=report,
+        seed=options.seed,
+        limits=LoopLimits(max_time_s=options.max_time_s),
+        progress=_progress_printer() if options.progress else None,
+        frame_hook=frame_hook,
+    )
+    try:
+        result = ep.run()
+        if ep.selection is not None:  # which selector was used, and any fallback
+            fields = selector_fields(ep.selection)
+            report.update(**fields)
+            report.flush()
+            result.update(fields)
+    finally:
+        if options.progress:
+            sys.stderr.write("\n")
+        if out_dir is not None and options.plots and ep.log.t:
+            write_pictures(Path(out_dir), ep, frames)
+    return result
+
+
 def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -> Any:
     """The task's selector; with ``options.record`` its transcript goes to the run folder
-    (the geometric backend answers through the LLM path, see selectors.offline_model)."""
+    (the geometric backend answers through the LLM path, see selectors.recording)."""
     from qpservo.selectors import LLMSelector, make_selector
     from qpservo.selectors.recording import RecordedGeometricSelector
 

@@ -1,4 +1,4 @@
-"""Controller settings: gains, estimator, QP, limits, phases. Owned by the controller (issue 4).
+"""Controller settings: gains, estimator, QP, limits, phases. Read by the controller and the phases.
 
 Every field has a default, so a task file writes only what differs
 (``controller: {gain: 0.8, estimator: {method: gradient}}``).

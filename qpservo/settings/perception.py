@@ -1,4 +1,4 @@
-"""Perception and selector settings. Owned by perception (issue 5).
+"""Perception and selector settings. Read by perception and the selectors.
 
 HSV ranges are in OpenCV units: H in [0, 180) (degrees / 2), S and V in [0, 255].
 """

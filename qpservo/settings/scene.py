@@ -1,4 +1,4 @@
-"""Simulated-world settings: cameras, lights, physics, trials. Owned by sim (issue 3).
+"""Simulated-world settings: cameras, lights, physics, trials. Read by the simulated world.
 
 qpservo only carries these as data for the world backend; the controller never reads them.
 Coordinates are the robot's base frame (UR DH base, z up); the table top is z = 0.
