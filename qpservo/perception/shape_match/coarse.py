@@ -1,0 +1,138 @@
+"""Exhaustive search on the top pyramid level, every pose of the grid at once.
+
+The score of eq. 2 at every position is a correlation of the image's unit-gradient field
+with a kernel holding the template's directions at its (bilinearly splatted) points, so
+all poses are scored by one batched FFT. The field is spread by a small Gaussian so a
+pose between grid steps still scores; "any" polarity uses the doubled-angle field
+(cos 2 delta, a linear stand-in for |cos delta|). Angle and scale steps follow from the
+template's size on this level (TOLERANCE_PX of point displacement per step).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from qpservo.perception.shape_match.pyramid import Level
+from qpservo.perception.shape_match.refine import carry_many
+
+TOLERANCE_PX = 1.5
+SPREAD_SIGMA_PX = 1.0
+MAX_CACHE = 8
+
+
+def _steps(lo: float, hi: float, step: float, periodic: bool) -> np.ndarray:
+    span = hi - lo
+    n = max(1, int(np.ceil(span / step - 1e-9)))
+    if periodic:
+        return lo + np.arange(n) * span / n
+    return lo + (np.arange(n) + 0.5) * span / n
+
+
+def pose_grid(model, lv: int, arange, srange) -> np.ndarray:
+    """Poses (P, 5) [0, 0, angle_rad, sx, sy] searched on level lv."""
+    r = max(model.levels[lv].r_max, 1.0)
+    if not model.rotation_observable:
+        angles = np.zeros(1)
+    elif model.rotation_weak:
+        angles = np.array([0.5 * (arange[0] + arange[1])])
+    else:
+        full = arange[1] - arange[0] >= 2 * np.pi - 1e-9
+        angles = _steps(arange[0], arange[1], TOLERANCE_PX / r, full)
+    scales = _steps(srange[0], srange[1], TOLERANCE_PX / r, False)
+    if model.anisotropic:
+        sx, sy = np.meshgrid(scales, scales, indexing="ij")
+        pairs = np.column_stack([sx.ravel(), sy.ravel()])
+    else:
+        pairs = np.column_stack([scales, scales])
+    a = np.repeat(angles, len(pairs))
+    p = np.tile(pairs, (len(angles), 1))
+    return np.column_stack([np.zeros((len(a), 2)), a, p])
+
+
+def _kernels(model, lv: int, poses: np.ndarray, shape, doubled: bool):
+    """conj FFT of the direction kernels, (2, P, Hp, Wp//2+1) complex64, cached."""
+    key = (lv, shape, poses.tobytes(), doubled)
+    hit = model._cache.get(key)
+    if hit is not None:
+        return hit
+    hp, wp = shape
+    lp = model.levels[lv]
+    q, m = carry_many(poses, lp.points, lp.normals)
+    if doubled:
+        m = np.stack([m[..., 0] ** 2 - m[..., 1] ** 2, 2 * m[..., 0] * m[..., 1]], axis=-1)
+    x0, y0 = np.floor(q[..., 0]), np.floor(q[..., 1])
+    fx, fy = q[..., 0] - x0, q[..., 1] - y0
+    base = np.arange(len(poses))[:, None] * (hp * wp)
+    n = lp.points.shape[0]
+    out = []
+    for comp in range(2):
+        acc = np.zeros(len(poses) * hp * wp)
+        for dx, dy, w in (
+            (0, 0, (1 - fx) * (1 - fy)),
+            (1, 0, fx * (1 - fy)),
+            (0, 1, (1 - fx) * fy),
+            (1, 1, fx * fy),
+        ):
+            idx = base + ((y0 + dy) % hp).astype(np.int64) * wp + ((x0 + dx) % wp).astype(np.int64)
+            acc += np.bincount(idx.ravel(), (w * m[..., comp]).ravel(), minlength=acc.size)
+        k = acc.reshape(len(poses), hp, wp).astype(np.float32) / n
+        out.append(np.conj(np.fft.rfft2(k)).astype(np.complex64))
+    res = np.stack(out)
+    if len(model._cache) >= MAX_CACHE:
+        model._cache.pop(next(iter(model._cache)))
+    model._cache[key] = res
+    return res
+
+
+def _field(level: Level, doubled: bool, shape):
+    """FFT of the spread unit-gradient field, zero-padded to shape, (2, Hp, Wp//2+1)."""
+    gx, gy = level.gx, level.gy
+    mag = np.hypot(gx, gy)
+    ok = mag > level.min_contrast
+    ux = np.where(ok, gx / np.maximum(mag, 1e-12), 0).astype(np.float32)
+    uy = np.where(ok, gy / np.maximum(mag, 1e-12), 0).astype(np.float32)
+    if doubled:
+        ux, uy = ux * ux - uy * uy, 2 * ux * uy
+    out = []
+    for f in (ux, uy):
+        f = cv2.GaussianBlur(f, (0, 0), SPREAD_SIGMA_PX)
+        pad = np.zeros(shape, np.float32)
+        pad[: f.shape[0], : f.shape[1]] = f
+        out.append(np.fft.rfft2(pad))
+    return out
+
+
+def coarse_candidates(model, level: Level, lv, arange, srange, polarity, roi, *, keep, floor):
+    """Best poses [x, y, angle_rad, sx, sy] on level lv (level px), at most `keep`, each
+    scoring at least `floor` (coarse score) and apart by half the template's radius."""
+    poses = pose_grid(model, lv, arange, srange)
+    h, w = level.gx.shape
+    r = int(np.ceil(model.levels[lv].r_max * srange[1])) + 2
+    shape = (cv2.getOptimalDFTSize(h + 2 * r), cv2.getOptimalDFTSize(w + 2 * r))
+    doubled = polarity == "any"
+    kern = _kernels(model, lv, poses, shape, doubled)
+    fx, fy = _field(level, doubled, shape)
+    maps = np.fft.irfft2(kern[0] * fx + kern[1] * fy, s=shape)[:, :h, :w]
+    if polarity == "global":
+        maps = np.abs(maps)
+    best = maps.max(axis=0)
+    arg = maps.argmax(axis=0)
+    k = level.scale
+    x0, y0 = int(np.floor(roi[0] / k)), int(np.floor(roi[1] / k))
+    x1, y1 = int(np.ceil((roi[0] + roi[2]) / k)), int(np.ceil((roi[1] + roi[3]) / k))
+    allowed = np.zeros_like(best, bool)
+    allowed[max(y0, 0) : max(y1, 0) + 1, max(x0, 0) : max(x1, 0) + 1] = True
+    peaks = (best >= cv2.dilate(best, np.ones((3, 3), np.uint8))) & allowed & (best >= floor)
+    ys, xs = np.nonzero(peaks)
+    order = np.argsort(-best[ys, xs])
+    out, scores = [], []
+    min_dist = 0.5 * model.levels[lv].r_max
+    for i in order:
+        p = np.array([xs[i], ys[i]], float)
+        if all(np.hypot(*(p - o[:2])) >= min_dist for o in out):
+            out.append(np.concatenate([p, poses[arg[ys[i], xs[i]], 2:]]))
+            scores.append(float(best[ys[i], xs[i]]))
+        if len(out) >= keep:
+            break
+    return out, scores

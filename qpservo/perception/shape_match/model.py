@@ -1,0 +1,204 @@
+"""ShapeModel: edge points and directions of a template, per pyramid level.
+
+Convention (the matcher's pose): a template point p_t lands in the image at
+(x, y) + R(angle) diag(scale_x, scale_y) (p_t - ref), R acting on (x right, y down) pixel
+coordinates, so a positive angle turns +x toward +y (clockwise on screen). ref is the
+template mask's centroid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from qpservo.perception.shape_match.contour import (
+    EdgeContour,
+    as_coverage,
+    mask_contours,
+    snap_to_image,
+)
+from qpservo.perception.shape_match.pyramid import (
+    Level,
+    ShapeMatchError,
+    auto_contrast,
+    gradients,
+    score,
+    to_grey,
+)
+from qpservo.perception.shape_match.region import orient
+
+TOP_RADIUS_PX = 8.0  # the top pyramid level keeps the template at least this large
+SWEEP_RADIUS_PX = 24.0  # a weakly keyed template's angle is swept where it is this large
+UNOBSERVABLE_PX = 2.0  # rotation information below this many px of tangential edge: none
+
+
+@dataclass(frozen=True)
+class LevelPoints:
+    """The template on one level: points (N, 2) relative to ref and unit directions (N, 2)
+    [level px], and the largest point radius [level px]."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    r_max: float
+
+
+def _rotation_information(p: np.ndarray, n: np.ndarray) -> float:
+    """How much edge constrains rotation once translation and scale are free [px of edge
+    length whose normal is tangential]: the Schur complement of the rotation column in
+    the refinement's normal matrix at the identity pose, over the mean squared radius."""
+    jt = n[:, 0] * -p[:, 1] + n[:, 1] * p[:, 0]
+    others = np.column_stack([n[:, 0], n[:, 1], n[:, 0] * p[:, 0], n[:, 1] * p[:, 1]])
+    coef, *_ = np.linalg.lstsq(others, jt, rcond=None)
+    resid = jt - others @ coef
+    return float(resid @ resid / np.mean(np.sum(p**2, axis=1)))
+
+
+def _edge(c: EdgeContour) -> EdgeContour:
+    if c.corner is None or c.corner.all():
+        return c
+    return EdgeContour(c.points[~c.corner], c.normals[~c.corner], c.hole)
+
+
+def _check_range(name: str, r, lo: float, hi: float) -> tuple[float, float]:
+    a, b = (float(v) for v in r)
+    if not (lo <= a <= b <= hi):
+        raise ShapeMatchError(f"shape model: {name}={r!r} must be (low, high) within [{lo}, {hi}]")
+    return a, b
+
+
+class ShapeModel:
+    """A shape template for :meth:`find`. Build it with :meth:`from_mask` or
+    :meth:`from_image`; it keeps a small cache of search kernels per image size."""
+
+    def __init__(
+        self,
+        contours: list[EdgeContour],
+        coverage: np.ndarray,
+        *,
+        angle_range_deg=(-180.0, 180.0),
+        scale_range=(0.85, 1.15),
+        anisotropic: bool = True,
+        pyramid_levels: int | None = None,
+    ):
+        self.angle_range_deg = _check_range("angle_range_deg", angle_range_deg, -360, 360)
+        self.scale_range = _check_range("scale_range", scale_range, 0.05, 20)
+        self.anisotropic = bool(anisotropic)
+        m = cv2.moments(coverage)
+        self.ref = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])  # (2,) template px
+        self.contours = tuple((orient(c.points - self.ref, hole=c.hole), c.hole) for c in contours)
+        # edge points (corners left out: their normals are unreliable) [template px]
+        self.points = np.vstack([_edge(c).points for c in contours]) - self.ref  # (N, 2)
+        self.normals = np.vstack([_edge(c).normals for c in contours])  # (N, 2)
+        r_max = float(np.max(np.linalg.norm(self.points, axis=1)))
+        self.r_max = r_max
+        auto = 1 + int(np.floor(np.log2(max(r_max / TOP_RADIUS_PX, 1.0))))
+        self.n_levels = min(auto, 6) if pyramid_levels is None else int(pyramid_levels)
+        if not 1 <= self.n_levels <= 8:
+            raise ShapeMatchError(f"shape model: pyramid_levels must be 1..8, got {pyramid_levels}")
+        self.levels = [self._level(contours, lv) for lv in range(self.n_levels)]
+        self.rotation_information_px = _rotation_information(self.points, self.normals)
+        self.rotation_observable = self.rotation_information_px >= UNOBSERVABLE_PX
+        self.sweep_level = int(
+            np.clip(np.floor(np.log2(max(r_max / SWEEP_RADIUS_PX, 1.0))), 0, self.n_levels - 1)
+        )
+        self.rotation_weak = self.rotation_observable and self._weak_at_top(coverage)
+        self._cache: dict = {}
+
+    def _level(self, contours: list[EdgeContour], lv: int) -> LevelPoints:
+        k = 2**lv
+        pts, nrm = [], []
+        for c in map(_edge, contours):
+            pts.append(c.points[::k])
+            nrm.append(c.normals[::k])
+        p = (np.vstack(pts) - self.ref) / k
+        return LevelPoints(p, np.vstack(nrm), float(np.max(np.linalg.norm(p, axis=1))))
+
+    def _weak_at_top(self, coverage: np.ndarray) -> bool:
+        """Does the template look the same at every angle on the top level (a ring with a
+        small key)? Then the top levels search one angle and the angle is swept lower."""
+        top = self.n_levels - 1
+        if top <= self.sweep_level:
+            return False
+        img = coverage.astype(np.float32) * 100.0
+        for _ in range(top):
+            img = cv2.pyrDown(img)
+        gx, gy = gradients(img, sigma=0.7)
+        lvl = Level(gx, gy, 0.5 * auto_contrast(gx, gy), float(2**top))
+        lp = self.levels[top]
+        c = self.ref / 2**top
+        angles = np.radians(np.arange(0.0, 360.0, 5.0))
+        cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
+        px, py = lp.points[:, 0], lp.points[:, 1]
+        pts = np.stack([c[0] + cos * px - sin * py, c[1] + sin * px + cos * py], axis=-1)
+        nx, ny = lp.normals[:, 0], lp.normals[:, 1]
+        dirs = np.stack([cos * nx - sin * ny, sin * nx + cos * ny], axis=-1)
+        return bool(np.min(score(lvl, pts, dirs, "same")) > 0.8)
+
+    # ---- construction -------------------------------------------------------------------
+
+    @classmethod
+    def from_mask(cls, mask: np.ndarray, **options) -> ShapeModel:
+        """A model from a mask (H, W) (bool, uint8 0/255, or float coverage in [0, 1]):
+        edge points on its sub-pixel contour, directions pointing into the mask (an
+        object brighter than its surroundings has polarity "same").
+
+        Options (keyword-only): angle_range_deg=(-180, 180), scale_range=(0.85, 1.15),
+        anisotropic=True, pyramid_levels=None (automatic), min_length_px=12.
+        """
+        min_len = options.pop("min_length_px", 12.0)
+        cov = as_coverage(mask)
+        return cls(mask_contours(cov, min_length_px=min_len), cov, **options)
+
+    @classmethod
+    def from_image(cls, image: np.ndarray, mask: np.ndarray, **options) -> ShapeModel:
+        """A model cut from a real image (uint8 grey or RGB): the mask's contour snapped to
+        the image's edges within `search_px` (3), with the image's gradient directions
+        (so "same" polarity means the image's own). Other options as :meth:`from_mask`."""
+        grey = to_grey(image)
+        cov = as_coverage(mask)
+        if grey.shape != cov.shape:
+            raise ShapeMatchError(
+                f"shape model: image {grey.shape} and mask {cov.shape} differ in size"
+            )
+        min_len = options.pop("min_length_px", 12.0)
+        search = options.pop("search_px", 3.0)
+        gx, gy = gradients(grey, sigma=1.0)
+        contrast = options.pop("min_contrast", None) or auto_contrast(gx, gy)
+        contours = snap_to_image(
+            mask_contours(cov, min_length_px=min_len), grey, search_px=search, min_contrast=contrast
+        )
+        return cls(contours, cov, **options)
+
+    # ---- use ------------------------------------------------------------------------------
+
+    def find(self, image: np.ndarray, **options):
+        """Matches of this model in a uint8 grey or RGB image, best first (list[Match]).
+
+        Options (keyword-only): min_score=0.7, max_matches=1, roi=None ((x, y, w, h) [px]
+        where the reference point may lie), polarity="any" ("same" | "global" | "any"),
+        angle_range_deg / scale_range (override the model's), min_contrast=None
+        (automatic) [grey/px], greediness=0.5 (coarse levels keep candidates scoring at
+        least greediness * min_score).
+        """
+        from qpservo.perception.shape_match.search import find_matches
+
+        return find_matches(self, image, **options)
+
+    def track(self, image: np.ndarray, previous, *, window_px: float = 24.0, **options):
+        """Tracking: search a window of +-window_px around a previous Match, +-6 deg and
+        +-0.04 in scale around it (angle_window_deg, scale_window override)."""
+        aw = float(options.pop("angle_window_deg", 6.0))
+        sw = float(options.pop("scale_window", 0.04))
+        w = float(window_px)
+        roi = (previous.x - w, previous.y - w, 2 * w + 1, 2 * w + 1)
+        if previous.angle_deg is None or not self.rotation_observable:
+            arange = self.angle_range_deg
+        else:
+            arange = (previous.angle_deg - aw, previous.angle_deg + aw)
+        lo = min(previous.scale_x, previous.scale_y) - sw
+        hi = max(previous.scale_x, previous.scale_y) + sw
+        return self.find(
+            image, roi=roi, angle_range_deg=arange, scale_range=(max(lo, 0.05), hi), **options
+        )

@@ -1,0 +1,116 @@
+"""Least-squares pose refinement on edge-point distances (sub-pixel, sub-degree).
+
+Each template point is carried to the image by the current pose; the image edge is found
+along the carried normal (the directional derivative's nearest peak, parabola-fitted) and
+the pose (x, y, angle, scale_x, scale_y) is updated by weighted Gauss-Newton on the signed
+point-to-edge distances, as HALCON's least-squares adjustment does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpservo.perception.shape_match.pyramid import Level, bilinear
+
+
+def carry(pose: np.ndarray, pts: np.ndarray, normals: np.ndarray):
+    """Template points (N, 2) and normals (N, 2) at pose [x, y, angle_rad, sx, sy]:
+    -> image points (N, 2), unit image normals (N, 2) (normals follow A^-T = R S^-1)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    r = np.array([[c, -s], [s, c]])
+    sc = pose[3:5]
+    q = (pts * sc) @ r.T + pose[:2]
+    m = (normals / sc) @ r.T
+    m /= np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
+    return q, m
+
+
+def carry_many(poses: np.ndarray, pts: np.ndarray, normals: np.ndarray):
+    """As :func:`carry` for poses (P, 5): -> points (P, N, 2), normals (P, N, 2)."""
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    ax, ay = pts[None, :, 0] * poses[:, 3:4], pts[None, :, 1] * poses[:, 4:5]
+    q = np.stack([poses[:, :1] + c * ax - s * ay, poses[:, 1:2] + s * ax + c * ay], axis=-1)
+    bx, by = normals[None, :, 0] / poses[:, 3:4], normals[None, :, 1] / poses[:, 4:5]
+    m = np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
+    m /= np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
+    return q, m
+
+
+def edge_offsets(level: Level, q: np.ndarray, m: np.ndarray, *, search_px: int, sign: float):
+    """Signed distance (N,) along m from q to the nearest image edge of the right polarity
+    (sign +1: gradient along m, -1: against, 0: either), and a validity mask (N,)."""
+    s = np.arange(-search_px, search_px + 1, dtype=float)
+    pts = q[:, None, :] + s[None, :, None] * m[:, None, :]
+    gx, _ = bilinear(level.gx, pts[..., 0], pts[..., 1])
+    gy, inside = bilinear(level.gy, pts[..., 0], pts[..., 1])
+    d = gx * m[:, None, 0] + gy * m[:, None, 1]
+    e = np.abs(d) if sign == 0 else sign * d
+    norm = np.hypot(gx, gy)
+    strong = (e > level.min_contrast) & (e > 0.8 * norm) & inside
+    peak = np.zeros_like(strong)
+    peak[:, 1:-1] = (e[:, 1:-1] >= e[:, :-2]) & (e[:, 1:-1] > e[:, 2:]) & strong[:, 1:-1]
+    cost = np.where(peak, np.abs(s)[None, :] - 1e-3 * e / (e.max() + 1e-12), np.inf)
+    k = np.argmin(cost, axis=1)
+    ok = np.isfinite(cost[np.arange(len(q)), k])
+    k = np.clip(k, 1, len(s) - 2)
+    i = np.arange(len(q))
+    e0, e1, e2 = e[i, k - 1], e[i, k], e[i, k + 1]
+    den = e0 - 2 * e1 + e2
+    frac = np.where(den < 0, 0.5 * (e0 - e2) / np.where(den < 0, den, -1.0), 0.0)
+    return s[k] + np.clip(frac, -0.5, 0.5), ok
+
+
+def refine_pose(
+    level: Level,
+    pts: np.ndarray,
+    normals: np.ndarray,
+    pose: np.ndarray,
+    *,
+    iterations: int,
+    search_px: int,
+    sign: float,
+    fix_angle: bool,
+    anisotropic: bool,
+    scale_bounds: tuple[float, float],
+) -> tuple[np.ndarray, float]:
+    """Refined pose (5,) and the fraction of template points that found an edge."""
+    pose = np.array(pose, float)
+    frac = 0.0
+    for it in range(iterations):
+        q, m = carry(pose, pts, normals)
+        e, ok = edge_offsets(level, q, m, search_px=search_px, sign=sign)
+        frac = float(ok.mean())
+        if ok.sum() < 8:
+            break
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        sp = pts * pose[3:5]
+        rot_d = np.column_stack([-s * sp[:, 0] - c * sp[:, 1], c * sp[:, 0] - s * sp[:, 1]])
+        dsx = np.column_stack([c * pts[:, 0], s * pts[:, 0]])
+        dsy = np.column_stack([-s * pts[:, 1], c * pts[:, 1]])
+        cols = [m[:, 0], m[:, 1]]
+        if not fix_angle:
+            cols.append(np.sum(m * rot_d, axis=1))
+        if anisotropic:
+            cols += [np.sum(m * dsx, axis=1), np.sum(m * dsy, axis=1)]
+        else:
+            cols.append(np.sum(m * (dsx + dsy), axis=1))
+        j = np.column_stack(cols)[ok]
+        r = e[ok]
+        scale = max(1.4826 * np.median(np.abs(r - np.median(r))), 0.5 if it else 1.0)
+        w = 1.0 / (1.0 + (r / (2.5 * scale)) ** 2)
+        h = j.T @ (j * w[:, None])
+        h += 1e-9 * np.trace(h) * np.eye(len(h))
+        delta = np.linalg.solve(h, j.T @ (w * r))
+        pose[:2] += delta[:2]
+        k = 2
+        if not fix_angle:
+            pose[2] += delta[2]
+            k = 3
+        if anisotropic:
+            pose[3:5] += delta[k : k + 2]
+        else:
+            pose[3:5] += delta[k]
+        pose[3:5] = np.clip(pose[3:5], *scale_bounds)
+        if np.max(np.abs(delta[:2])) < 1e-3 and it > 0:
+            break
+    return pose, frac

@@ -1,0 +1,197 @@
+"""find(): coarse exhaustive search on the top pyramid level (all poses at once, by FFT
+correlation of the template's direction kernels with the image's unit-gradient field),
+candidates tracked down the pyramid by least-squares refinement, pruned at every level,
+and scored with eq. 2 at full resolution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpservo.perception.shape_match.coarse import coarse_candidates
+from qpservo.perception.shape_match.model import ShapeModel
+from qpservo.perception.shape_match.pyramid import (
+    POLARITIES,
+    ShapeMatchError,
+    build_pyramid,
+    score,
+    to_grey,
+)
+from qpservo.perception.shape_match.refine import carry, carry_many, refine_pose
+from qpservo.perception.shape_match.region import Region
+
+
+@dataclass(frozen=True)
+class Match:
+    """One match. A template point p_t lands at (x, y) + R(angle) diag(scale_x, scale_y)
+    (p_t - ref) [px]; angle_deg is None when the template's rotation is unobservable
+    (circularly symmetric). score: eq. 2 in [-1, 1] (1.0 = perfect). contour: the matched
+    contours (K_i, 2) [px], outer boundaries first; region: the same as a Region (the
+    area between the contours, for exact moments)."""
+
+    x: float
+    y: float
+    angle_deg: float | None
+    scale_x: float
+    scale_y: float
+    score: float
+    contour: tuple[np.ndarray, ...]
+    region: Region
+
+
+def _ranges(model: ShapeModel, angle_range_deg, scale_range):
+    a = model.angle_range_deg if angle_range_deg is None else tuple(map(float, angle_range_deg))
+    s = model.scale_range if scale_range is None else tuple(map(float, scale_range))
+    if not (a[0] <= a[1] and 0.05 <= s[0] <= s[1]):
+        raise ShapeMatchError(f"find: bad angle_range_deg {a} or scale_range {s}")
+    return np.radians(a), s
+
+
+def _crop(grey: np.ndarray, roi, margin: float):
+    """The part of the image the search needs: the roi (where the reference point may
+    lie) grown by the template's extent. -> (crop, offset (2,), roi in crop coords)."""
+    h, w = grey.shape
+    if roi is None:
+        return grey, np.zeros(2), (0.0, 0.0, float(w), float(h))
+    x, y, rw, rh = (float(v) for v in roi)
+    if rw <= 0 or rh <= 0:
+        raise ShapeMatchError(f"find: roi {roi!r} must be (x, y, w, h) with w, h > 0 [px]")
+    x0, y0 = int(max(0, np.floor(x - margin))), int(max(0, np.floor(y - margin)))
+    x1, y1 = int(min(w, np.ceil(x + rw + margin))), int(min(h, np.ceil(y + rh + margin)))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        raise ShapeMatchError(f"find: roi {roi!r} lies outside the {w}x{h} image")
+    return grey[y0:y1, x0:x1], np.array([x0, y0], float), (x - x0, y - y0, rw, rh)
+
+
+def _prune(cands, scores, *, keep: int, min_dist: float, floor: float):
+    order = np.argsort(-np.asarray(scores))
+    out, sc = [], []
+    for i in order:
+        if scores[i] < floor or len(out) >= keep:
+            break
+        if all(np.hypot(*(cands[i][:2] - c[:2])) >= min_dist for c in out):
+            out.append(cands[i])
+            sc.append(scores[i])
+    return out, sc
+
+
+def _sweep(level, lp, pose, arange, polarity, n_best: int = 2):
+    """Full angle sweep at fixed position (weakly keyed templates). At each angle phi the
+    scales are those of R(phi) diag(sx', sy') closest to the current pose's ellipse
+    A A^T, so an anisotropically scaled ring keeps its fitted shape while the key turns."""
+    step = 0.7 / max(lp.r_max, 1.0)
+    span = arange[1] - arange[0]
+    n = max(1, int(np.ceil(span / step)))
+    angles = arange[0] + (np.arange(n) + 0.5) * span / n
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
+    mm = a @ a.T
+    ca, sa = np.cos(angles), np.sin(angles)
+    sx2 = ca * ca * mm[0, 0] + 2 * ca * sa * mm[0, 1] + sa * sa * mm[1, 1]
+    sy2 = sa * sa * mm[0, 0] - 2 * ca * sa * mm[0, 1] + ca * ca * mm[1, 1]
+    poses = np.repeat(pose[None, :], n, axis=0)
+    poses[:, 2] = angles
+    poses[:, 3], poses[:, 4] = np.sqrt(sx2), np.sqrt(sy2)
+    q, m = carry_many(poses, lp.points, lp.normals)
+    sc = score(level, q, m, polarity)
+    out = []
+    for i in np.argsort(-sc):
+        if all(abs(np.angle(np.exp(1j * (angles[i] - o[2])))) > 20 * step for o in out):
+            out.append(poses[i].copy())
+        if len(out) >= n_best:
+            break
+    return out
+
+
+def find_matches(
+    model: ShapeModel,
+    image: np.ndarray,
+    *,
+    min_score: float = 0.7,
+    max_matches: int = 1,
+    roi=None,
+    polarity: str = "any",
+    angle_range_deg=None,
+    scale_range=None,
+    min_contrast: float | None = None,
+    greediness: float = 0.5,
+) -> list[Match]:
+    """See :meth:`ShapeModel.find`."""
+    if polarity not in POLARITIES:
+        raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
+    if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
+        raise ShapeMatchError(
+            "find: need max_matches >= 1, 0 < min_score <= 1, 0 <= greediness <= 1"
+        )
+    arange, srange = _ranges(model, angle_range_deg, scale_range)
+    grey = to_grey(image)
+    crop, offset, roi_c = _crop(grey, roi, model.r_max * srange[1] + 4)
+    levels = build_pyramid(crop, model.n_levels, min_contrast=min_contrast)
+    top = len(levels) - 1
+    keep = max_matches + 3
+    floor = greediness * min_score
+    bounds = (srange[0] - 0.02, srange[1] + 0.02)
+    fixed = not model.rotation_observable
+    weak = model.rotation_weak
+    cands, _ = coarse_candidates(
+        model, levels[top], top, arange, srange, polarity, roi_c, keep=keep, floor=floor
+    )
+    sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
+    for lv in range(top, -1, -1):
+        lp, level = model.levels[lv], levels[lv]
+        if lv < top:
+            cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
+        if weak and lv == min(model.sweep_level, top):
+            cands = [p for c in cands for p in _sweep(level, lp, c, arange, polarity)]
+        it, rad = (5, 2) if lv == 0 else (2, 3)
+        if lv == top and lv > 0:
+            it = 1
+        refined, scores = [], []
+        for c in cands:
+            p, _ = refine_pose(
+                level,
+                lp.points,
+                lp.normals,
+                c,
+                iterations=it,
+                search_px=rad,
+                sign=sign,
+                fix_angle=fixed,
+                anisotropic=model.anisotropic,
+                scale_bounds=bounds,
+            )
+            q, m = carry(p, lp.points, lp.normals)
+            refined.append(p)
+            scores.append(float(score(level, q, m, polarity)))
+        last = lv == 0
+        cands, scores = _prune(
+            refined,
+            scores,
+            keep=max_matches if last else keep,
+            min_dist=0.5 * lp.r_max,
+            floor=min_score if last else floor,
+        )
+    return [_match(model, c, s, offset, fixed) for c, s in zip(cands, scores, strict=True)]
+
+
+def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
+    pose = pose.copy()
+    pose[:2] += offset
+    outer, holes = [], []
+    for poly, hole in model.contours:
+        q, _ = carry(pose, poly, np.ones_like(poly))
+        (holes if hole else outer).append(q)
+    if np.linalg.det(np.diag(pose[3:5])) < 0:
+        outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
+    angle = None if fixed else float(np.degrees(np.angle(np.exp(1j * pose[2]))))
+    return Match(
+        float(pose[0]),
+        float(pose[1]),
+        angle,
+        float(pose[3]),
+        float(pose[4]),
+        s,
+        (*outer, *holes),
+        Region(tuple(outer), tuple(holes)),
+    )
