@@ -55,6 +55,20 @@ def _rotation_information(p: np.ndarray, n: np.ndarray) -> float:
     return float(resid @ resid / np.mean(np.sum(p**2, axis=1)))
 
 
+def _symmetry_centre(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The point the normals pass closest to (a ring's centre), (2,) relative to ref:
+    robust least squares on n x (p - c) = 0 (a key's tangential normals are outliers)."""
+    a = np.column_stack([-n[:, 1], n[:, 0]])
+    b = n[:, 0] * p[:, 1] - n[:, 1] * p[:, 0]
+    w = np.ones(len(p))
+    c = np.zeros(2)
+    for _ in range(6):
+        c = np.linalg.lstsq(a * w[:, None], b * w, rcond=None)[0]
+        r = a @ c - b
+        w = 1.0 / np.sqrt(1.0 + (r / 0.5) ** 2)
+    return c
+
+
 def _edge(c: EdgeContour) -> EdgeContour:
     if c.corner is None or c.corner.all():
         return c
@@ -104,6 +118,7 @@ class ShapeModel:
             np.clip(np.floor(np.log2(max(r_max / SWEEP_RADIUS_PX, 1.0))), 0, self.n_levels - 1)
         )
         self.rotation_weak = self.rotation_observable and self._weak_at_top(coverage)
+        self.symmetry_centre = _symmetry_centre(self.points, self.normals)  # (2,) rel. ref
         self._cache: dict = {}
 
     def _level(self, contours: list[EdgeContour], lv: int) -> LevelPoints:

@@ -114,3 +114,54 @@ def refine_pose(
         if np.max(np.abs(delta[:2])) < 1e-3 and it > 0:
             break
     return pose, frac
+
+
+def carry_affine(t: np.ndarray, a: np.ndarray, pts: np.ndarray, normals: np.ndarray):
+    """Template points and normals under a general affine map q = a p + t, a (2, 2)."""
+    q = pts @ a.T + t
+    m = normals @ np.linalg.inv(a)
+    m /= np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
+    return q, m
+
+
+def refine_affine(
+    level: Level,
+    pts: np.ndarray,
+    normals: np.ndarray,
+    t: np.ndarray,
+    a: np.ndarray,
+    *,
+    iterations: int,
+    search_px: int,
+    sign: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares over a general affine map (t (2,), a (2, 2)): the fit for a nearly
+    symmetric template before its angle is known, where R(angle) diag(sx, sy) is singular
+    (a ring's rotation has no signal, yet its ellipse is fully determined). Damped, so the
+    unobservable rotation part stays where it is."""
+    t, a = np.array(t, float), np.array(a, float)
+    for it in range(iterations):
+        q, m = carry_affine(t, a, pts, normals)
+        e, ok = edge_offsets(level, q, m, search_px=search_px, sign=sign)
+        if ok.sum() < 8:
+            break
+        j = np.column_stack(
+            [
+                m[:, 0],
+                m[:, 1],
+                m[:, 0] * pts[:, 0],
+                m[:, 0] * pts[:, 1],
+                m[:, 1] * pts[:, 0],
+                m[:, 1] * pts[:, 1],
+            ]
+        )[ok]
+        r = e[ok]
+        scale = max(1.4826 * np.median(np.abs(r - np.median(r))), 0.5 if it else 1.0)
+        w = 1.0 / (1.0 + (r / (2.5 * scale)) ** 2)
+        h = j.T @ (j * w[:, None])
+        h[2:, 2:] += 1e-3 * np.trace(h[2:, 2:]) / 4 * np.eye(4)
+        h += 1e-9 * np.trace(h) * np.eye(6)
+        d = np.linalg.solve(h, j.T @ (w * r))
+        t += d[:2]
+        a += d[2:].reshape(2, 2)
+    return t, a

@@ -18,7 +18,13 @@ from qpservo.perception.shape_match.pyramid import (
     score,
     to_grey,
 )
-from qpservo.perception.shape_match.refine import carry, carry_many, refine_pose
+from qpservo.perception.shape_match.refine import (
+    carry,
+    carry_affine,
+    carry_many,
+    refine_affine,
+    refine_pose,
+)
 from qpservo.perception.shape_match.region import Region
 
 
@@ -76,23 +82,24 @@ def _prune(cands, scores, *, keep: int, min_dist: float, floor: float):
     return out, sc
 
 
-def _sweep(level, lp, pose, arange, polarity, n_best: int = 2):
-    """Full angle sweep at fixed position (weakly keyed templates). At each angle phi the
-    scales are those of R(phi) diag(sx', sy') closest to the current pose's ellipse
-    A A^T, so an anisotropically scaled ring keeps its fitted shape while the key turns."""
+def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 2):
+    """Full angle sweep (weakly keyed templates) from an affine fit (t (2,), a (2, 2)),
+    turning the template about its symmetry centre (template px relative to ref, (2,)),
+    which stays where the fit puts it. At each angle phi the scales are those of
+    R(phi) diag(sx', sy') closest to the fitted ellipse a a^T. -> best poses (5,)."""
     step = 0.7 / max(lp.r_max, 1.0)
     span = arange[1] - arange[0]
     n = max(1, int(np.ceil(span / step)))
     angles = arange[0] + (np.arange(n) + 0.5) * span / n
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
     mm = a @ a.T
     ca, sa = np.cos(angles), np.sin(angles)
-    sx2 = ca * ca * mm[0, 0] + 2 * ca * sa * mm[0, 1] + sa * sa * mm[1, 1]
-    sy2 = sa * sa * mm[0, 0] - 2 * ca * sa * mm[0, 1] + ca * ca * mm[1, 1]
-    poses = np.repeat(pose[None, :], n, axis=0)
-    poses[:, 2] = angles
-    poses[:, 3], poses[:, 4] = np.sqrt(sx2), np.sqrt(sy2)
+    sx = np.sqrt(ca * ca * mm[0, 0] + 2 * ca * sa * mm[0, 1] + sa * sa * mm[1, 1])
+    sy = np.sqrt(sa * sa * mm[0, 0] - 2 * ca * sa * mm[0, 1] + ca * ca * mm[1, 1])
+    c_img = t + a @ centre
+    cx, cy = centre[0] * sx, centre[1] * sy
+    poses = np.column_stack(
+        [c_img[0] - (ca * cx - sa * cy), c_img[1] - (sa * cx + ca * cy), angles, sx, sy]
+    )
     q, m = carry_many(poses, lp.points, lp.normals)
     sc = score(level, q, m, polarity)
     out = []
@@ -102,6 +109,44 @@ def _sweep(level, lp, pose, arange, polarity, n_best: int = 2):
         if len(out) >= n_best:
             break
     return out
+
+
+def _affine(pose: np.ndarray) -> np.ndarray:
+    """[x, y, angle, sx, sy] -> [x, y, a11, a12, a21, a22]."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
+    return np.concatenate([pose[:2], a.ravel()])
+
+
+def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine, polarity):
+    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level)."""
+    if affine:
+        t, a = refine_affine(
+            level,
+            lp.points,
+            lp.normals,
+            c[:2],
+            c[2:].reshape(2, 2),
+            iterations=it,
+            search_px=rad,
+            sign=sign,
+        )
+        q, m = carry_affine(t, a, lp.points, lp.normals)
+        return np.concatenate([t, a.ravel()]), float(score(level, q, m, polarity))
+    p, _ = refine_pose(
+        level,
+        lp.points,
+        lp.normals,
+        c,
+        iterations=it,
+        search_px=rad,
+        sign=sign,
+        fix_angle=fixed,
+        anisotropic=model.anisotropic,
+        scale_bounds=bounds,
+    )
+    q, m = carry(p, lp.points, lp.normals)
+    return p, float(score(level, q, m, polarity))
 
 
 def find_matches(
@@ -138,32 +183,42 @@ def find_matches(
         model, levels[top], top, arange, srange, polarity, roi_c, keep=keep, floor=floor
     )
     sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
+    sweep_at = min(model.sweep_level, top)
+    if weak:
+        cands = [_affine(c) for c in cands]
     for lv in range(top, -1, -1):
         lp, level = model.levels[lv], levels[lv]
         if lv < top:
             cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
-        if weak and lv == min(model.sweep_level, top):
-            cands = [p for c in cands for p in _sweep(level, lp, c, arange, polarity)]
+        if weak and lv == sweep_at:
+            centre = model.symmetry_centre / 2**lv
+            cands = [
+                p
+                for c in cands
+                for p in _sweep(level, lp, c[:2], c[2:].reshape(2, 2), centre, arange, polarity)
+            ]
+        affine = weak and lv > sweep_at
         it, rad = (5, 2) if lv == 0 else (2, 3)
         if lv == top and lv > 0:
             it = 1
         refined, scores = [], []
         for c in cands:
-            p, _ = refine_pose(
+            p, sc = _track_down(
+                model,
                 level,
-                lp.points,
-                lp.normals,
+                lp,
+                lv,
                 c,
-                iterations=it,
-                search_px=rad,
+                it=it,
+                rad=rad,
                 sign=sign,
-                fix_angle=fixed,
-                anisotropic=model.anisotropic,
-                scale_bounds=bounds,
+                fixed=fixed,
+                bounds=bounds,
+                affine=affine,
+                polarity=polarity,
             )
-            q, m = carry(p, lp.points, lp.normals)
             refined.append(p)
-            scores.append(float(score(level, q, m, polarity)))
+            scores.append(sc)
         last = lv == 0
         cands, scores = _prune(
             refined,

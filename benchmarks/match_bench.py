@@ -1,0 +1,407 @@
+"""Shape-matching benchmark (qpservo.perception.shape_match) on one thread.
+
+* Synthetic set: a plain ring, a keyed ring (a notch on its outer edge) and an L-shaped
+  bracket, rendered with exact area coverage at known sub-pixel poses (full rotation
+  circle, isotropic and anisotropic scale 0.85-1.15) under seven conditions (nominal
+  isotropic, anisotropic, lighting gradient, x0.2 exposure, noise, an occluded quarter,
+  blur): position / angle / scale errors (median, p95, max) and misses.
+* Speed at 640x480: the cold full search (full rotation range, scale 0.85-1.15) and
+  tracking (a window around the previous pose) per frame, cv2.setNumThreads(1), with the
+  machine's load and the time of a fixed reference operation measured in the same run.
+* Moments of the matched ring region (exact, from its polygons) against moments of a raw
+  segmentation-like mask (overflowing in bright light, losing blocks in the dark), both
+  against the exact moments of the true region.
+* ``--renders DIR``: the same accuracy and moment figures on a folder of rendered frames
+  with ground truth (the MuJoCo refuelling-port renders, when they exist; see the docs
+  for the truth.json layout).
+
+    .venv/bin/python benchmarks/match_bench.py [--quick] [--json out.json] [--renders DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from qpservo.perception.shape_match import (  # noqa: E402
+    Region,
+    ShapeModel,
+    central_moments,
+)
+from qpservo.testing.shapes import (  # noqa: E402
+    Lighting,
+    Pose,
+    Shape,
+    bracket,
+    coverage,
+    keyed_ring,
+    ragged_mask,
+    render,
+    ring,
+)
+
+SIZE = (640, 480)
+MIN_SCORE = 0.5
+MISS_PX = 2.0  # a match farther than this from the truth counts as a miss
+CONDITIONS = {
+    "iso": (False, Lighting()),
+    "aniso": (True, Lighting()),
+    "gradient": (True, Lighting(gradient=0.8)),
+    "dark_x0.2": (True, Lighting(exposure=0.2)),
+    "noise": (True, Lighting(noise_sigma=8.0)),
+    "occluded_quarter": (True, Lighting(occlusion=0.25)),
+    "blur": (True, Lighting(blur_sigma=2.0)),
+}
+ANCHORS = [
+    ("paper (Sun et al. 2022)", "about 10 frames/s with the pyramid (~100 ms/frame)"),
+    ("HALCON shape-based matching", "~0.1 px / 0.1 deg after least-squares refinement"),
+    (
+        "meiqua/shape_based_matching (line2Dup)",
+        "1024x1024, 360 rotations in ~67 ms; mean 1.2 px / 1 deg, up to 4-5 px / 3 deg "
+        "vs HALCON, no refinement (its issues)",
+    ),
+    ("OpenCV-contrib linemod", "8-bin quantised orientations, integer score 0-100"),
+]
+
+
+def stats(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"n": 0}
+    return {
+        "median": float(np.median(x)),
+        "p95": float(np.percentile(x, 95)),
+        "max": float(x.max()),
+        "n": int(x.size),
+    }
+
+
+def template(shape: Shape) -> tuple[ShapeModel, np.ndarray]:
+    """The model from the shape's exact mask at the identity pose, and that pose's origin."""
+    c0 = np.array([130.0, 125.0])
+    cov = coverage(shape, Pose(*c0), (260, 250))
+    return ShapeModel.from_mask(cov), c0
+
+
+def truth_of(model: ShapeModel, c0: np.ndarray, pose: Pose) -> np.ndarray:
+    """Where the model's reference point lands under the true pose, (2,) [px]."""
+    return pose.apply((model.ref - c0)[None])[0]
+
+
+def draw_pose(rng, shape: Shape, aniso: bool) -> Pose:
+    symmetric = shape.name == "ring"
+    ang = 0.0 if (symmetric and aniso) else float(rng.uniform(-180, 180))
+    sx = float(rng.uniform(0.85, 1.15))
+    sy = float(rng.uniform(0.85, 1.15)) if aniso else sx
+    return Pose(float(rng.uniform(200, 440)), float(rng.uniform(150, 330)), ang, sx, sy)
+
+
+def errors(model, c0, pose: Pose, m) -> dict:
+    t = truth_of(model, c0, pose)
+    row = {"pos_px": float(np.hypot(m.x - t[0], m.y - t[1])), "score": m.score}
+    if m.angle_deg is not None:
+        row["angle_deg"] = float(abs((m.angle_deg - pose.angle_deg + 180) % 360 - 180))
+    row["scale_pct"] = [
+        100 * abs(m.scale_x / pose.scale_x - 1),
+        100 * abs(m.scale_y / pose.scale_y - 1),
+    ]
+    return row
+
+
+def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
+    rows, times = [], {}
+    for shape in (ring(), keyed_ring(), bracket()):
+        model, c0 = template(shape)
+        model.find(render(shape, Pose(320, 240)), min_score=MIN_SCORE)  # warm the cache
+        rng = np.random.default_rng(seed)
+        for cond, (aniso, light) in CONDITIONS.items():
+            for k in range(n_per):
+                pose = draw_pose(rng, shape, aniso)
+                img = render(shape, pose, size=SIZE, lighting=light, seed=seed + k)
+                t0 = time.perf_counter()
+                ms = model.find(img, min_score=MIN_SCORE)
+                dt = 1e3 * (time.perf_counter() - t0)
+                row = {"shape": shape.name, "condition": cond, "ms": dt, "pose": vars(pose)}
+                if ms:
+                    row.update(errors(model, c0, pose, ms[0]))
+                row["miss"] = (not ms) or row["pos_px"] > MISS_PX
+                if shape.name == "ring":
+                    row["angle_reported_none"] = bool(ms) and ms[0].angle_deg is None
+                rows.append(row)
+        times[shape.name] = [r["ms"] for r in rows if r["shape"] == shape.name]
+    return rows, times
+
+
+def summarise(rows: list[dict], key=None) -> dict:
+    ok = [r for r in rows if not r["miss"]]
+    return {
+        "frames": len(rows),
+        "misses": sum(r["miss"] for r in rows),
+        "pos_px": stats([r["pos_px"] for r in ok]),
+        "angle_deg": stats([r["angle_deg"] for r in ok if "angle_deg" in r]),
+        "scale_pct": stats([s for r in ok for s in r["scale_pct"]]),
+        "score": stats([r["score"] for r in ok]),
+    }
+
+
+def tracking(n_frames: int, seed: int) -> dict:
+    """A smooth 640x480 sequence per shape: cold search on frame 0, then track()."""
+    out = {}
+    for shape in (ring(), keyed_ring(), bracket()):
+        model, c0 = template(shape)
+        rng = np.random.default_rng(seed)
+        p = np.array([260.0, 200.0, 10.0, 0.95, 1.05])
+        v = np.array([3.0, 2.0, 1.5, 0.004, -0.003])
+        if shape.name == "ring":
+            p[2] = v[2] = 0.0
+        prev, ms_list, errs, lost = None, [], [], 0
+        for f in range(n_frames):
+            pose = Pose(*p)
+            img = render(shape, pose, size=SIZE, seed=seed + f)
+            t0 = time.perf_counter()
+            if prev is None:
+                m = model.find(img, min_score=MIN_SCORE)
+            else:
+                m = model.track(img, prev, min_score=MIN_SCORE)
+                ms_list.append(1e3 * (time.perf_counter() - t0))
+            if not m:
+                lost += 1
+                prev = None
+            else:
+                prev = m[0]
+                errs.append(errors(model, c0, pose, prev))
+            p = p + v * (1 + 0.2 * rng.standard_normal(5))
+        out[shape.name] = {
+            "ms": stats(ms_list),
+            "lost": lost,
+            "pos_px": stats([e["pos_px"] for e in errs]),
+            "angle_deg": stats([e["angle_deg"] for e in errs if "angle_deg" in e]),
+        }
+    return out
+
+
+def reference_ms(n: int = 20) -> float:
+    """A fixed reference operation timed in the same run (machine-load yardstick):
+    cv2.matchTemplate TM_CCOEFF_NORMED of a 160x160 patch in a 640x480 frame."""
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (480, 640), np.uint8)
+    tpl = img[100:260, 200:360].copy()
+    cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
+    return 1e3 * (time.perf_counter() - t0) / n
+
+
+def region_moment_errors(m: dict, truth: dict) -> dict:
+    """Centroid [px], area [%] and second-order central moments [% of mu20 + mu02]."""
+    cm, ct = central_moments(m), central_moments(truth)
+    norm = ct[(2, 0)] + ct[(0, 2)]
+    return {
+        "centroid_px": float(
+            np.hypot(
+                m[(1, 0)] / m[(0, 0)] - truth[(1, 0)] / truth[(0, 0)],
+                m[(0, 1)] / m[(0, 0)] - truth[(0, 1)] / truth[(0, 0)],
+            )
+        ),
+        "area_pct": float(100 * abs(m[(0, 0)] / truth[(0, 0)] - 1)),
+        "mu2_pct": float(100 * max(abs(cm[k] - ct[k]) for k in cm) / norm),
+    }
+
+
+def mask_moments(mask: np.ndarray) -> dict:
+    mm = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    return {(p, q): mm[f"m{p}{q}"] for p in range(3) for q in range(3) if p + q <= 2}
+
+
+def moments_table(n: int, seed: int) -> dict:
+    regimes = {"bright": Lighting(exposure=1.6), "dark": Lighting(exposure=0.2)}
+    out = {}
+    for shape in (ring(), keyed_ring()):
+        model, c0 = template(shape)
+        rng = np.random.default_rng(seed)
+        for name, light in regimes.items():
+            raw, matched = [], []
+            for k in range(n):
+                pose = draw_pose(rng, shape, aniso=True)
+                img = render(shape, pose, size=SIZE, lighting=light, seed=seed + k)
+                true_region = Region(
+                    (pose.apply(shape.contours[0]),),
+                    tuple(pose.apply(c) for c in shape.contours[1:]),
+                )
+                truth = true_region.moments(2)
+                mask = ragged_mask(shape, pose, size=SIZE, regime=name, seed=seed + k)
+                raw.append(region_moment_errors(mask_moments(mask), truth))
+                ms = model.find(img, min_score=MIN_SCORE)
+                if ms:
+                    matched.append(region_moment_errors(ms[0].region.moments(2), truth))
+            out[f"{shape.name}/{name}"] = {
+                key: {
+                    "raw_mask": stats([r[key] for r in raw]),
+                    "matched": stats([r[key] for r in matched]),
+                }
+                for key in ("centroid_px", "area_pct", "mu2_pct")
+            } | {"matched_frames": len(matched), "frames": n}
+    return out
+
+
+def renders(folder: Path) -> dict:
+    """Accuracy (and moments, where masks are given) on rendered frames with truth.
+
+    truth.json: {"template": {"image": "t.png"?, "mask": "tm.png", "ref": [x, y]?},
+    "min_score": 0.6?, "frames": [{"image": "f.png", "regime": "dark", "x": .., "y": ..,
+    "angle_deg": ..?, "scale_x": ..?, "scale_y": ..?, "raw_mask": "r.png"?,
+    "true_mask": "e.png"?}, ...]}. "ref" is the template point whose truth the frames
+    give (default: the model's reference point, the mask's centroid)."""
+    spec = json.loads((folder / "truth.json").read_text())
+    tpl = spec["template"]
+    mask = cv2.imread(str(folder / tpl["mask"]), cv2.IMREAD_GRAYSCALE)
+    if mask is None:
+        raise SystemExit(f"--renders: cannot read the template mask {tpl['mask']}")
+    if "image" in tpl:
+        image = cv2.cvtColor(cv2.imread(str(folder / tpl["image"])), cv2.COLOR_BGR2RGB)
+        model = ShapeModel.from_image(image, mask)
+    else:
+        model = ShapeModel.from_mask(mask)
+    ref = np.asarray(tpl.get("ref", model.ref), float)
+    per: dict[str, list] = {}
+    for fr in spec["frames"]:
+        img = cv2.cvtColor(cv2.imread(str(folder / fr["image"])), cv2.COLOR_BGR2RGB)
+        t0 = time.perf_counter()
+        ms = model.find(img, min_score=float(spec.get("min_score", MIN_SCORE)))
+        row = {"ms": 1e3 * (time.perf_counter() - t0)}
+        if ms:
+            m = ms[0]
+            a = np.radians(m.angle_deg or 0.0)
+            r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+            p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
+            row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
+            if fr.get("true_mask"):
+                tm = cv2.imread(str(folder / fr["true_mask"]), cv2.IMREAD_GRAYSCALE) > 127
+                truth = mask_moments(tm)
+                row["matched"] = region_moment_errors(m.region.moments(2), truth)
+                if fr.get("raw_mask"):
+                    rm = cv2.imread(str(folder / fr["raw_mask"]), cv2.IMREAD_GRAYSCALE) > 127
+                    row["raw"] = region_moment_errors(mask_moments(rm), truth)
+        per.setdefault(fr.get("regime", "all"), []).append(row)
+    out = {}
+    for regime, rs in per.items():
+        pos = [r.get("pos_px", np.inf) for r in rs]
+        out[regime] = {
+            "frames": len(rs),
+            "within_1px_pct": float(100 * np.mean(np.asarray(pos) <= 1.0)),
+            "pos_px": stats([p for p in pos if np.isfinite(p)]),
+            "ms": stats([r["ms"] for r in rs]),
+        }
+        for side in ("matched", "raw"):
+            got = [r[side] for r in rs if side in r]
+            if got:
+                out[regime][f"moments_{side}"] = {
+                    k: stats([g[k] for g in got]) for k in ("centroid_px", "area_pct", "mu2_pct")
+                }
+    return out
+
+
+def fmt(s: dict, unit: str = "") -> str:
+    if not s.get("n"):
+        return "-"
+    return f"{s['median']:.3f} / {s['p95']:.3f} / {s['max']:.3f}{unit}"
+
+
+def report(res: dict) -> None:
+    print(f"load average at start {res['load_start']}, at end {res['load_end']} (2 cores)")
+    print(f"reference op (matchTemplate 160^2 in 640x480): {res['reference_ms']:.1f} ms")
+    print("\nsynthetic set: median / p95 / max")
+    print(
+        f"{'':28s} {'frames':>6s} {'miss':>4s}  {'position px':>24s}  {'angle deg':>24s}"
+        f"  {'scale %':>24s}"
+    )
+    for key, s in res["synthetic_summary"].items():
+        print(
+            f"{key:28s} {s['frames']:6d} {s['misses']:4d}  {fmt(s['pos_px']):>24s}  "
+            f"{fmt(s['angle_deg']):>24s}  {fmt(s['scale_pct']):>24s}"
+        )
+    print(f"symmetric ring: rotation reported unobservable on {res['ring_angle_none']}")
+    print("\nspeed at 640x480, one thread: median / p95 / max ms per frame")
+    for shape, s in res["cold_ms"].items():
+        print(
+            f"  cold full search  {shape:20s} {fmt(s)}   (first call, kernels built: "
+            f"{res['first_call_ms'][shape]:.0f} ms)"
+        )
+    for shape, s in res["tracking"].items():
+        print(
+            f"  tracking          {shape:20s} {fmt(s['ms'])}   lost {s['lost']}, "
+            f"pos {fmt(s['pos_px'])} px, angle {fmt(s['angle_deg'])} deg"
+        )
+    print("\nanchors (from the issue, not measured here):")
+    for name, fig in ANCHORS:
+        print(f"  {name:40s} {fig}")
+    print("\nmoments vs the exact region: raw mask -> matched region (median / p95 / max)")
+    for key, t in res["moments"].items():
+        for q in ("centroid_px", "area_pct", "mu2_pct"):
+            print(
+                f"  {key:26s} {q:12s} {fmt(t[q]['raw_mask']):>26s}  ->  {fmt(t[q]['matched']):>26s}"
+            )
+    if "renders" in res:
+        print("\nrenders:")
+        print(json.dumps(res["renders"], indent=1))
+
+
+def first_call_ms(shape: Shape) -> float:
+    model, _ = template(shape)
+    img = render(shape, Pose(320.0, 240.0), size=SIZE)
+    t0 = time.perf_counter()
+    model.find(img, min_score=MIN_SCORE)
+    return 1e3 * (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="3 poses per shape and condition")
+    ap.add_argument("--poses", type=int, default=10, help="poses per shape and condition")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--renders", type=Path, default=None)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    n = 3 if args.quick else args.poses
+    res: dict = {"load_start": [round(v, 2) for v in os.getloadavg()]}
+    res["reference_ms"] = reference_ms()
+    res["first_call_ms"] = {s.name: first_call_ms(s) for s in (ring(), keyed_ring(), bracket())}
+    rows, times = synthetic(n, args.seed)
+    res["synthetic_summary"] = {"all": summarise(rows)}
+    for shape in ("ring", "keyed_ring_notch", "bracket"):
+        res["synthetic_summary"][shape] = summarise([r for r in rows if r["shape"] == shape])
+    for cond in CONDITIONS:
+        res["synthetic_summary"][cond] = summarise([r for r in rows if r["condition"] == cond])
+    ring_rows = [r for r in rows if r["shape"] == "ring"]
+    res["ring_angle_none"] = (
+        f"{sum(r['angle_reported_none'] for r in ring_rows)}/{len(ring_rows)} frames"
+    )
+    res["cold_ms"] = {k: stats(v) for k, v in times.items()}
+    res["tracking"] = tracking(12 if args.quick else 40, args.seed)
+    res["moments"] = moments_table(3 if args.quick else 10, args.seed)
+    if args.renders:
+        res["renders"] = renders(args.renders)
+    res["reference_ms_end"] = reference_ms()
+    res["load_end"] = [round(v, 2) for v in os.getloadavg()]
+    res["rows"] = rows
+    report(res)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(res, indent=1, default=float))
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
