@@ -16,7 +16,7 @@ import numpy as np
 from qpservo.perception.shape_match.pyramid import Level
 from qpservo.perception.shape_match.refine import carry_many
 
-TOLERANCE_PX = 1.5
+TOLERANCE_PX = 2.0
 SPREAD_SIGMA_PX = 1.0
 MAX_CACHE = 8
 

@@ -42,6 +42,7 @@ class LevelPoints:
     points: np.ndarray
     normals: np.ndarray
     r_max: float
+    key: np.ndarray  # (N,) bool: points whose normal is far from radial (tell the angle)
 
 
 def _rotation_information(p: np.ndarray, n: np.ndarray) -> float:
@@ -111,6 +112,7 @@ class ShapeModel:
         self.n_levels = min(auto, 6) if pyramid_levels is None else int(pyramid_levels)
         if not 1 <= self.n_levels <= 8:
             raise ShapeMatchError(f"shape model: pyramid_levels must be 1..8, got {pyramid_levels}")
+        self.symmetry_centre = _symmetry_centre(self.points, self.normals)  # (2,) rel. ref
         self.levels = [self._level(contours, lv) for lv in range(self.n_levels)]
         self.rotation_information_px = _rotation_information(self.points, self.normals)
         self.rotation_observable = self.rotation_information_px >= UNOBSERVABLE_PX
@@ -118,7 +120,6 @@ class ShapeModel:
             np.clip(np.floor(np.log2(max(r_max / SWEEP_RADIUS_PX, 1.0))), 0, self.n_levels - 1)
         )
         self.rotation_weak = self.rotation_observable and self._weak_at_top(coverage)
-        self.symmetry_centre = _symmetry_centre(self.points, self.normals)  # (2,) rel. ref
         self._cache: dict = {}
 
     def _level(self, contours: list[EdgeContour], lv: int) -> LevelPoints:
@@ -128,7 +129,12 @@ class ShapeModel:
             pts.append(c.points[::k])
             nrm.append(c.normals[::k])
         p = (np.vstack(pts) - self.ref) / k
-        return LevelPoints(p, np.vstack(nrm), float(np.max(np.linalg.norm(p, axis=1))))
+        n = np.vstack(nrm)
+        d = p - self.symmetry_centre / k
+        sine = np.abs(n[:, 0] * d[:, 1] - n[:, 1] * d[:, 0]) / np.maximum(
+            np.linalg.norm(d, axis=1), 1e-9
+        )
+        return LevelPoints(p, n, float(np.max(np.linalg.norm(p, axis=1))), sine > 0.5)
 
     def _weak_at_top(self, coverage: np.ndarray) -> bool:
         """Does the template look the same at every angle on the top level (a ring with a

@@ -60,6 +60,17 @@ def edge_offsets(level: Level, q: np.ndarray, m: np.ndarray, *, search_px: int, 
     return s[k] + np.clip(frac, -0.5, 0.5), ok
 
 
+def robust_weights(r: np.ndarray, iteration: int) -> np.ndarray:
+    """IRLS weights of point-to-edge residuals r [level px]: Cauchy on the first pass
+    (wide basin), then Tukey's biweight (an occluder's edge a pixel off the expected one
+    gets no weight) with a cut at 2.5 robust sigmas, not below 1.25 / 0.6 px."""
+    sigma = 1.4826 * np.median(np.abs(r - np.median(r)))
+    c = 2.5 * max(sigma, (1.0, 0.5)[min(iteration, 1)] if iteration < 2 else 0.25)
+    if iteration == 0:
+        return 1.0 / (1.0 + (r / c) ** 2)
+    return np.where(np.abs(r) < c, (1.0 - (r / c) ** 2) ** 2, 0.0)
+
+
 def refine_pose(
     level: Level,
     pts: np.ndarray,
@@ -95,9 +106,8 @@ def refine_pose(
         else:
             cols.append(np.sum(m * (dsx + dsy), axis=1))
         j = np.column_stack(cols)[ok]
+        w = robust_weights(e[ok], it)
         r = e[ok]
-        scale = max(1.4826 * np.median(np.abs(r - np.median(r))), 0.5 if it else 1.0)
-        w = 1.0 / (1.0 + (r / (2.5 * scale)) ** 2)
         h = j.T @ (j * w[:, None])
         h += 1e-9 * np.trace(h) * np.eye(len(h))
         delta = np.linalg.solve(h, j.T @ (w * r))
@@ -156,8 +166,7 @@ def refine_affine(
             ]
         )[ok]
         r = e[ok]
-        scale = max(1.4826 * np.median(np.abs(r - np.median(r))), 0.5 if it else 1.0)
-        w = 1.0 / (1.0 + (r / (2.5 * scale)) ** 2)
+        w = robust_weights(r, it)
         h = j.T @ (j * w[:, None])
         h[2:, 2:] += 1e-3 * np.trace(h[2:, 2:]) / 4 * np.eye(4)
         h += 1e-9 * np.trace(h) * np.eye(6)

@@ -70,19 +70,30 @@ def _crop(grey: np.ndarray, roi, margin: float):
     return grey[y0:y1, x0:x1], np.array([x0, y0], float), (x - x0, y - y0, rw, rh)
 
 
-def _prune(cands, scores, *, keep: int, min_dist: float, floor: float):
-    order = np.argsort(-np.asarray(scores))
+def _same(a: np.ndarray, b: np.ndarray, min_dist: float) -> bool:
+    """Two candidates are one if their positions are within min_dist and (for poses, not
+    affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit at
+    the same position."""
+    if np.hypot(*(a[:2] - b[:2])) >= min_dist:
+        return False
+    return len(a) != 5 or abs(np.angle(np.exp(1j * (a[2] - b[2])))) < 0.3
+
+
+def _prune(cands, scores, ranks, *, keep: int, min_dist: float, floor: float):
+    """The best `keep` candidates (by rank) scoring at least `floor`, duplicates removed;
+    -> (candidates, scores) in rank order."""
+    order = np.argsort(-np.asarray(ranks))
     out, sc = [], []
     for i in order:
         if scores[i] < floor or len(out) >= keep:
-            break
-        if all(np.hypot(*(cands[i][:2] - c[:2])) >= min_dist for c in out):
+            continue
+        if not any(_same(cands[i], c, min_dist) for c in out):
             out.append(cands[i])
             sc.append(scores[i])
     return out, sc
 
 
-def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 2):
+def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
     """Full angle sweep (weakly keyed templates) from an affine fit (t (2,), a (2, 2)),
     turning the template about its symmetry centre (template px relative to ref, (2,)),
     which stays where the fit puts it. At each angle phi the scales are those of
@@ -119,34 +130,27 @@ def _affine(pose: np.ndarray) -> np.ndarray:
 
 
 def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine, polarity):
-    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level)."""
+    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
+    A weakly keyed template's hypotheses are ranked by score + the score of its key
+    points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
     if affine:
         t, a = refine_affine(
-            level,
-            lp.points,
-            lp.normals,
-            c[:2],
-            c[2:].reshape(2, 2),
-            iterations=it,
-            search_px=rad,
-            sign=sign,
-        )
+            level, lp.points, lp.normals, c[:2], c[2:].reshape(2, 2),
+            iterations=it, search_px=rad, sign=sign,
+        )  # fmt: skip
         q, m = carry_affine(t, a, lp.points, lp.normals)
-        return np.concatenate([t, a.ravel()]), float(score(level, q, m, polarity))
+        s = float(score(level, q, m, polarity))
+        return np.concatenate([t, a.ravel()]), s, s
     p, _ = refine_pose(
-        level,
-        lp.points,
-        lp.normals,
-        c,
-        iterations=it,
-        search_px=rad,
-        sign=sign,
-        fix_angle=fixed,
-        anisotropic=model.anisotropic,
-        scale_bounds=bounds,
-    )
+        level, lp.points, lp.normals, c, iterations=it, search_px=rad, sign=sign,
+        fix_angle=fixed, anisotropic=model.anisotropic, scale_bounds=bounds,
+    )  # fmt: skip
     q, m = carry(p, lp.points, lp.normals)
-    return p, float(score(level, q, m, polarity))
+    s = float(score(level, q, m, polarity))
+    if not model.rotation_weak:
+        return p, s, s
+    key = lp.key
+    return p, s, s + float(score(level, q[key], m[key], polarity))
 
 
 def find_matches(
@@ -180,7 +184,7 @@ def find_matches(
     fixed = not model.rotation_observable
     weak = model.rotation_weak
     cands, _ = coarse_candidates(
-        model, levels[top], top, arange, srange, polarity, roi_c, keep=keep, floor=floor
+        model, levels[top], top, arange, srange, polarity, roi_c, keep=keep + 2, floor=floor
     )
     sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
     sweep_at = min(model.sweep_level, top)
@@ -201,33 +205,32 @@ def find_matches(
         it, rad = (5, 2) if lv == 0 else (2, 3)
         if lv == top and lv > 0:
             it = 1
-        refined, scores = [], []
+        refined, scores, ranks = [], [], []
         for c in cands:
-            p, sc = _track_down(
-                model,
-                level,
-                lp,
-                lv,
-                c,
-                it=it,
-                rad=rad,
-                sign=sign,
-                fixed=fixed,
-                bounds=bounds,
-                affine=affine,
-                polarity=polarity,
-            )
+            p, sc, rank = _track_down(
+                model, level, lp, lv, c, it=it, rad=rad, sign=sign, fixed=fixed,
+                bounds=bounds, affine=affine, polarity=polarity,
+            )  # fmt: skip
             refined.append(p)
             scores.append(sc)
+            ranks.append(rank)
         last = lv == 0
         cands, scores = _prune(
-            refined,
-            scores,
-            keep=max_matches if last else keep,
-            min_dist=0.5 * lp.r_max,
+            refined, scores, ranks, keep=keep, min_dist=0.5 * lp.r_max,
             floor=min_score if last else floor,
-        )
+        )  # fmt: skip
+    cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
     return [_match(model, c, s, offset, fixed) for c, s in zip(cands, scores, strict=True)]
+
+
+def _final(cands, scores, max_matches: int, min_dist: float):
+    """Matches are distinct objects: one per position, whatever the angle."""
+    out, sc = [], []
+    for c, s in zip(cands, scores, strict=True):
+        if all(np.hypot(*(c[:2] - o[:2])) >= min_dist for o in out) and len(out) < max_matches:
+            out.append(c)
+            sc.append(s)
+    return out, sc
 
 
 def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
