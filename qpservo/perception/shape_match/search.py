@@ -224,13 +224,15 @@ def find_matches(
 
 
 def _final(cands, scores, max_matches: int, min_dist: float):
-    """Matches are distinct objects: one per position, whatever the angle."""
+    """Matches are distinct objects: the first (best-ranked) candidate per position, then
+    ordered by eq. 2 score, best first."""
     out, sc = [], []
     for c, s in zip(cands, scores, strict=True):
-        if all(np.hypot(*(c[:2] - o[:2])) >= min_dist for o in out) and len(out) < max_matches:
+        if all(np.hypot(*(c[:2] - o[:2])) >= min_dist for o in out):
             out.append(c)
             sc.append(s)
-    return out, sc
+    order = np.argsort(-np.asarray(sc), kind="stable")[:max_matches]
+    return [out[i] for i in order], [sc[i] for i in order]
 
 
 def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
