@@ -220,6 +220,9 @@ class ShapeModel:
             arange = (previous.angle_deg - aw, previous.angle_deg + aw)
         lo = min(previous.scale_x, previous.scale_y) - sw
         hi = max(previous.scale_x, previous.scale_y) + sw
+        # the window is small: start the pyramid where it is still a few pixels wide
+        levels = options.pop("levels", min(self.n_levels, 3))
         return self.find(
-            image, roi=roi, angle_range_deg=arange, scale_range=(max(lo, 0.05), hi), **options
-        )
+            image, roi=roi, angle_range_deg=arange, scale_range=(max(lo, 0.05), hi),
+            levels=levels, **options,
+        )  # fmt: skip

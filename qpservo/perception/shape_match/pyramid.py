@@ -27,6 +27,11 @@ class Level:
     gy: np.ndarray
     min_contrast: float
     scale: float  # level-0 px per level px (2**L)
+    gxy: np.ndarray | None = None  # (H * W, 2) float32, both gradients for one gather
+
+    def __post_init__(self):
+        if self.gxy is None:
+            object.__setattr__(self, "gxy", np.stack([self.gx, self.gy], -1).reshape(-1, 2))
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
@@ -54,7 +59,7 @@ def gradients(grey: np.ndarray, *, sigma: float) -> tuple[np.ndarray, np.ndarray
 def auto_contrast(gx: np.ndarray, gy: np.ndarray) -> float:
     """A noise-level threshold on the gradient magnitude: 3x its median (most of a frame is
     flat), at least 1 grey/px and at most a quarter of its 99th percentile."""
-    m = np.hypot(gx[::3, ::3], gy[::3, ::3])
+    m = np.hypot(gx[::4, ::4], gy[::4, ::4])
     med, p99 = np.percentile(m, [50, 99])
     return float(np.clip(3.0 * med, 1.0, max(1.0, 0.25 * p99)))
 
@@ -93,19 +98,28 @@ def bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray,
 
 
 def sample_gradient(level: Level, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gradient (..., 2) at points (..., 2) of this level, and a validity mask (...)."""
-    gx, inside = bilinear(level.gx, pts[..., 0], pts[..., 1])
-    gy, _ = bilinear(level.gy, pts[..., 0], pts[..., 1])
-    g = np.stack([gx, gy], axis=-1)
-    ok = inside & (np.hypot(gx, gy) > level.min_contrast)
-    return g, ok
+    """Bilinear gradient (..., 2) at points (..., 2) of this level, and inside (...)."""
+    h, w = level.gx.shape
+    x, y = pts[..., 0], pts[..., 1]
+    inside = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
+    xc = np.clip(x, 0, w - 1.001).astype(np.float32)
+    yc = np.clip(y, 0, h - 1.001).astype(np.float32)
+    x0, y0 = xc.astype(np.int32), yc.astype(np.int32)
+    fx, fy = (xc - x0)[..., None], (yc - y0)[..., None]
+    i = y0 * w + x0
+    g = level.gxy
+    top = g[i] + (g[i + 1] - g[i]) * fx
+    bot = g[i + w] + (g[i + w + 1] - g[i + w]) * fx
+    return top + (bot - top) * fy, inside
 
 
 def score(level: Level, pts: np.ndarray, dirs: np.ndarray, polarity: str) -> np.ndarray:
     """Eq. 2: the mean cosine between template directions dirs (..., N, 2) (unit) and the
     image gradient at pts (..., N, 2); points outside or below contrast count 0. -> (...)."""
-    g, ok = sample_gradient(level, pts)
-    norm = np.maximum(np.hypot(g[..., 0], g[..., 1]), 1e-12)
+    g, inside = sample_gradient(level, pts)
+    mag = np.hypot(g[..., 0], g[..., 1])
+    ok = inside & (mag > level.min_contrast)
+    norm = np.maximum(mag, 1e-12)
     c = np.where(ok, (g[..., 0] * dirs[..., 0] + g[..., 1] * dirs[..., 1]) / norm, 0.0)
     if polarity == "any":
         return np.abs(c).mean(axis=-1)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpservo.perception.shape_match.pyramid import Level, bilinear
+from qpservo.perception.shape_match.pyramid import Level, sample_gradient
 
 
 def carry(pose: np.ndarray, pts: np.ndarray, normals: np.ndarray):
@@ -41,8 +41,8 @@ def edge_offsets(level: Level, q: np.ndarray, m: np.ndarray, *, search_px: int, 
     (sign +1: gradient along m, -1: against, 0: either), and a validity mask (N,)."""
     s = np.arange(-search_px, search_px + 1, dtype=float)
     pts = q[:, None, :] + s[None, :, None] * m[:, None, :]
-    gx, _ = bilinear(level.gx, pts[..., 0], pts[..., 1])
-    gy, inside = bilinear(level.gy, pts[..., 0], pts[..., 1])
+    g, inside = sample_gradient(level, pts)
+    gx, gy = g[..., 0], g[..., 1]
     d = gx * m[:, None, 0] + gy * m[:, None, 1]
     e = np.abs(d) if sign == 0 else sign * d
     norm = np.hypot(gx, gy)

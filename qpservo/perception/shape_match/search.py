@@ -98,7 +98,7 @@ def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
     turning the template about its symmetry centre (template px relative to ref, (2,)),
     which stays where the fit puts it. At each angle phi the scales are those of
     R(phi) diag(sx', sy') closest to the fitted ellipse a a^T. -> best poses (5,)."""
-    step = 0.7 / max(lp.r_max, 1.0)
+    step = 1.0 / max(lp.r_max, 1.0)
     span = arange[1] - arange[0]
     n = max(1, int(np.ceil(span / step)))
     angles = arange[0] + (np.arange(n) + 0.5) * span / n
@@ -111,8 +111,14 @@ def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
     poses = np.column_stack(
         [c_img[0] - (ca * cx - sa * cy), c_img[1] - (sa * cx + ca * cy), angles, sx, sy]
     )
-    q, m = carry_many(poses, lp.points, lp.normals)
+    sub = np.zeros(len(lp.points), bool)
+    sub[::4] = True
+    pts, nrm = lp.points[sub | lp.key], lp.normals[sub | lp.key]
+    q, m = carry_many(poses, pts, nrm)
+    key = lp.key[sub | lp.key]
     sc = score(level, q, m, polarity)
+    if key.any():
+        sc = sc + score(level, q[:, key], m[:, key], polarity)
     out = []
     for i in np.argsort(-sc):
         if all(abs(np.angle(np.exp(1j * (angles[i] - o[2])))) > 20 * step for o in out):
@@ -150,7 +156,7 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
     if not model.rotation_weak:
         return p, s, s
     key = lp.key
-    return p, s, s + float(score(level, q[key], m[key], polarity))
+    return p, s, s + (float(score(level, q[key], m[key], polarity)) if key.any() else 0.0)
 
 
 def find_matches(
@@ -165,8 +171,10 @@ def find_matches(
     scale_range=None,
     min_contrast: float | None = None,
     greediness: float = 0.5,
+    levels: int | None = None,
 ) -> list[Match]:
-    """See :meth:`ShapeModel.find`."""
+    """See :meth:`ShapeModel.find`. levels: how many pyramid levels to use (default all
+    of the model's; tracking uses fewer, its window being small)."""
     if polarity not in POLARITIES:
         raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
     if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
@@ -176,7 +184,8 @@ def find_matches(
     arange, srange = _ranges(model, angle_range_deg, scale_range)
     grey = to_grey(image)
     crop, offset, roi_c = _crop(grey, roi, model.r_max * srange[1] + 4)
-    levels = build_pyramid(crop, model.n_levels, min_contrast=min_contrast)
+    n_levels = model.n_levels if levels is None else int(np.clip(levels, 1, model.n_levels))
+    levels = build_pyramid(crop, n_levels, min_contrast=min_contrast)
     top = len(levels) - 1
     keep = max_matches + 3
     floor = greediness * min_score
