@@ -18,44 +18,49 @@ from qpservo.perception.shape_match.refine import carry_many
 
 TOLERANCE_PX = 2.0
 SPREAD_SIGMA_PX = 1.0
-MAX_CACHE = 8
+MAX_CACHE = 4  # cached pose batches (one per image size and polarity kind)
+MAX_POSES = 4096  # cached single-pose kernels per level and image size
 
 
-def _steps(lo: float, hi: float, step: float, periodic: bool) -> np.ndarray:
-    span = hi - lo
-    n = max(1, int(np.ceil(span / step - 1e-9)))
-    if periodic:
-        return lo + np.arange(n) * span / n
-    return lo + (np.arange(n) + 0.5) * span / n
+def _cells(lo: float, hi: float, origin: float, step: float) -> np.ndarray:
+    """Indices j of the lattice cells [origin + j step, origin + (j + 1) step] that meet
+    [lo, hi] (at least one)."""
+    j0 = int(np.floor((lo - origin) / step + 1e-9))
+    j1 = max(int(np.ceil((hi - origin) / step - 1e-9)) - 1, j0)
+    return np.arange(j0, j1 + 1)
 
 
-def pose_grid(model, lv: int, arange, srange) -> np.ndarray:
-    """Poses (P, 5) [0, 0, angle_rad, sx, sy] searched on level lv."""
+def pose_grid(model, lv: int, arange, srange) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (P, 5) [0, 0, angle_rad, sx, sy] searched on level lv, and their lattice
+    keys (P, 3) int. The lattice is fixed per model and level (angles k * 2 pi / n, scales
+    in cells of the model's scale range), so a tracking window's poses are cached."""
     r = max(model.levels[lv].r_max, 1.0)
+    n_full = int(np.ceil(2 * np.pi / (TOLERANCE_PX / r)))
+    da = 2 * np.pi / n_full
     if not model.rotation_observable:
-        angles = np.zeros(1)
+        ka = np.zeros(1, int)
     elif model.rotation_weak:
-        angles = np.array([0.5 * (arange[0] + arange[1])])
+        ka = np.array([int(np.round(0.5 * (arange[0] + arange[1]) / da))])
+    elif arange[1] - arange[0] >= 2 * np.pi - 1e-9:
+        ka = np.arange(n_full)
     else:
-        full = arange[1] - arange[0] >= 2 * np.pi - 1e-9
-        angles = _steps(arange[0], arange[1], TOLERANCE_PX / r, full)
-    scales = _steps(srange[0], srange[1], TOLERANCE_PX / r, False)
+        ka = _cells(arange[0] + da / 2, arange[1] + da / 2, 0.0, da)
+    s0, s1 = model.scale_range
+    ns = max(1, int(np.ceil((s1 - s0) / (TOLERANCE_PX / r) - 1e-9)))
+    ds = (s1 - s0) / ns
+    ks = _cells(srange[0], srange[1], s0, ds)
     if model.anisotropic:
-        sx, sy = np.meshgrid(scales, scales, indexing="ij")
-        pairs = np.column_stack([sx.ravel(), sy.ravel()])
+        jx, jy = (g.ravel() for g in np.meshgrid(ks, ks, indexing="ij"))
     else:
-        pairs = np.column_stack([scales, scales])
-    a = np.repeat(angles, len(pairs))
-    p = np.tile(pairs, (len(angles), 1))
-    return np.column_stack([np.zeros((len(a), 2)), a, p])
+        jx = jy = ks
+    kk = np.repeat(ka, len(jx))
+    keys = np.column_stack([kk % n_full, np.tile(jx, len(ka)), np.tile(jy, len(ka))])
+    poses = np.column_stack([np.zeros((len(keys), 2)), kk * da, s0 + (keys[:, 1:] + 0.5) * ds])
+    return poses, keys
 
 
-def _kernels(model, lv: int, poses: np.ndarray, shape, doubled: bool):
-    """conj FFT of the direction kernels, (2, P, Hp, Wp//2+1) complex64, cached."""
-    key = (lv, shape, poses.tobytes(), doubled)
-    hit = model._cache.get(key)
-    if hit is not None:
-        return hit
+def _build(model, lv: int, poses: np.ndarray, shape, doubled: bool) -> np.ndarray:
+    """conj FFT of the direction kernels of poses, (2, P, Hp, Wp//2+1) complex64."""
     hp, wp = shape
     lp = model.levels[lv]
     q, m = carry_many(poses, lp.points, lp.normals)
@@ -65,23 +70,43 @@ def _kernels(model, lv: int, poses: np.ndarray, shape, doubled: bool):
     fx, fy = q[..., 0] - x0, q[..., 1] - y0
     base = np.arange(len(poses))[:, None] * (hp * wp)
     n = lp.points.shape[0]
+    corners = (
+        (0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)),
+        (0, 1, (1 - fx) * fy), (1, 1, fx * fy),
+    )  # fmt: skip
     out = []
     for comp in range(2):
         acc = np.zeros(len(poses) * hp * wp)
-        for dx, dy, w in (
-            (0, 0, (1 - fx) * (1 - fy)),
-            (1, 0, fx * (1 - fy)),
-            (0, 1, (1 - fx) * fy),
-            (1, 1, fx * fy),
-        ):
+        for dx, dy, w in corners:
             idx = base + ((y0 + dy) % hp).astype(np.int64) * wp + ((x0 + dx) % wp).astype(np.int64)
             acc += np.bincount(idx.ravel(), (w * m[..., comp]).ravel(), minlength=acc.size)
         k = acc.reshape(len(poses), hp, wp).astype(np.float32) / n
         out.append(np.conj(np.fft.rfft2(k)).astype(np.complex64))
-    res = np.stack(out)
-    if len(model._cache) >= MAX_CACHE:
-        model._cache.pop(next(iter(model._cache)))
-    model._cache[key] = res
+    return np.stack(out)
+
+
+def _kernels(model, lv: int, poses: np.ndarray, keys: np.ndarray, shape, doubled: bool):
+    """The kernels of poses, from the model's cache: whole batches (a cold search's grid)
+    and single lattice poses (a tracking window's few poses, which shift every frame)."""
+    batch_key = (lv, shape, doubled, keys.tobytes())
+    hit = model._cache.get(batch_key)
+    if hit is not None:
+        return hit
+    per = model._cache.setdefault((lv, shape, doubled), {})
+    missing = [i for i, k in enumerate(map(tuple, keys)) if k not in per]
+    if missing:
+        if len(per) + len(missing) > MAX_POSES:
+            per.clear()
+            missing = list(range(len(keys)))
+        built = _build(model, lv, poses[missing], shape, doubled)
+        for j, i in enumerate(missing):
+            per[tuple(keys[i])] = built[:, j]
+    res = np.stack([per[tuple(k)] for k in keys], axis=1)
+    if len(keys) > 32:
+        batches = [k for k in model._cache if len(k) == 4]
+        if len(batches) >= MAX_CACHE:
+            model._cache.pop(batches[0])
+        model._cache[batch_key] = res
     return res
 
 
@@ -106,12 +131,12 @@ def _field(level: Level, doubled: bool, shape):
 def coarse_candidates(model, level: Level, lv, arange, srange, polarity, roi, *, keep, floor):
     """Best poses [x, y, angle_rad, sx, sy] on level lv (level px), at most `keep`, each
     scoring at least `floor` (coarse score) and apart by half the template's radius."""
-    poses = pose_grid(model, lv, arange, srange)
+    poses, keys = pose_grid(model, lv, arange, srange)
     h, w = level.gx.shape
     r = int(np.ceil(model.levels[lv].r_max * srange[1])) + 2
     shape = (cv2.getOptimalDFTSize(h + 2 * r), cv2.getOptimalDFTSize(w + 2 * r))
     doubled = polarity == "any"
-    kern = _kernels(model, lv, poses, shape, doubled)
+    kern = _kernels(model, lv, poses, keys, shape, doubled)
     fx, fy = _field(level, doubled, shape)
     maps = np.fft.irfft2(kern[0] * fx + kern[1] * fy, s=shape)[:, :h, :w]
     if polarity == "global":
