@@ -53,6 +53,7 @@ from qpservo.testing.shapes import (  # noqa: E402
 SIZE = (640, 480)
 MIN_SCORE = 0.5
 MISS_PX = 2.0  # a match farther than this from the truth counts as a miss
+REPEATS = 3  # each frame is searched this often: the first run and the best are reported
 CONDITIONS = {
     "iso": (False, Lighting()),
     "aniso": (True, Lighting()),
@@ -128,10 +129,13 @@ def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
             for k in range(n_per):
                 pose = draw_pose(rng, shape, aniso)
                 img = render(shape, pose, size=SIZE, lighting=light, seed=seed + k)
-                t0 = time.perf_counter()
-                ms = model.find(img, min_score=MIN_SCORE)
-                dt = 1e3 * (time.perf_counter() - t0)
-                row = {"shape": shape.name, "condition": cond, "ms": dt, "pose": vars(pose)}
+                dts = []
+                for _ in range(REPEATS):
+                    t0 = time.perf_counter()
+                    ms = model.find(img, min_score=MIN_SCORE)
+                    dts.append(1e3 * (time.perf_counter() - t0))
+                row = {"shape": shape.name, "condition": cond, "ms": dts[0], "pose": vars(pose)}
+                row["ms_best"] = min(dts)
                 if ms:
                     row.update(errors(model, c0, pose, ms[0]))
                 row["miss"] = (not ms) or row["pos_px"] > MISS_PX
@@ -139,6 +143,7 @@ def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
                     row["angle_reported_none"] = bool(ms) and ms[0].angle_deg is None
                 rows.append(row)
         times[shape.name] = [r["ms"] for r in rows if r["shape"] == shape.name]
+        times[shape.name + "/best"] = [r["ms_best"] for r in rows if r["shape"] == shape.name]
     return rows, times
 
 
@@ -164,16 +169,20 @@ def tracking(n_frames: int, seed: int) -> dict:
         v = np.array([3.0, 2.0, 1.5, 0.004, -0.003])
         if shape.name == "ring":
             p[2] = v[2] = 0.0
-        prev, ms_list, errs, lost = None, [], [], 0
+        prev, ms_list, best_list, errs, lost = None, [], [], [], 0
         for f in range(n_frames):
             pose = Pose(*p)
             img = render(shape, pose, size=SIZE, seed=seed + f)
-            t0 = time.perf_counter()
             if prev is None:
                 m = model.find(img, min_score=MIN_SCORE)
             else:
-                m = model.track(img, prev, min_score=MIN_SCORE)
-                ms_list.append(1e3 * (time.perf_counter() - t0))
+                dts = []
+                for _ in range(REPEATS):
+                    t0 = time.perf_counter()
+                    m = model.track(img, prev, min_score=MIN_SCORE)
+                    dts.append(1e3 * (time.perf_counter() - t0))
+                ms_list.append(dts[0])
+                best_list.append(min(dts))
             if not m:
                 lost += 1
                 prev = None
@@ -183,6 +192,7 @@ def tracking(n_frames: int, seed: int) -> dict:
             p = p + v * (1 + 0.2 * rng.standard_normal(5))
         out[shape.name] = {
             "ms": stats(ms_list),
+            "ms_best": stats(best_list),
             "lost": lost,
             "pos_px": stats([e["pos_px"] for e in errs]),
             "angle_deg": stats([e["angle_deg"] for e in errs if "angle_deg" in e]),
@@ -197,10 +207,12 @@ def reference_ms(n: int = 20) -> float:
     img = rng.integers(0, 255, (480, 640), np.uint8)
     tpl = img[100:260, 200:360].copy()
     cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
-    t0 = time.perf_counter()
+    best = np.inf
     for _ in range(n):
+        t0 = time.perf_counter()
         cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
-    return 1e3 * (time.perf_counter() - t0) / n
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
 
 
 def region_moment_errors(m: dict, truth: dict) -> dict:
@@ -320,7 +332,10 @@ def fmt(s: dict, unit: str = "") -> str:
 
 def report(res: dict) -> None:
     print(f"load average at start {res['load_start']}, at end {res['load_end']} (2 cores)")
-    print(f"reference op (matchTemplate 160^2 in 640x480): {res['reference_ms']:.1f} ms")
+    print(
+        f"reference op (matchTemplate 160^2 in 640x480, best of 20): {res['reference_ms']:.1f}"
+        f" ms at start, {res['reference_ms_end']:.1f} ms at end"
+    )
     print("\nsynthetic set: median / p95 / max")
     print(
         f"{'':28s} {'frames':>6s} {'miss':>4s}  {'position px':>24s}  {'angle deg':>24s}"
@@ -332,16 +347,20 @@ def report(res: dict) -> None:
             f"{fmt(s['angle_deg']):>24s}  {fmt(s['scale_pct']):>24s}"
         )
     print(f"symmetric ring: rotation reported unobservable on {res['ring_angle_none']}")
-    print("\nspeed at 640x480, one thread: median / p95 / max ms per frame")
-    for shape, s in res["cold_ms"].items():
+    print(
+        "\nspeed at 640x480, one thread: median / p95 / max ms per frame "
+        f"(first run of a frame | best of {REPEATS} runs)"
+    )
+    for shape in res["first_call_ms"]:
         print(
-            f"  cold full search  {shape:20s} {fmt(s)}   (first call, kernels built: "
-            f"{res['first_call_ms'][shape]:.0f} ms)"
+            f"  cold full search  {shape:18s} {fmt(res['cold_ms'][shape]):>24s} | "
+            f"{fmt(res['cold_ms'][shape + '/best']):>24s}   (a model's first call at this "
+            f"image size, kernels built: {res['first_call_ms'][shape]:.0f} ms)"
         )
     for shape, s in res["tracking"].items():
         print(
-            f"  tracking          {shape:20s} {fmt(s['ms'])}   lost {s['lost']}, "
-            f"pos {fmt(s['pos_px'])} px, angle {fmt(s['angle_deg'])} deg"
+            f"  tracking          {shape:18s} {fmt(s['ms']):>24s} | {fmt(s['ms_best']):>24s}"
+            f"   lost {s['lost']}, pos {fmt(s['pos_px'])} px, angle {fmt(s['angle_deg'])} deg"
         )
     print("\nanchors (from the issue, not measured here):")
     for name, fig in ANCHORS:
