@@ -37,6 +37,7 @@ from qpservo.perception.shape_match import (  # noqa: E402
     Region,
     ShapeModel,
     central_moments,
+    ellipse_axes,
 )
 from qpservo.testing.shapes import (  # noqa: E402
     Lighting,
@@ -100,8 +101,7 @@ def truth_of(model: ShapeModel, c0: np.ndarray, pose: Pose) -> np.ndarray:
 
 
 def draw_pose(rng, shape: Shape, aniso: bool) -> Pose:
-    symmetric = shape.name == "ring"
-    ang = 0.0 if (symmetric and aniso) else float(rng.uniform(-180, 180))
+    ang = float(rng.uniform(-180, 180))
     sx = float(rng.uniform(0.85, 1.15))
     sy = float(rng.uniform(0.85, 1.15)) if aniso else sx
     return Pose(float(rng.uniform(200, 440)), float(rng.uniform(150, 330)), ang, sx, sy)
@@ -112,10 +112,13 @@ def errors(model, c0, pose: Pose, m) -> dict:
     row = {"pos_px": float(np.hypot(m.x - t[0], m.y - t[1])), "score": m.score}
     if m.angle_deg is not None:
         row["angle_deg"] = float(abs((m.angle_deg - pose.angle_deg + 180) % 360 - 180))
-    row["scale_pct"] = [
-        100 * abs(m.scale_x / pose.scale_x - 1),
-        100 * abs(m.scale_y / pose.scale_y - 1),
-    ]
+        sx, sy = pose.scale_x, pose.scale_y
+    else:  # a symmetric template: compare the matched ellipse with the true one
+        phi, sx, sy = ellipse_axes(pose.matrix())
+        if abs(sx / sy - 1) > 0.03:  # the axes are defined
+            d = (m.axis_angle_deg - np.degrees(phi) + 90) % 180 - 90
+            row["axis_angle_deg"] = float(abs(d))
+    row["scale_pct"] = [100 * abs(m.scale_x / sx - 1), 100 * abs(m.scale_y / sy - 1)]
     return row
 
 
@@ -154,6 +157,7 @@ def summarise(rows: list[dict], key=None) -> dict:
         "misses": sum(r["miss"] for r in rows),
         "pos_px": stats([r["pos_px"] for r in ok]),
         "angle_deg": stats([r["angle_deg"] for r in ok if "angle_deg" in r]),
+        "axis_angle_deg": stats([r["axis_angle_deg"] for r in ok if "axis_angle_deg" in r]),
         "scale_pct": stats([s for r in ok for s in r["scale_pct"]]),
         "score": stats([r["score"] for r in ok]),
     }
@@ -347,6 +351,8 @@ def report(res: dict) -> None:
             f"{fmt(s['angle_deg']):>24s}  {fmt(s['scale_pct']):>24s}"
         )
     print(f"symmetric ring: rotation reported unobservable on {res['ring_angle_none']}")
+    ax = res["synthetic_summary"]["ring"]["axis_angle_deg"]
+    print(f"symmetric ring: matched ellipse axis angle error {fmt(ax)} deg (anisotropic frames)")
     print(
         "\nspeed at 640x480, one thread: median / p95 / max ms per frame "
         f"(first run of a frame | best of {REPEATS} runs)"

@@ -131,11 +131,23 @@ def test_contour_is_the_template_carried_by_the_pose(bracket_model):
     assert np.abs(outer - expect).max() < 0.1
 
 
-def test_symmetric_ring_reports_no_angle(plain):
+def test_symmetric_ring_reports_no_angle_but_its_ellipse(plain):
+    """A ring's rotation is unobservable (angle_deg None); an anisotropic view of it is an
+    ellipse, reported as R(axis_angle) diag(scale_x, scale_y) with the axis angle in
+    (-45, 45] deg, compared with the true ellipse's axes (closed form for this pose)."""
     pose = Pose(320.3, 241.1, 0.0, 1.07, 0.93)
     (m,) = plain.find(render(ring(), pose, seed=5))
-    assert m.angle_deg is None
+    assert m.angle_deg is None and abs(m.axis_angle_deg) < 0.2
     check(plain, pose, m, deg=None)
+    # the circle under R(120 deg) diag(1.1, 0.9) is the ellipse with its long axis at
+    # 120 deg, i.e. axes (0.9 along 30 deg, 1.1 along 120 deg)
+    pose = Pose(300.7, 230.2, 120.0, 1.1, 0.9)
+    (m,) = plain.find(render(ring(), pose, seed=5))
+    assert m.angle_deg is None
+    assert abs(m.axis_angle_deg - 30.0) < 0.2
+    assert m.scale_x == pytest.approx(0.9, rel=0.003) and m.scale_y == pytest.approx(1.1, rel=0.003)
+    t = truth(plain, pose)
+    assert np.hypot(m.x - t[0], m.y - t[1]) < 0.05
 
 
 # ---- polarity and scores ---------------------------------------------------------------

@@ -7,7 +7,16 @@ returns ``Match``es, best first; ``model.track`` searches around a previous matc
 
 from qpservo.perception.shape_match.model import ShapeModel
 from qpservo.perception.shape_match.pyramid import ShapeMatchError
+from qpservo.perception.shape_match.refine import ellipse_axes
 from qpservo.perception.shape_match.region import Region, central_moments, polygon_moments
 from qpservo.perception.shape_match.search import Match
 
-__all__ = ["Match", "Region", "ShapeMatchError", "ShapeModel", "central_moments", "polygon_moments"]
+__all__ = [
+    "Match",
+    "Region",
+    "ShapeMatchError",
+    "ShapeModel",
+    "central_moments",
+    "ellipse_axes",
+    "polygon_moments",
+]

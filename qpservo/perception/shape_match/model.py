@@ -3,7 +3,8 @@
 Convention (the matcher's pose): a template point p_t lands in the image at
 (x, y) + R(angle) diag(scale_x, scale_y) (p_t - ref), R acting on (x right, y down) pixel
 coordinates, so a positive angle turns +x toward +y (clockwise on screen). ref is the
-template mask's centroid.
+template mask's centroid. A circularly symmetric template has no angle; its matches are
+ellipses R(axis angle) diag(scale_x, scale_y) (see Match).
 """
 
 from __future__ import annotations

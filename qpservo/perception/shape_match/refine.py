@@ -174,3 +174,17 @@ def refine_affine(
         t += d[:2]
         a += d[2:].reshape(2, 2)
     return t, a
+
+
+def ellipse_axes(a: np.ndarray) -> tuple[float, float, float]:
+    """The ellipse a (2, 2) maps the unit circle to, as R(phi) diag(s1, s2): phi [rad] in
+    (-pi/4, pi/4] (s1 is the axis nearer to x), s1, s2 > 0 the semi-axes."""
+    lam, vec = np.linalg.eigh(a @ a.T)
+    phi = np.arctan2(vec[1, 1], vec[0, 1])  # the larger axis
+    s1, s2 = np.sqrt(max(lam[1], 0.0)), np.sqrt(max(lam[0], 0.0))
+    phi = (phi + np.pi / 2) % np.pi - np.pi / 2  # (-pi/2, pi/2]
+    if phi > np.pi / 4:
+        phi, s1, s2 = phi - np.pi / 2, s2, s1
+    elif phi <= -np.pi / 4:
+        phi, s1, s2 = phi + np.pi / 2, s2, s1
+    return float(phi), float(s1), float(s2)

@@ -22,6 +22,7 @@ from qpservo.perception.shape_match.refine import (
     carry,
     carry_affine,
     carry_many,
+    ellipse_axes,
     refine_affine,
     refine_pose,
 )
@@ -30,11 +31,14 @@ from qpservo.perception.shape_match.region import Region
 
 @dataclass(frozen=True)
 class Match:
-    """One match. A template point p_t lands at (x, y) + R(angle) diag(scale_x, scale_y)
-    (p_t - ref) [px]; angle_deg is None when the template's rotation is unobservable
-    (circularly symmetric). score: eq. 2 in [-1, 1] (1.0 = perfect). contour: the matched
-    contours (K_i, 2) [px], outer boundaries first; region: the same as a Region (the
-    area between the contours, for exact moments)."""
+    """One match. A template point p_t lands at
+    (x, y) + R(axis_angle_deg) diag(scale_x, scale_y) (p_t - ref) [px], R acting on
+    (x right, y down) pixel coordinates. For a template whose rotation is observable,
+    angle_deg = axis_angle_deg. A circularly symmetric template's rotation is not:
+    angle_deg is None, and (axis_angle_deg in (-45, 45], scale_x, scale_y) describe the
+    matched ellipse (its axes, scale_x the one nearer to x). score: eq. 2 in [-1, 1]
+    (1.0 = perfect). contour: the matched contours (K_i, 2) [px], outer boundaries
+    first; region: the same as a Region (the area between them, for exact moments)."""
 
     x: float
     y: float
@@ -44,6 +48,7 @@ class Match:
     score: float
     contour: tuple[np.ndarray, ...]
     region: Region
+    axis_angle_deg: float = 0.0
 
 
 def _ranges(model: ShapeModel, angle_range_deg, scale_range):
@@ -197,7 +202,7 @@ def find_matches(
     )
     sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
     sweep_at = min(model.sweep_level, top)
-    if weak:
+    if weak or fixed:  # no usable angle yet (weak) or ever (symmetric): fit affine
         cands = [_affine(c) for c in cands]
     for lv in range(top, -1, -1):
         lp, level = model.levels[lv], levels[lv]
@@ -210,7 +215,7 @@ def find_matches(
                 for c in cands
                 for p in _sweep(level, lp, c[:2], c[2:].reshape(2, 2), centre, arange, polarity)
             ]
-        affine = weak and lv > sweep_at
+        affine = fixed or (weak and lv > sweep_at)
         it, rad = (5, 2) if lv == 0 else (2, 3)
         if lv == top and lv > 0:
             it = 1
@@ -229,6 +234,8 @@ def find_matches(
             floor=min_score if last else floor,
         )  # fmt: skip
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
+    if fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
+        cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
     return [_match(model, c, s, offset, fixed) for c, s in zip(cands, scores, strict=True)]
 
 
@@ -253,14 +260,15 @@ def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -
         (holes if hole else outer).append(q)
     if np.linalg.det(np.diag(pose[3:5])) < 0:
         outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
-    angle = None if fixed else float(np.degrees(np.angle(np.exp(1j * pose[2]))))
+    axes = float(np.degrees(np.angle(np.exp(1j * pose[2]))))
     return Match(
         float(pose[0]),
         float(pose[1]),
-        angle,
+        None if fixed else axes,
         float(pose[3]),
         float(pose[4]),
         s,
         (*outer, *holes),
         Region(tuple(outer), tuple(holes)),
+        axes,
     )
