@@ -123,6 +123,15 @@ def test_anisotropic_scale(bracket_model, keyed, sx, sy):
         check(model, pose, m)
 
 
+def test_ring_keyed_by_a_tab():
+    shape = keyed_ring(kind="tab")
+    model = model_of(shape)
+    assert model.rotation_observable and model.rotation_weak
+    pose = Pose(330.8, 250.1, -97.0, 0.92, 1.04)
+    (m,) = model.find(render(shape, pose, lighting=Lighting(gradient=0.6), seed=19))
+    check(model, pose, m)
+
+
 def test_contour_is_the_template_carried_by_the_pose(bracket_model):
     pose = Pose(300.0, 250.0, 25.0, 1.1, 0.95)
     (m,) = bracket_model.find(render(bracket(), pose, seed=4))
@@ -253,11 +262,11 @@ def test_matched_ring_region_has_the_true_moments(keyed):
 
 def test_model_from_image_matches_another_view():
     shape = keyed_ring()
-    tpl = render(shape, Pose(*C0), size=(260, 250), seed=17)
+    tpl = render(shape, Pose(*C0), size=(260, 250), rgb=True, seed=17)
     mask = coverage(shape, Pose(*C0), (260, 250)) > 0.5
     model = ShapeModel.from_image(tpl, mask)
     pose = Pose(350.2, 220.4, -120.0, 1.1, 1.1)
-    (m,) = model.find(render(shape, pose, seed=18), polarity="same")
+    (m,) = model.find(render(shape, pose, rgb=True, seed=18), polarity="same")
     check(model, pose, m, px=0.1, deg=0.2)
 
 
