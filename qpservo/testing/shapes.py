@@ -215,7 +215,6 @@ def ragged_mask(
     """A segmentation-like mask (H, W) bool: in "bright" light it overflows the part in
     blobs along the rim, in "dark" light it loses blocks (the paper's fig. 2)."""
     rng = np.random.default_rng(seed)
-    w, h = size
     mask = (coverage(shape, pose, size, supersample=4) > 0.5).astype(np.uint8)
     outer = pose.apply(shape.contours[0])
     scale = np.sqrt(abs(np.linalg.det(pose.matrix())))
@@ -229,5 +228,5 @@ def ragged_mask(
             x0, y0 = int(q[0] - r), int(q[1] - r)
             mask[max(y0, 0) : max(y0 + 2 * r, 0), max(x0, 0) : max(x0 + 2 * r, 0)] = 0
     if regime == "bright":
-        mask = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+        return cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0
     return mask.astype(bool)

@@ -120,8 +120,8 @@ def _field(level: Level, doubled: bool, shape):
     if doubled:
         ux, uy = ux * ux - uy * uy, 2 * ux * uy
     out = []
-    for f in (ux, uy):
-        f = cv2.GaussianBlur(f, (0, 0), SPREAD_SIGMA_PX)
+    for comp in (ux, uy):
+        f = cv2.GaussianBlur(comp, (0, 0), SPREAD_SIGMA_PX)
         pad = np.zeros(shape, np.float32)
         pad[: f.shape[0], : f.shape[1]] = f
         out.append(np.fft.rfft2(pad))
@@ -151,7 +151,8 @@ def coarse_candidates(model, level: Level, lv, arange, srange, polarity, roi, *,
     peaks = (best >= cv2.dilate(best, np.ones((3, 3), np.uint8))) & allowed & (best >= floor)
     ys, xs = np.nonzero(peaks)
     order = np.argsort(-best[ys, xs])
-    out, scores = [], []
+    out: list[np.ndarray] = []
+    scores: list[float] = []
     min_dist = 0.5 * model.levels[lv].r_max
     for i in order:
         p = np.array([xs[i], ys[i]], float)

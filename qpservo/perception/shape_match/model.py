@@ -143,7 +143,7 @@ class ShapeModel:
         top = self.n_levels - 1
         if top <= self.sweep_level:
             return False
-        img = coverage.astype(np.float32) * 100.0
+        img: np.ndarray = coverage.astype(np.float32) * 100.0
         for _ in range(top):
             img = cv2.pyrDown(img)
         gx, gy = gradients(img, sigma=0.7)

@@ -108,6 +108,7 @@ def sample_gradient(level: Level, pts: np.ndarray) -> tuple[np.ndarray, np.ndarr
     fx, fy = (xc - x0)[..., None], (yc - y0)[..., None]
     i = y0 * w + x0
     g = level.gxy
+    assert g is not None
     top = g[i] + (g[i + 1] - g[i]) * fx
     bot = g[i + w] + (g[i + w + 1] - g[i + w]) * fx
     return top + (bot - top) * fy, inside

@@ -88,7 +88,8 @@ def _prune(cands, scores, ranks, *, keep: int, min_dist: float, floor: float):
     """The best `keep` candidates (by rank) scoring at least `floor`, duplicates removed;
     -> (candidates, scores) in rank order."""
     order = np.argsort(-np.asarray(ranks))
-    out, sc = [], []
+    out: list[np.ndarray] = []
+    sc: list[float] = []
     for i in order:
         if scores[i] < floor or len(out) >= keep:
             continue
@@ -124,7 +125,7 @@ def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
     sc = score(level, q, m, polarity)
     if key.any():
         sc = sc + score(level, q[:, key], m[:, key], polarity)
-    out = []
+    out: list[np.ndarray] = []
     for i in np.argsort(-sc):
         if all(abs(np.angle(np.exp(1j * (angles[i] - o[2])))) > 20 * step for o in out):
             out.append(poses[i].copy())
@@ -190,22 +191,22 @@ def find_matches(
     grey = to_grey(image)
     crop, offset, roi_c = _crop(grey, roi, model.r_max * srange[1] + 4)
     n_levels = model.n_levels if levels is None else int(np.clip(levels, 1, model.n_levels))
-    levels = build_pyramid(crop, n_levels, min_contrast=min_contrast)
-    top = len(levels) - 1
+    pyr = build_pyramid(crop, n_levels, min_contrast=min_contrast)
+    top = len(pyr) - 1
     keep = max_matches + 3
     floor = greediness * min_score
     bounds = (srange[0] - 0.02, srange[1] + 0.02)
     fixed = not model.rotation_observable
     weak = model.rotation_weak
     cands, _ = coarse_candidates(
-        model, levels[top], top, arange, srange, polarity, roi_c, keep=keep + 2, floor=floor
+        model, pyr[top], top, arange, srange, polarity, roi_c, keep=keep + 2, floor=floor
     )
     sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
     sweep_at = min(model.sweep_level, top)
     if weak or fixed:  # no usable angle yet (weak) or ever (symmetric): fit affine
         cands = [_affine(c) for c in cands]
     for lv in range(top, -1, -1):
-        lp, level = model.levels[lv], levels[lv]
+        lp, level = model.levels[lv], pyr[lv]
         if lv < top:
             cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
         if weak and lv == sweep_at:
@@ -242,7 +243,8 @@ def find_matches(
 def _final(cands, scores, max_matches: int, min_dist: float):
     """Matches are distinct objects: the first (best-ranked) candidate per position, then
     ordered by eq. 2 score, best first."""
-    out, sc = [], []
+    out: list[np.ndarray] = []
+    sc: list[float] = []
     for c, s in zip(cands, scores, strict=True):
         if all(np.hypot(*(c[:2] - o[:2])) >= min_dist for o in out):
             out.append(c)
@@ -254,7 +256,8 @@ def _final(cands, scores, max_matches: int, min_dist: float):
 def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
     pose = pose.copy()
     pose[:2] += offset
-    outer, holes = [], []
+    outer: list[np.ndarray] = []
+    holes: list[np.ndarray] = []
     for poly, hole in model.contours:
         q, _ = carry(pose, poly, np.ones_like(poly))
         (holes if hole else outer).append(q)
