@@ -165,6 +165,60 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
     return p, s, s + (float(score(level, q[key], m[key], polarity)) if key.any() else 0.0)
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What one search keeps fixed while it walks down the pyramid."""
+
+    model: ShapeModel
+    polarity: str
+    arange: np.ndarray  # (2,) [rad]
+    bounds: tuple[float, float]  # scale clamp
+    keep: int  # candidates kept per level
+    floor: float  # coarse-level score floor
+    min_score: float
+
+    @property
+    def fixed(self) -> bool:
+        return not self.model.rotation_observable
+
+    @property
+    def sign(self) -> float:
+        return 1.0 if self.polarity == "same" else 0.0
+
+
+def _level_step(plan: _Plan, level, lv: int, top: int, cands):
+    """Carry candidates to level lv, sweep the angle there if it is a keyed ring's sweep
+    level, refine each, prune. -> (candidates, scores)."""
+    model = plan.model
+    lp = model.levels[lv]
+    weak = model.rotation_weak
+    sweep_at = min(model.sweep_level, top)
+    if lv < top:
+        cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
+    if weak and lv == sweep_at:
+        centre = model.symmetry_centre / 2**lv
+        cands = [
+            p
+            for c in cands
+            for p in _sweep(
+                level, lp, c[:2], c[2:].reshape(2, 2), centre, plan.arange, plan.polarity
+            )
+        ]
+    it, rad = (5, 2) if lv == 0 else (1 if lv == top else 2, 3)
+    refined, scores, ranks = [], [], []
+    for c in cands:
+        p, sc, rank = _track_down(
+            model, level, lp, lv, c, it=it, rad=rad, sign=plan.sign, fixed=plan.fixed,
+            bounds=plan.bounds, affine=plan.fixed or (weak and lv > sweep_at),
+            polarity=plan.polarity,
+        )  # fmt: skip
+        refined.append(p)
+        scores.append(sc)
+        ranks.append(rank)
+    floor = plan.min_score if lv == 0 else plan.floor
+    return _prune(refined, scores, ranks, keep=plan.keep, min_dist=0.5 * lp.r_max, floor=floor)
+
+
 def find_matches(
     model: ShapeModel,
     image: np.ndarray,
@@ -188,56 +242,27 @@ def find_matches(
             "find: need max_matches >= 1, 0 < min_score <= 1, 0 <= greediness <= 1"
         )
     arange, srange = _ranges(model, angle_range_deg, scale_range)
-    grey = to_grey(image)
-    crop, offset, roi_c = _crop(grey, roi, model.r_max * srange[1] + 4)
+    crop, offset, roi_c = _crop(to_grey(image), roi, model.r_max * srange[1] + 4)
     n_levels = model.n_levels if levels is None else int(np.clip(levels, 1, model.n_levels))
     pyr = build_pyramid(crop, n_levels, min_contrast=min_contrast)
     top = len(pyr) - 1
-    keep = max_matches + 3
-    floor = greediness * min_score
-    bounds = (srange[0] - 0.02, srange[1] + 0.02)
-    fixed = not model.rotation_observable
-    weak = model.rotation_weak
+    plan = _Plan(
+        model, polarity, arange, (srange[0] - 0.02, srange[1] + 0.02), max_matches + 3,
+        greediness * min_score, min_score,
+    )  # fmt: skip
     cands, _ = coarse_candidates(
-        model, pyr[top], top, arange, srange, polarity, roi_c, keep=keep + 2, floor=floor
-    )
-    sign = {"same": 1.0, "any": 0.0, "global": 0.0}[polarity]
-    sweep_at = min(model.sweep_level, top)
-    if weak or fixed:  # no usable angle yet (weak) or ever (symmetric): fit affine
+        model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
+        floor=plan.floor,
+    )  # fmt: skip
+    if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
         cands = [_affine(c) for c in cands]
+    scores: list[float] = []
     for lv in range(top, -1, -1):
-        lp, level = model.levels[lv], pyr[lv]
-        if lv < top:
-            cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
-        if weak and lv == sweep_at:
-            centre = model.symmetry_centre / 2**lv
-            cands = [
-                p
-                for c in cands
-                for p in _sweep(level, lp, c[:2], c[2:].reshape(2, 2), centre, arange, polarity)
-            ]
-        affine = fixed or (weak and lv > sweep_at)
-        it, rad = (5, 2) if lv == 0 else (2, 3)
-        if lv == top and lv > 0:
-            it = 1
-        refined, scores, ranks = [], [], []
-        for c in cands:
-            p, sc, rank = _track_down(
-                model, level, lp, lv, c, it=it, rad=rad, sign=sign, fixed=fixed,
-                bounds=bounds, affine=affine, polarity=polarity,
-            )  # fmt: skip
-            refined.append(p)
-            scores.append(sc)
-            ranks.append(rank)
-        last = lv == 0
-        cands, scores = _prune(
-            refined, scores, ranks, keep=keep, min_dist=0.5 * lp.r_max,
-            floor=min_score if last else floor,
-        )  # fmt: skip
+        cands, scores = _level_step(plan, pyr[lv], lv, top, cands)
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
-    if fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
+    if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
-    return [_match(model, c, s, offset, fixed) for c, s in zip(cands, scores, strict=True)]
+    return [_match(model, c, s, offset, plan.fixed) for c, s in zip(cands, scores, strict=True)]
 
 
 def _final(cands, scores, max_matches: int, min_dist: float):
