@@ -298,7 +298,7 @@ def renders(folder: Path) -> dict:
         row = {"ms": 1e3 * (time.perf_counter() - t0)}
         if ms:
             m = ms[0]
-            a = np.radians(m.angle_deg or 0.0)
+            a = np.radians(m.axis_angle_deg)
             r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
             p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
             row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
