@@ -10,6 +10,7 @@ ellipses R(axis angle) diag(scale_x, scale_y) (see Match).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -29,6 +30,9 @@ from qpservo.perception.shape_match.pyramid import (
     to_grey,
 )
 from qpservo.perception.shape_match.region import orient
+
+if TYPE_CHECKING:
+    from qpservo.perception.shape_match.search import Match
 
 TOP_RADIUS_PX = 8.0  # the top pyramid level keeps the template at least this large
 SWEEP_RADIUS_PX = 24.0  # a weakly keyed template's angle is swept where it is this large
@@ -161,69 +165,125 @@ class ShapeModel:
     # ---- construction -------------------------------------------------------------------
 
     @classmethod
-    def from_mask(cls, mask: np.ndarray, **options) -> ShapeModel:
+    def from_mask(
+        cls,
+        mask: np.ndarray,
+        *,
+        angle_range_deg: tuple[float, float] = (-180.0, 180.0),
+        scale_range: tuple[float, float] = (0.85, 1.15),
+        anisotropic: bool = True,
+        pyramid_levels: int | None = None,
+        min_length_px: float = 12.0,
+    ) -> ShapeModel:
         """A model from a mask (H, W) (bool, uint8 0/255, or float coverage in [0, 1]):
         edge points on its sub-pixel contour, directions pointing into the mask (an
-        object brighter than its surroundings has polarity "same").
+        object brighter than its surroundings has polarity "same"), ref = its centroid.
 
-        Options (keyword-only): angle_range_deg=(-180, 180), scale_range=(0.85, 1.15),
-        anisotropic=True, pyramid_levels=None (automatic), min_length_px=12.
+        angle_range_deg [deg] and scale_range are the search ranges (find() may narrow
+        them); anisotropic: scale_x and scale_y apart; pyramid_levels: None = automatic
+        (the template >= 8 px in radius on the top level); contours shorter than
+        min_length_px [px] are ignored.
         """
-        min_len = options.pop("min_length_px", 12.0)
         cov = as_coverage(mask)
-        return cls(mask_contours(cov, min_length_px=min_len), cov, **options)
+        return cls(
+            mask_contours(cov, min_length_px=min_length_px), cov,
+            angle_range_deg=angle_range_deg, scale_range=scale_range,
+            anisotropic=anisotropic, pyramid_levels=pyramid_levels,
+        )  # fmt: skip
 
     @classmethod
-    def from_image(cls, image: np.ndarray, mask: np.ndarray, **options) -> ShapeModel:
-        """A model cut from a real image (uint8 grey or RGB): the mask's contour snapped to
-        the image's edges within `search_px` (3), with the image's gradient directions
-        (so "same" polarity means the image's own). Other options as :meth:`from_mask`."""
+    def from_image(
+        cls,
+        image: np.ndarray,
+        mask: np.ndarray,
+        *,
+        angle_range_deg: tuple[float, float] = (-180.0, 180.0),
+        scale_range: tuple[float, float] = (0.85, 1.15),
+        anisotropic: bool = True,
+        pyramid_levels: int | None = None,
+        min_length_px: float = 12.0,
+        search_px: float = 3.0,
+        min_contrast: float | None = None,
+    ) -> ShapeModel:
+        """A model cut from a real image (uint8 grey (H, W) or RGB (H, W, 3)) along its
+        mask (H, W): the mask's contour snapped to the image's edges within +-search_px
+        [px], with the image's gradient directions (so "same" polarity means the image's
+        own); points where the image's edge is below min_contrast [grey/px] (default:
+        automatic) are dropped. Other options as :meth:`from_mask`."""
         grey = to_grey(image)
         cov = as_coverage(mask)
         if grey.shape != cov.shape:
             raise ShapeMatchError(
                 f"shape model: image {grey.shape} and mask {cov.shape} differ in size"
             )
-        min_len = options.pop("min_length_px", 12.0)
-        search = options.pop("search_px", 3.0)
         gx, gy = gradients(grey, sigma=1.0)
-        contrast = options.pop("min_contrast", None) or auto_contrast(gx, gy)
+        contrast = auto_contrast(gx, gy) if min_contrast is None else float(min_contrast)
         contours = snap_to_image(
-            mask_contours(cov, min_length_px=min_len), grey, search_px=search, min_contrast=contrast
-        )
-        return cls(contours, cov, **options)
+            mask_contours(cov, min_length_px=min_length_px), grey, search_px=search_px,
+            min_contrast=contrast,
+        )  # fmt: skip
+        return cls(
+            contours, cov, angle_range_deg=angle_range_deg, scale_range=scale_range,
+            anisotropic=anisotropic, pyramid_levels=pyramid_levels,
+        )  # fmt: skip
 
     # ---- use ------------------------------------------------------------------------------
 
-    def find(self, image: np.ndarray, **options):
-        """Matches of this model in a uint8 grey or RGB image, best first (list[Match]).
+    def find(
+        self,
+        image: np.ndarray,
+        *,
+        min_score: float = 0.7,
+        max_matches: int = 1,
+        roi: tuple[float, float, float, float] | None = None,
+        polarity: str = "any",
+        angle_range_deg: tuple[float, float] | None = None,
+        scale_range: tuple[float, float] | None = None,
+        min_contrast: float | None = None,
+        greediness: float = 0.5,
+        levels: int | None = None,
+    ) -> list[Match]:
+        """Matches of this model in a uint8 grey (H, W) or RGB (H, W, 3) image, best
+        first (list[Match], at most max_matches, each scoring >= min_score by eq. 2).
 
-        Options (keyword-only): min_score=0.7, max_matches=1, roi=None ((x, y, w, h) [px]
-        where the reference point may lie), polarity="any" ("same" | "global" | "any"),
-        angle_range_deg / scale_range (override the model's), min_contrast=None
-        (automatic) [grey/px], greediness=0.5 (coarse levels keep candidates scoring at
-        least greediness * min_score).
+        roi: (x, y, w, h) [px] where the reference point may lie (None: anywhere);
+        polarity: "same" | "global" | "any"; angle_range_deg [deg] / scale_range
+        override the model's; min_contrast [grey/px] (None: automatic); greediness:
+        coarse levels keep candidates scoring at least greediness * min_score; levels:
+        how many pyramid levels to use (None: the model's).
         """
         from qpservo.perception.shape_match.search import find_matches
 
-        return find_matches(self, image, **options)
+        return find_matches(
+            self, image, min_score=min_score, max_matches=max_matches, roi=roi,
+            polarity=polarity, angle_range_deg=angle_range_deg, scale_range=scale_range,
+            min_contrast=min_contrast, greediness=greediness, levels=levels,
+        )  # fmt: skip
 
-    def track(self, image: np.ndarray, previous, *, window_px: float = 24.0, **options):
-        """Tracking: search a window of +-window_px around a previous Match, +-6 deg and
-        +-0.04 in scale around it (angle_window_deg, scale_window override)."""
-        aw = float(options.pop("angle_window_deg", 6.0))
-        sw = float(options.pop("scale_window", 0.04))
+    def track(
+        self,
+        image: np.ndarray,
+        previous: Match,
+        *,
+        window_px: float = 24.0,
+        angle_window_deg: float = 6.0,
+        scale_window: float = 0.04,
+        levels: int = 3,
+        **options,
+    ) -> list[Match]:
+        """Tracking: find() within +-window_px [px] of a previous Match's reference point,
+        +-angle_window_deg [deg] and +-scale_window around its angle and scales, on at most
+        `levels` pyramid levels (the window is small). Other options as :meth:`find`."""
         w = float(window_px)
         roi = (previous.x - w, previous.y - w, 2 * w + 1, 2 * w + 1)
         if previous.angle_deg is None or not self.rotation_observable:
             arange = self.angle_range_deg
         else:
+            aw = float(angle_window_deg)
             arange = (previous.angle_deg - aw, previous.angle_deg + aw)
-        lo = min(previous.scale_x, previous.scale_y) - sw
-        hi = max(previous.scale_x, previous.scale_y) + sw
-        # the window is small: start the pyramid where it is still a few pixels wide
-        levels = options.pop("levels", min(self.n_levels, 3))
+        lo = min(previous.scale_x, previous.scale_y) - scale_window
+        hi = max(previous.scale_x, previous.scale_y) + scale_window
         return self.find(
             image, roi=roi, angle_range_deg=arange, scale_range=(max(lo, 0.05), hi),
-            levels=levels, **options,
+            levels=min(self.n_levels, int(levels)), **options,
         )  # fmt: skip
