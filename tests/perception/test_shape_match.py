@@ -308,3 +308,20 @@ def test_bench_reads_a_renders_folder(tmp_path: Path):
     res = bench.renders(tmp_path)["dark"]
     assert res["frames"] == 2 and res["within_1px_pct"] == 100.0
     assert res["moments_matched"]["centroid_px"]["max"] < 0.5
+
+
+def test_eq2_score_on_a_ramp_has_its_closed_form(plain):
+    """On a linear ramp every gradient points the same way, so over a ring's normals
+    (uniform in angle) eq. 2 is the mean of cos: 0 signed, 2/pi with |cos| ("any")."""
+    from qpservo.perception.shape_match.pyramid import build_pyramid, score
+    from qpservo.perception.shape_match.refine import carry
+
+    yy, xx = np.mgrid[0:480, 0:640].astype(np.float32)
+    ramp = (0.2 * xx + 0.1 * yy).astype(np.float32)
+    (level,) = build_pyramid(ramp, 1, min_contrast=0.01)
+    q, m = carry(np.array([320.0, 240.0, 0.3, 1.0, 1.0]), plain.points, plain.normals)
+    assert abs(score(level, q, m, "same")) < 0.01
+    assert score(level, q, m, "any") == pytest.approx(2 / np.pi, abs=0.01)
+    # and the cosine itself: a template whose normals all point along the ramp scores 1
+    along = np.tile(np.array([[2.0, 1.0]]) / np.sqrt(5.0), (len(q), 1))
+    assert score(level, q, along, "same") == pytest.approx(1.0, abs=1e-4)
