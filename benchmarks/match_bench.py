@@ -27,8 +27,11 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one thread: process CPU time is then one core's
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -132,13 +135,15 @@ def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
             for k in range(n_per):
                 pose = draw_pose(rng, shape, aniso)
                 img = render(shape, pose, size=SIZE, lighting=light, seed=seed + k)
-                dts = []
+                dts, cpu = [], []
                 for _ in range(REPEATS):
-                    t0 = time.perf_counter()
+                    t0, c0_ = time.perf_counter(), time.process_time()
                     ms = model.find(img, min_score=MIN_SCORE)
                     dts.append(1e3 * (time.perf_counter() - t0))
+                    cpu.append(1e3 * (time.process_time() - c0_))
                 row = {"shape": shape.name, "condition": cond, "ms": dts[0], "pose": vars(pose)}
                 row["ms_best"] = min(dts)
+                row["cpu_ms"] = cpu[0]
                 if ms:
                     row.update(errors(model, c0, pose, ms[0]))
                 row["miss"] = (not ms) or row["pos_px"] > MISS_PX
@@ -147,6 +152,7 @@ def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
                 rows.append(row)
         times[shape.name] = [r["ms"] for r in rows if r["shape"] == shape.name]
         times[shape.name + "/best"] = [r["ms_best"] for r in rows if r["shape"] == shape.name]
+        times[shape.name + "/cpu"] = [r["cpu_ms"] for r in rows if r["shape"] == shape.name]
     return rows, times
 
 
@@ -173,20 +179,22 @@ def tracking(n_frames: int, seed: int) -> dict:
         v = np.array([3.0, 2.0, 1.5, 0.004, -0.003])
         if shape.name == "ring":
             p[2] = v[2] = 0.0
-        prev, ms_list, best_list, errs, lost = None, [], [], [], 0
+        prev, ms_list, best_list, cpu_list, errs, lost = None, [], [], [], [], 0
         for f in range(n_frames):
             pose = Pose(*p)
             img = render(shape, pose, size=SIZE, seed=seed + f)
             if prev is None:
                 m = model.find(img, min_score=MIN_SCORE)
             else:
-                dts = []
+                dts, cpu = [], []
                 for _ in range(REPEATS):
-                    t0 = time.perf_counter()
+                    t0, c0_ = time.perf_counter(), time.process_time()
                     m = model.track(img, prev, min_score=MIN_SCORE)
                     dts.append(1e3 * (time.perf_counter() - t0))
+                    cpu.append(1e3 * (time.process_time() - c0_))
                 ms_list.append(dts[0])
                 best_list.append(min(dts))
+                cpu_list.append(cpu[0])
             if not m:
                 lost += 1
                 prev = None
@@ -197,6 +205,7 @@ def tracking(n_frames: int, seed: int) -> dict:
         out[shape.name] = {
             "ms": stats(ms_list),
             "ms_best": stats(best_list),
+            "cpu_ms": stats(cpu_list),
             "lost": lost,
             "pos_px": stats([e["pos_px"] for e in errs]),
             "angle_deg": stats([e["angle_deg"] for e in errs if "angle_deg" in e]),
@@ -354,19 +363,28 @@ def report(res: dict) -> None:
     ax = res["synthetic_summary"]["ring"]["axis_angle_deg"]
     print(f"symmetric ring: matched ellipse axis angle error {fmt(ax)} deg (anisotropic frames)")
     print(
-        "\nspeed at 640x480, one thread: median / p95 / max ms per frame "
-        f"(first run of a frame | best of {REPEATS} runs)"
+        "\nspeed at 640x480, one thread: median / p95 / max ms per frame: wall time of a "
+        f"frame's first run | best wall time of {REPEATS} runs | process CPU time of the first"
     )
     for shape in res["first_call_ms"]:
+        t = res["cold_ms"]
         print(
-            f"  cold full search  {shape:18s} {fmt(res['cold_ms'][shape]):>24s} | "
-            f"{fmt(res['cold_ms'][shape + '/best']):>24s}   (a model's first call at this "
-            f"image size, kernels built: {res['first_call_ms'][shape]:.0f} ms)"
+            f"  cold   {shape:17s} {fmt(t[shape]):>24s} | {fmt(t[shape + '/best']):>24s} | "
+            f"{fmt(t[shape + '/cpu']):>24s}"
         )
     for shape, s in res["tracking"].items():
         print(
-            f"  tracking          {shape:18s} {fmt(s['ms']):>24s} | {fmt(s['ms_best']):>24s}"
-            f"   lost {s['lost']}, pos {fmt(s['pos_px'])} px, angle {fmt(s['angle_deg'])} deg"
+            f"  track  {shape:17s} {fmt(s['ms']):>24s} | {fmt(s['ms_best']):>24s} | "
+            f"{fmt(s['cpu_ms']):>24s}"
+        )
+    print(
+        "  a model's first call at a new image size also builds its FFT kernels: "
+        + ", ".join(f"{k} {v:.0f} ms" for k, v in res["first_call_ms"].items())
+    )
+    for shape, s in res["tracking"].items():
+        print(
+            f"  tracking {shape}: lost {s['lost']}, position {fmt(s['pos_px'])} px, "
+            f"angle {fmt(s['angle_deg'])} deg"
         )
     print("\nanchors (from the issue, not measured here):")
     for name, fig in ANCHORS:

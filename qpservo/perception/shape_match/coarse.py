@@ -48,11 +48,12 @@ def pose_grid(model, lv: int, arange, srange) -> tuple[np.ndarray, np.ndarray]:
     s0, s1 = model.scale_range
     ns = max(1, int(np.ceil((s1 - s0) / (TOLERANCE_PX / r) - 1e-9)))
     ds = (s1 - s0) / ns
-    ks = _cells(srange[0], srange[1], s0, ds)
     if model.anisotropic:
-        jx, jy = (g.ravel() for g in np.meshgrid(ks, ks, indexing="ij"))
+        kx = _cells(srange[0, 0], srange[0, 1], s0, ds)
+        ky = _cells(srange[1, 0], srange[1, 1], s0, ds)
+        jx, jy = (g.ravel() for g in np.meshgrid(kx, ky, indexing="ij"))
     else:
-        jx = jy = ks
+        jx = jy = _cells(srange[:, 0].min(), srange[:, 1].max(), s0, ds)
     kk = np.repeat(ka, len(jx))
     keys = np.column_stack([kk % n_full, np.tile(jx, len(ka)), np.tile(jy, len(ka))])
     poses = np.column_stack([np.zeros((len(keys), 2)), kk * da, s0 + (keys[:, 1:] + 0.5) * ds])
@@ -133,7 +134,7 @@ def coarse_candidates(model, level: Level, lv, arange, srange, polarity, roi, *,
     scoring at least `floor` (coarse score) and apart by half the template's radius."""
     poses, keys = pose_grid(model, lv, arange, srange)
     h, w = level.gx.shape
-    r = int(np.ceil(model.levels[lv].r_max * srange[1])) + 2
+    r = int(np.ceil(model.levels[lv].r_max * srange[:, 1].max())) + 2
     shape = (cv2.getOptimalDFTSize(h + 2 * r), cv2.getOptimalDFTSize(w + 2 * r))
     doubled = polarity == "any"
     kern = _kernels(model, lv, poses, keys, shape, doubled)

@@ -238,7 +238,7 @@ class ShapeModel:
         roi: tuple[float, float, float, float] | None = None,
         polarity: str = "any",
         angle_range_deg: tuple[float, float] | None = None,
-        scale_range: tuple[float, float] | None = None,
+        scale_range: tuple | None = None,
         min_contrast: float | None = None,
         greediness: float = 0.5,
         levels: int | None = None,
@@ -247,10 +247,11 @@ class ShapeModel:
         first (list[Match], at most max_matches, each scoring >= min_score by eq. 2).
 
         roi: (x, y, w, h) [px] where the reference point may lie (None: anywhere);
-        polarity: "same" | "global" | "any"; angle_range_deg [deg] / scale_range
-        override the model's; min_contrast [grey/px] (None: automatic); greediness:
-        coarse levels keep candidates scoring at least greediness * min_score; levels:
-        how many pyramid levels to use (None: the model's).
+        polarity: "same" | "global" | "any"; angle_range_deg [deg] and scale_range
+        ((low, high), or ((low_x, high_x), (low_y, high_y))) override the model's;
+        min_contrast [grey/px] (None: automatic); greediness: coarse levels keep
+        candidates scoring at least greediness * min_score; levels: how many pyramid
+        levels to use (None: the model's).
         """
         from qpservo.perception.shape_match.search import find_matches
 
@@ -281,9 +282,15 @@ class ShapeModel:
         else:
             aw = float(angle_window_deg)
             arange = (previous.angle_deg - aw, previous.angle_deg + aw)
-        lo = min(previous.scale_x, previous.scale_y) - scale_window
-        hi = max(previous.scale_x, previous.scale_y) + scale_window
+        sw = float(scale_window)
+        if self.rotation_observable:  # each axis around its own previous scale
+            srange: tuple = tuple(
+                (max(s - sw, 0.05), s + sw) for s in (previous.scale_x, previous.scale_y)
+            )
+        else:  # an ellipse's axes need not be the searched x/y axes: one range for both
+            lo = min(previous.scale_x, previous.scale_y) - sw
+            srange = (max(lo, 0.05), max(previous.scale_x, previous.scale_y) + sw)
         return self.find(
-            image, roi=roi, angle_range_deg=arange, scale_range=(max(lo, 0.05), hi),
+            image, roi=roi, angle_range_deg=arange, scale_range=srange,
             levels=min(self.n_levels, int(levels)), **options,
         )  # fmt: skip

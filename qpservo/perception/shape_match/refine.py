@@ -82,7 +82,7 @@ def refine_pose(
     sign: float,
     fix_angle: bool,
     anisotropic: bool,
-    scale_bounds: tuple[float, float],
+    scale_bounds: tuple,
 ) -> tuple[np.ndarray, float]:
     """Refined pose (5,) and the fraction of template points that found an edge."""
     pose = np.array(pose, float)

@@ -52,10 +52,22 @@ class Match:
 
 
 def _ranges(model: ShapeModel, angle_range_deg, scale_range):
+    """-> angle range (2,) [rad], scale ranges (2, 2): rows x and y, columns low, high.
+    scale_range is (low, high) for both axes or ((low_x, high_x), (low_y, high_y))."""
     a = model.angle_range_deg if angle_range_deg is None else tuple(map(float, angle_range_deg))
-    s = model.scale_range if scale_range is None else tuple(map(float, scale_range))
-    if not (a[0] <= a[1] and 0.05 <= s[0] <= s[1]):
-        raise ShapeMatchError(f"find: bad angle_range_deg {a} or scale_range {s}")
+    s = np.array(model.scale_range if scale_range is None else scale_range, float)
+    if s.shape == (2,):
+        s = np.tile(s, (2, 1))
+    if not (
+        a[0] <= a[1]
+        and s.shape == (2, 2)
+        and np.all(0.05 <= s[:, 0])
+        and np.all(s[:, 0] <= s[:, 1])
+    ):
+        raise ShapeMatchError(
+            f"find: bad angle_range_deg {a} or scale_range {scale_range!r}: need (low, high) "
+            "with low <= high, scales >= 0.05, as (low, high) or ((low_x, high_x), (low_y, high_y))"
+        )
     return np.radians(a), s
 
 
@@ -172,7 +184,7 @@ class _Plan:
     model: ShapeModel
     polarity: str
     arange: np.ndarray  # (2,) [rad]
-    bounds: tuple[float, float]  # scale clamp
+    bounds: tuple[np.ndarray, np.ndarray]  # scale clamp (low (2,), high (2,))
     keep: int  # candidates kept per level
     floor: float  # coarse-level score floor
     min_score: float
@@ -242,12 +254,12 @@ def find_matches(
             "find: need max_matches >= 1, 0 < min_score <= 1, 0 <= greediness <= 1"
         )
     arange, srange = _ranges(model, angle_range_deg, scale_range)
-    crop, offset, roi_c = _crop(to_grey(image), roi, model.r_max * srange[1] + 4)
+    crop, offset, roi_c = _crop(to_grey(image), roi, model.r_max * srange[:, 1].max() + 4)
     n_levels = model.n_levels if levels is None else int(np.clip(levels, 1, model.n_levels))
     pyr = build_pyramid(crop, n_levels, min_contrast=min_contrast)
     top = len(pyr) - 1
     plan = _Plan(
-        model, polarity, arange, (srange[0] - 0.02, srange[1] + 0.02), max_matches + 3,
+        model, polarity, arange, (srange[:, 0] - 0.02, srange[:, 1] + 0.02), max_matches + 3,
         greediness * min_score, min_score,
     )  # fmt: skip
     cands, _ = coarse_candidates(
