@@ -325,3 +325,12 @@ def test_eq2_score_on_a_ramp_has_its_closed_form(plain):
     # and the cosine itself: a template whose normals all point along the ramp scores 1
     along = np.tile(np.array([[2.0, 1.0]]) / np.sqrt(5.0), (len(q), 1))
     assert score(level, q, along, "same") == pytest.approx(1.0, abs=1e-4)
+
+
+def test_per_axis_scale_ranges(bracket_model):
+    pose = Pose(300.0, 260.0, -20.0, 0.95, 1.1)
+    img = render(bracket(), pose, seed=20)
+    (m,) = bracket_model.find(img, scale_range=((0.9, 1.0), (1.05, 1.15)))
+    check(bracket_model, pose, m)
+    with pytest.raises(ShapeMatchError, match="scale_range"):
+        bracket_model.find(img, scale_range=((1.0, 0.9), (1.05, 1.15)))
