@@ -1,0 +1,314 @@
+"""find(): coarse exhaustive search on the top pyramid level (all poses at once, by FFT
+correlation of the template's direction kernels with the image's unit-gradient field),
+candidates tracked down the pyramid by least-squares refinement, pruned at every level,
+and scored with eq. 2 at full resolution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpservo.perception.shape_match.coarse import coarse_candidates
+from qpservo.perception.shape_match.model import ShapeModel
+from qpservo.perception.shape_match.pyramid import (
+    POLARITIES,
+    ShapeMatchError,
+    build_pyramid,
+    score,
+    to_grey,
+)
+from qpservo.perception.shape_match.refine import (
+    carry,
+    carry_affine,
+    carry_many,
+    ellipse_axes,
+    refine_affine,
+    refine_pose,
+)
+from qpservo.perception.shape_match.region import Region
+
+
+@dataclass(frozen=True)
+class Match:
+    """One match. A template point p_t lands at
+    (x, y) + R(axis_angle_deg) diag(scale_x, scale_y) (p_t - ref) [px], R acting on
+    (x right, y down) pixel coordinates. For a template whose rotation is observable,
+    angle_deg = axis_angle_deg. A circularly symmetric template's rotation is not:
+    angle_deg is None, and (axis_angle_deg in (-45, 45], scale_x, scale_y) describe the
+    matched ellipse (its axes, scale_x the one nearer to x). score: eq. 2 in [-1, 1]
+    (1.0 = perfect). contour: the matched contours (K_i, 2) [px], outer boundaries
+    first; region: the same as a Region (the area between them, for exact moments)."""
+
+    x: float
+    y: float
+    angle_deg: float | None
+    scale_x: float
+    scale_y: float
+    score: float
+    contour: tuple[np.ndarray, ...]
+    region: Region
+    axis_angle_deg: float = 0.0
+
+
+def _ranges(model: ShapeModel, angle_range_deg, scale_range):
+    """-> angle range (2,) [rad], scale ranges (2, 2): rows x and y, columns low, high.
+    scale_range is (low, high) for both axes or ((low_x, high_x), (low_y, high_y))."""
+    a = model.angle_range_deg if angle_range_deg is None else tuple(map(float, angle_range_deg))
+    s = np.array(model.scale_range if scale_range is None else scale_range, float)
+    if s.shape == (2,):
+        s = np.tile(s, (2, 1))
+    if not (
+        a[0] <= a[1]
+        and s.shape == (2, 2)
+        and np.all(0.05 <= s[:, 0])
+        and np.all(s[:, 0] <= s[:, 1])
+    ):
+        raise ShapeMatchError(
+            f"find: bad angle_range_deg {a} or scale_range {scale_range!r}: need (low, high) "
+            "with low <= high, scales >= 0.05, as (low, high) or ((low_x, high_x), (low_y, high_y))"
+        )
+    return np.radians(a), s
+
+
+def _crop(grey: np.ndarray, roi, margin: float):
+    """The part of the image the search needs: the roi (where the reference point may
+    lie) grown by the template's extent. -> (crop, offset (2,), roi in crop coords)."""
+    h, w = grey.shape
+    if roi is None:
+        return grey, np.zeros(2), (0.0, 0.0, float(w), float(h))
+    x, y, rw, rh = (float(v) for v in roi)
+    if rw <= 0 or rh <= 0:
+        raise ShapeMatchError(f"find: roi {roi!r} must be (x, y, w, h) with w, h > 0 [px]")
+    x0, y0 = int(max(0, np.floor(x - margin))), int(max(0, np.floor(y - margin)))
+    x1, y1 = int(min(w, np.ceil(x + rw + margin))), int(min(h, np.ceil(y + rh + margin)))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        raise ShapeMatchError(f"find: roi {roi!r} lies outside the {w}x{h} image")
+    return grey[y0:y1, x0:x1], np.array([x0, y0], float), (x - x0, y - y0, rw, rh)
+
+
+def _same(a: np.ndarray, b: np.ndarray, min_dist: float) -> bool:
+    """Two candidates are one if their positions are within min_dist and (for poses, not
+    affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit at
+    the same position."""
+    if np.hypot(*(a[:2] - b[:2])) >= min_dist:
+        return False
+    return len(a) != 5 or abs(np.angle(np.exp(1j * (a[2] - b[2])))) < 0.3
+
+
+def _prune(cands, scores, ranks, *, keep: int, min_dist: float, floor: float):
+    """The best `keep` candidates (by rank) scoring at least `floor`, duplicates removed;
+    -> (candidates, scores) in rank order."""
+    order = np.argsort(-np.asarray(ranks))
+    out: list[np.ndarray] = []
+    sc: list[float] = []
+    for i in order:
+        if scores[i] < floor or len(out) >= keep:
+            continue
+        if not any(_same(cands[i], c, min_dist) for c in out):
+            out.append(cands[i])
+            sc.append(scores[i])
+    return out, sc
+
+
+def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
+    """Full angle sweep (weakly keyed templates) from an affine fit (t (2,), a (2, 2)),
+    turning the template about its symmetry centre (template px relative to ref, (2,)),
+    which stays where the fit puts it. At each angle phi the scales are those of
+    R(phi) diag(sx', sy') closest to the fitted ellipse a a^T. -> best poses (5,)."""
+    step = 1.0 / max(lp.r_max, 1.0)
+    span = arange[1] - arange[0]
+    n = max(1, int(np.ceil(span / step)))
+    angles = arange[0] + (np.arange(n) + 0.5) * span / n
+    mm = a @ a.T
+    ca, sa = np.cos(angles), np.sin(angles)
+    sx = np.sqrt(ca * ca * mm[0, 0] + 2 * ca * sa * mm[0, 1] + sa * sa * mm[1, 1])
+    sy = np.sqrt(sa * sa * mm[0, 0] - 2 * ca * sa * mm[0, 1] + ca * ca * mm[1, 1])
+    c_img = t + a @ centre
+    cx, cy = centre[0] * sx, centre[1] * sy
+    poses = np.column_stack(
+        [c_img[0] - (ca * cx - sa * cy), c_img[1] - (sa * cx + ca * cy), angles, sx, sy]
+    )
+    sub = np.zeros(len(lp.points), bool)
+    sub[::4] = True
+    pts, nrm = lp.points[sub | lp.key], lp.normals[sub | lp.key]
+    q, m = carry_many(poses, pts, nrm)
+    key = lp.key[sub | lp.key]
+    sc = score(level, q, m, polarity)
+    if key.any():
+        sc = sc + score(level, q[:, key], m[:, key], polarity)
+    out: list[np.ndarray] = []
+    for i in np.argsort(-sc):
+        if all(abs(np.angle(np.exp(1j * (angles[i] - o[2])))) > 20 * step for o in out):
+            out.append(poses[i].copy())
+        if len(out) >= n_best:
+            break
+    return out
+
+
+def _affine(pose: np.ndarray) -> np.ndarray:
+    """[x, y, angle, sx, sy] -> [x, y, a11, a12, a21, a22]."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
+    return np.concatenate([pose[:2], a.ravel()])
+
+
+def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine, polarity):
+    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
+    A weakly keyed template's hypotheses are ranked by score + the score of its key
+    points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
+    if affine:
+        t, a = refine_affine(
+            level, lp.points, lp.normals, c[:2], c[2:].reshape(2, 2),
+            iterations=it, search_px=rad, sign=sign,
+        )  # fmt: skip
+        q, m = carry_affine(t, a, lp.points, lp.normals)
+        s = float(score(level, q, m, polarity))
+        return np.concatenate([t, a.ravel()]), s, s
+    p, _ = refine_pose(
+        level, lp.points, lp.normals, c, iterations=it, search_px=rad, sign=sign,
+        fix_angle=fixed, anisotropic=model.anisotropic, scale_bounds=bounds,
+    )  # fmt: skip
+    q, m = carry(p, lp.points, lp.normals)
+    s = float(score(level, q, m, polarity))
+    if not model.rotation_weak:
+        return p, s, s
+    key = lp.key
+    return p, s, s + (float(score(level, q[key], m[key], polarity)) if key.any() else 0.0)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What one search keeps fixed while it walks down the pyramid."""
+
+    model: ShapeModel
+    polarity: str
+    arange: np.ndarray  # (2,) [rad]
+    bounds: tuple[np.ndarray, np.ndarray]  # scale clamp (low (2,), high (2,))
+    keep: int  # candidates kept per level
+    floor: float  # coarse-level score floor
+    min_score: float
+
+    @property
+    def fixed(self) -> bool:
+        return not self.model.rotation_observable
+
+    @property
+    def sign(self) -> float:
+        return 1.0 if self.polarity == "same" else 0.0
+
+
+def _level_step(plan: _Plan, level, lv: int, top: int, cands):
+    """Carry candidates to level lv, sweep the angle there if it is a keyed ring's sweep
+    level, refine each, prune. -> (candidates, scores)."""
+    model = plan.model
+    lp = model.levels[lv]
+    weak = model.rotation_weak
+    sweep_at = min(model.sweep_level, top)
+    if lv < top:
+        cands = [np.concatenate([2 * c[:2], c[2:]]) for c in cands]
+    if weak and lv == sweep_at:
+        centre = model.symmetry_centre / 2**lv
+        cands = [
+            p
+            for c in cands
+            for p in _sweep(
+                level, lp, c[:2], c[2:].reshape(2, 2), centre, plan.arange, plan.polarity
+            )
+        ]
+    it, rad = (5, 2) if lv == 0 else (1 if lv == top else 2, 3)
+    refined, scores, ranks = [], [], []
+    for c in cands:
+        p, sc, rank = _track_down(
+            model, level, lp, lv, c, it=it, rad=rad, sign=plan.sign, fixed=plan.fixed,
+            bounds=plan.bounds, affine=plan.fixed or (weak and lv > sweep_at),
+            polarity=plan.polarity,
+        )  # fmt: skip
+        refined.append(p)
+        scores.append(sc)
+        ranks.append(rank)
+    floor = plan.min_score if lv == 0 else plan.floor
+    return _prune(refined, scores, ranks, keep=plan.keep, min_dist=0.5 * lp.r_max, floor=floor)
+
+
+def find_matches(
+    model: ShapeModel,
+    image: np.ndarray,
+    *,
+    min_score: float = 0.7,
+    max_matches: int = 1,
+    roi=None,
+    polarity: str = "any",
+    angle_range_deg=None,
+    scale_range=None,
+    min_contrast: float | None = None,
+    greediness: float = 0.5,
+    levels: int | None = None,
+) -> list[Match]:
+    """See :meth:`ShapeModel.find`. levels: how many pyramid levels to use (default all
+    of the model's; tracking uses fewer, its window being small)."""
+    if polarity not in POLARITIES:
+        raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
+    if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
+        raise ShapeMatchError(
+            "find: need max_matches >= 1, 0 < min_score <= 1, 0 <= greediness <= 1"
+        )
+    arange, srange = _ranges(model, angle_range_deg, scale_range)
+    crop, offset, roi_c = _crop(to_grey(image), roi, model.r_max * srange[:, 1].max() + 4)
+    n_levels = model.n_levels if levels is None else int(np.clip(levels, 1, model.n_levels))
+    pyr = build_pyramid(crop, n_levels, min_contrast=min_contrast)
+    top = len(pyr) - 1
+    plan = _Plan(
+        model, polarity, arange, (srange[:, 0] - 0.02, srange[:, 1] + 0.02), max_matches + 3,
+        greediness * min_score, min_score,
+    )  # fmt: skip
+    cands, _ = coarse_candidates(
+        model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
+        floor=plan.floor,
+    )  # fmt: skip
+    if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
+        cands = [_affine(c) for c in cands]
+    scores: list[float] = []
+    for lv in range(top, -1, -1):
+        cands, scores = _level_step(plan, pyr[lv], lv, top, cands)
+    cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
+    if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
+        cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
+    return [_match(model, c, s, offset, plan.fixed) for c, s in zip(cands, scores, strict=True)]
+
+
+def _final(cands, scores, max_matches: int, min_dist: float):
+    """Matches are distinct objects: the first (best-ranked) candidate per position, then
+    ordered by eq. 2 score, best first."""
+    out: list[np.ndarray] = []
+    sc: list[float] = []
+    for c, s in zip(cands, scores, strict=True):
+        if all(np.hypot(*(c[:2] - o[:2])) >= min_dist for o in out):
+            out.append(c)
+            sc.append(s)
+    order = np.argsort(-np.asarray(sc), kind="stable")[:max_matches]
+    return [out[i] for i in order], [sc[i] for i in order]
+
+
+def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
+    pose = pose.copy()
+    pose[:2] += offset
+    outer: list[np.ndarray] = []
+    holes: list[np.ndarray] = []
+    for poly, hole in model.contours:
+        q, _ = carry(pose, poly, np.ones_like(poly))
+        (holes if hole else outer).append(q)
+    if np.linalg.det(np.diag(pose[3:5])) < 0:
+        outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
+    axes = float(np.degrees(np.angle(np.exp(1j * pose[2]))))
+    return Match(
+        float(pose[0]),
+        float(pose[1]),
+        None if fixed else axes,
+        float(pose[3]),
+        float(pose[4]),
+        s,
+        (*outer, *holes),
+        Region(tuple(outer), tuple(holes)),
+        axes,
+    )
