@@ -36,7 +36,23 @@ _EXPORTS = {
     "InfeasibleTick": "qpservo.qp.solve",
 }
 
-__all__ = ["__version__", *_EXPORTS]
+__all__ = [
+    "ControllerSettings",
+    "EpisodeOptions",
+    "Goal",
+    "InfeasibleTick",
+    "ObjectSpec",
+    "Phase",
+    "QPServoError",
+    "RobotModel",
+    "StereoServo",
+    "Task",
+    "TaskError",
+    "TickRecord",
+    "__version__",
+    "run_episode",
+    "run_episode_file",
+]
 
 if TYPE_CHECKING:
     from qpservo.control.goal import Goal
@@ -49,6 +65,9 @@ if TYPE_CHECKING:
     from qpservo.settings.controller import ControllerSettings
     from qpservo.task.loading import TaskError
     from qpservo.task.spec import ObjectSpec, Phase, Task
+
+
+assert set(__all__) == {"__version__", *_EXPORTS}
 
 
 def __getattr__(name: str) -> Any:
