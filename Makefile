@@ -31,14 +31,8 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q
 
-# the public API that mypy checks (perception/selectors still trip cv2/openai stubs)
-TYPED := relations qpservo/interfaces.py qpservo/perception/shape_match qpservo/task/spec.py qpservo/model/camera.py qpservo/model/estimator.py \
-	qpservo/control/laws.py qpservo/qp qpservo/control/servo.py qpservo/phases/machine.py qpservo/model/kinematics.py \
-	qpservo/run/episode.py qpservo/run/runner.py qpservo/run/report.py qpservo/run/bench.py qpservo/cli/run.py \
-	qpservo/selectors/base.py qpservo/selectors/recording.py
-
 lint: setup
-	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy $(TYPED)
+	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy relations qpservo sim
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

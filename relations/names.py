@@ -19,7 +19,7 @@ View = Literal["left", "right"]
 #: the four image quantities, in column order within one view
 QUANTITIES: Final = ("u_peg", "v_peg", "u_hole", "v_hole")
 #: the two views, in column order
-VIEWS: Final[tuple[View, View]] = ("left", "right")
+VIEWS: Final[tuple[str, str]] = ("left", "right")
 #: the documented, fixed column order of every compiled matrix
 COLUMNS: Final = tuple(f"{q}_{v[0]}" for v in VIEWS for q in QUANTITIES)
 N_COLUMNS: Final = len(COLUMNS)
@@ -36,18 +36,18 @@ VARIABLES: Final[dict[str, tuple[str, View | None]]] = {
 }
 
 
-def column_index(quantity: str, view: View) -> int:
+def column_index(quantity: str, view: str) -> int:
     """Index of ``quantity`` in ``view`` in :data:`COLUMNS`."""
     return VIEWS.index(view) * len(QUANTITIES) + QUANTITIES.index(quantity)
 
 
-def view_columns(view: View) -> slice:
+def view_columns(view: str) -> slice:
     """The slice of :data:`COLUMNS` holding ``view``'s four quantities."""
     i = VIEWS.index(view) * len(QUANTITIES)
     return slice(i, i + len(QUANTITIES))
 
 
-def peg_columns(view: View) -> slice:
+def peg_columns(view: str) -> slice:
     """The slice of :data:`COLUMNS` holding ``view``'s ``u_peg, v_peg``."""
     i = VIEWS.index(view) * len(QUANTITIES)
     return slice(i, i + 2)

@@ -130,9 +130,9 @@ class TrialDraw:
     def _camera(self, side: str, dpos: np.ndarray, pan_tilt: np.ndarray):
         """Position and pan/tilt jitter about the nominal pose (no roll)."""
         pos0, quat0 = self.cam_base[side]
-        R0 = np.zeros(9)
-        mujoco.mju_quat2Mat(R0, quat0)
-        R0 = R0.reshape(3, 3)
+        R9 = np.zeros(9)
+        mujoco.mju_quat2Mat(R9, quat0)
+        R0 = R9.reshape(3, 3)
         pan, tilt = pan_tilt
         R = rotation(np.array([0, 0, 1.0]), pan) @ rotation(R0[:, 0], tilt) @ R0
         return pos0 + dpos, R

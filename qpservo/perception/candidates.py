@@ -25,7 +25,7 @@ def akaze_keypoints(
     """AKAZE keypoints of a (H, W) uint8 image -> ((N, 2) points (u, v), (N,) responses)."""
     if gray.ndim != 2 or gray.dtype != np.uint8:
         raise ValueError(f"akaze_keypoints: expected (H, W) uint8, got {gray.shape} {gray.dtype}")
-    det = cv2.AKAZE_create(threshold=threshold)
+    det = cv2.AKAZE_create(threshold=threshold)  # type: ignore[attr-defined]  # not in cv2 stubs
     m = None if mask is None else mask.astype(np.uint8) * 255
     kps = det.detect(gray, m)
     if not kps:
@@ -58,7 +58,7 @@ def object_candidates(
     at most ``max_candidates`` (strongest) survive.
     """
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    m = mask.astype(np.uint8)
+    m: np.ndarray = mask.astype(np.uint8)
     if settings.mask_dilate_px > 0:
         k = 2 * settings.mask_dilate_px + 1
         m = cv2.dilate(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))

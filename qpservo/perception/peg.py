@@ -89,7 +89,9 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
         pl, pr = left.intersect(row), right.intersect(row)
         return None if pl is None or pr is None else (pl, pr)
 
-    ts, ss, ws = [], [], []
+    t_l: list[float] = []
+    s_l: list[float] = []
+    ws: list[float] = []
     for p, sp in zip(chain, s, strict=True):
         lr = across(p)
         if lr is None:
@@ -98,12 +100,12 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
         w_loc = 0.5 * np.hypot(*(pr - pl))
         tt = (p - 0.5 * (pl + pr)) @ ((pr - pl) / (2 * w_loc))
         if abs(tt) < 0.92 * w_loc:
-            ts.append(tt / w_loc)
-            ss.append(sp)
+            t_l.append(tt / w_loc)
+            s_l.append(sp)
             ws.append(w_loc)
-    if len(ts) < 6:
+    if len(t_l) < 6:
         raise SemanticError("peg bottom edge too short to fit")
-    ts, ss = np.array(ts), np.array(ss)
+    ts, ss = np.array(t_l), np.array(s_l)
     w = float(np.median(ws))
     # the arc rises at most one half-width above its lowest point (b <= w): drop the rest
     keep = ss > ss.max() - 1.1 * w

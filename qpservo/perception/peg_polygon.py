@@ -133,15 +133,15 @@ def _bottom_vertices(
         for k1 in range(min(3, len(edges) - k0 + 1)):
             inner = edges[k0 : len(edges) - k1]
             lines = [left, *inner, right]
-            verts = []
+            corners = []
             for la, lb in zip(lines[:-1], lines[1:], strict=True):
                 x = la.intersect(lb)
                 if x is None:
                     break
-                verts.append(x)
-            if len(verts) != len(lines) - 1:
+                corners.append(x)
+            if len(corners) != len(lines) - 1:
                 continue
-            verts = np.array(verts)
+            verts = np.array(corners)
             if len(verts) > max_vertices:
                 continue
             off = max(np.hypot(*(chain - v).T).min() for v in verts)
@@ -270,6 +270,7 @@ def _regular_polygon_center(
             cost += sum(max(0.0, o - 1.0) for o in out)
         if best is None or cost < best[0]:
             best = (cost, coef[2])
+    assert best is not None  # the one assignment is always scored
     if return_cost:
         return best[1], best[0]
     return best[1]

@@ -60,7 +60,9 @@ def hsv_mask(image: np.ndarray, ranges: list) -> np.ndarray:
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
     out = np.zeros(image.shape[:2], np.uint8)
     for lo, hi in ranges:
-        out |= cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8))
+        np.bitwise_or(
+            out, cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8)), out=out
+        )
     return out
 
 

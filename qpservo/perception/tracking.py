@@ -84,8 +84,8 @@ class LKTracker:
             return np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0)
         p0 = pts.astype(np.float32).reshape(-1, 1, 2)
         kw = dict(winSize=self.win, maxLevel=self.levels, criteria=self.crit)
-        p1, st1, err1 = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, **kw)
-        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **kw)
+        p1, st1, err1 = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, **kw)  # type: ignore[call-overload]
+        p0b, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, p1, None, **kw)  # type: ignore[call-overload]
         fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
         h, w = cur.shape[:2]
         new = p1.reshape(-1, 2).astype(np.float64)

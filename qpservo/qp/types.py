@@ -134,7 +134,7 @@ class ViewStack(Mapping[str, View]):
             else:
                 s = np.zeros(N_COLUMNS)
                 for i, view in enumerate(self.sides):
-                    cols = view_columns(view)  # type: ignore[arg-type]
+                    cols = view_columns(view)
                     s[cols] = (*self.y_peg[i], *self.y_hole[i])
             s.setflags(write=False)
             self._s = s

@@ -63,7 +63,7 @@ def _retry_after(exc: Any) -> float | None:
     resp = getattr(exc, "response", None)
     headers = getattr(resp, "headers", None) or {}
     try:
-        return float(headers.get("retry-after"))
+        return float(headers.get("retry-after") or "")
     except (TypeError, ValueError):
         return None
 
@@ -170,7 +170,7 @@ class OpenAIChat:
     def check(self, timeout_s: float) -> str:
         """Health check: GET ``<base_url>/models`` within ``timeout_s``. Returns a one-line
         status; raises ChatError when the endpoint cannot be reached or refuses the key."""
-        return check_endpoint(self.base_url, self._key, self.model, timeout_s=timeout_s)
+        return check_endpoint(str(self.base_url), self._key, self.model, timeout_s=timeout_s)
 
     def complete(
         self, messages: list[dict[str, Any]], *, seed: int = 0, schema: dict | None = None
@@ -198,8 +198,8 @@ class OpenAIChat:
             extra["response_format"] = schema
         try:
             raw = self._client.chat.completions.with_raw_response.create(
-                model=self.model,
-                messages=messages,
+                model=self.model,  # type: ignore[arg-type]  # any server's model name
+                messages=messages,  # type: ignore[arg-type]  # plain dicts, as the API takes
                 temperature=self.temperature,
                 max_tokens=self.max_tokens,
                 seed=seed,

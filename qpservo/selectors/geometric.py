@@ -155,7 +155,7 @@ def select_object(vo: ViewObservation, obj: str) -> ObjectSelection:
             name = _name_point(p, sem, obj, used, (p0, d))
             features[name] = (float(p[0]), float(p[1]))
     else:
-        features[target] = tuple(float(x) for x in sem[target])
+        features[target] = (float(sem[target][0]), float(sem[target][1]))
     core: dict[str, tuple[float, float]] = {}
     for role in CORE_ROLES[obj]:
         q = sem.get(role, sem[target])
@@ -168,7 +168,7 @@ def select_object(vo: ViewObservation, obj: str) -> ObjectSelection:
     for role in SUPPORT_ROLES[obj]:
         if role in sem and len(cands):
             d = np.linalg.norm(cands - sem[role], axis=1)
-            for j in np.nonzero(d <= SUPPORT_PX)[0]:
+            for j in map(int, np.nonzero(d <= SUPPORT_PX)[0]):
                 p = (float(cands[j][0]), float(cands[j][1]))
                 if p not in support:
                     support.append(p)

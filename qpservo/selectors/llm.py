@@ -24,6 +24,7 @@ from where (``sources``) and why (``fallback``).
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -174,7 +175,8 @@ class LLMSelector:
         """Progress lines while a reply to ``what`` is awaited."""
         t0 = time.perf_counter()
         self._say(f"llm selector: asking for {what} ({attempt})")
-        if self._progress is None:
+        progress = self._progress
+        if progress is None:
             yield
             return
         stop = threading.Event()
@@ -182,7 +184,7 @@ class LLMSelector:
         def tick() -> None:
             while not stop.wait(PROGRESS_EVERY_S):
                 dt = time.perf_counter() - t0
-                self._progress(f"llm selector: waiting for {what} ({attempt}, {dt:.0f} s)")
+                progress(f"llm selector: waiting for {what} ({attempt}, {dt:.0f} s)")
 
         th = threading.Thread(target=tick, daemon=True)
         th.start()
@@ -324,7 +326,7 @@ class LLMSelector:
                 got = ctx.policy.attempt(
                     f"{obj}/{view}",
                     what,
-                    lambda m=msg, p=parse, w=what, f=fmt: self._ask_in(ctx, m, p, w, f),
+                    functools.partial(self._ask_in, ctx, msg, parse, what, fmt),
                 )
                 if got is None:
                     g = select_object(vo, obj)

@@ -45,7 +45,14 @@ _BLOCK = re.compile(rf"<({_TAGS})>.*?</\1\s*>", re.S | re.I)
 _OPEN = re.compile(rf"<({_TAGS})>", re.I)
 _CLOSE = re.compile(rf"</({_TAGS})\s*>", re.I)
 _NUMBER = re.compile(r"^\s*#?\s*(\d{1,4})\s*$")
-_LITERAL_NODES = (ast.Expression, ast.Dict, ast.Tuple, ast.List, ast.Set, ast.Constant)
+_LITERAL_NODES: tuple[type[ast.AST], ...] = (
+    ast.Expression,
+    ast.Dict,
+    ast.Tuple,
+    ast.List,
+    ast.Set,
+    ast.Constant,
+)
 _LITERAL_NODES += (ast.UnaryOp, ast.USub, ast.UAdd, ast.Load)
 
 

@@ -28,7 +28,7 @@ from qpservo.selectors.reply import Point, ReplyError
 UV = tuple[float, float]
 
 
-def resolve_number(n: int, listed: Sequence[UV], where: str) -> UV:
+def resolve_number(n: int, listed: Sequence[UV] | np.ndarray, where: str) -> UV:
     """Point number ``n`` (1-based) of a listing, or ReplyError."""
     if not 1 <= n <= len(listed):
         raise ReplyError(f"{where}: there is no point #{n} (the list has 1 to {len(listed)})")
@@ -160,7 +160,7 @@ def check_relation(text: str, phase: Any, obs: Observation, params: Mapping[str,
     from scipy.optimize import linprog
 
     w, h = obs["left"].image_size
-    bounds = []
+    bounds: list[tuple[float, float]] = []
     for col in comp.columns:
         q, v = col.rsplit("_", 1)
         view = "left" if v == "l" else "right"

@@ -157,7 +157,9 @@ def run(
         name="approach",
     )
     g_al = Goal({s: project(Mt[s], sc.align) for s in SIDES}, name="alignment")
-    ticks, solves, status = [], [], {}
+    ticks: list[float] = []
+    solves: list[float] = []
+    status: dict[str, int] = {}
     active_ticks = 0
     max_viol = 0.0
     app_err: dict[str, float] = {}
