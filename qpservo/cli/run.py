@@ -135,10 +135,7 @@ def _episode_transcript(transcript: str | None, job) -> str | None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    from qpservo.run.bench import aggregate, job_dict, markdown_tables, plan_jobs
-    from qpservo.run.report import write_json_atomic
+    from qpservo.run.bench import aggregate, markdown_tables, plan_jobs
 
     paths = args.tasks or [f"tasks/{n}.yaml" for n in ("cylinder", "square", "hexagon")]
     for p in paths:
@@ -156,24 +153,56 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results: list[tuple[Any, dict]] = []
     t0 = time.perf_counter()
+    results = _run_jobs(jobs, args, out)
+    wall = time.perf_counter() - t0
+    print(markdown_tables(aggregate(results)))
+    print(
+        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers; "
+        f"written {out}/bench.json, bench.md, episodes.json"
+    )
+    return 0
 
-    def save() -> None:
-        rows = aggregate(results)
-        write_json_atomic(out / "bench.json", rows)
-        write_json_atomic(
-            out / "episodes.json", [{"job": job_dict(j), "report": r} for j, r in results]
-        )
-        (out / "bench.md").write_text(markdown_tables(rows), encoding="utf-8")
 
+def _save_bench(out: Path, results: list[tuple[Any, dict]]) -> None:
+    """bench.json, episodes.json and bench.md of the episodes finished so far."""
+    from qpservo.run.bench import aggregate, job_dict, markdown_tables
+    from qpservo.run.report import write_json_atomic
+
+    rows = aggregate(results)
+    write_json_atomic(out / "bench.json", rows)
+    write_json_atomic(
+        out / "episodes.json", [{"job": job_dict(j), "report": r} for j, r in results]
+    )
+    (out / "bench.md").write_text(markdown_tables(rows), encoding="utf-8")
+
+
+def _job_options(job: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """The episode options of one bench job (what a worker process receives)."""
+    return dict(
+        seed=job.seed,
+        trial=job.trial,
+        selector=args.selector,
+        transcript=_episode_transcript(args.transcript, job),
+        controller=job.controller,
+        world=args.world,
+        image_size=_image_size(args.image_size),
+        video=False,
+        progress=False,
+        record=args.record,
+    )
+
+
+def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tuple[Any, dict]]:
+    """Every job in a process pool, results saved as they finish (a progress bar)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from qpservo.run.bench import job_dict
+
+    results: list[tuple[Any, dict]] = []
+    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn())
     with (
-        Progress(
-            "[progress.description]{task.description}",
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-        ) as bar,
+        Progress(*columns, TimeElapsedColumn()) as bar,
         ProcessPoolExecutor(
             max_workers=max(1, args.workers), mp_context=get_context("spawn")
         ) as pool,
@@ -182,29 +211,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         futures = {}
         for job in jobs:
             d = job_dict(job)
-            d["options"] = dict(
-                seed=job.seed,
-                trial=job.trial,
-                selector=args.selector,
-                transcript=_episode_transcript(args.transcript, job),
-                controller=job.controller,
-                world=args.world,
-                image_size=_image_size(args.image_size),
-                video=False,
-                progress=False,
-                record=args.record,
-            )
+            d["options"] = _job_options(job, args)
             futures[pool.submit(_run_job, d)] = job
         for fut in as_completed(futures):
             job = futures[fut]
             results.append((job, fut.result()))
             ok = sum(bool(r.get("success")) for _, r in results)
             bar.update(task_id, advance=1, description=f"episodes ({ok} ok)")
-            save()
-    wall = time.perf_counter() - t0
-    print(markdown_tables(aggregate(results)))
-    print(
-        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers; "
-        f"written {out}/bench.json, bench.md, episodes.json"
-    )
-    return 0
+            _save_bench(out, results)
+    return results

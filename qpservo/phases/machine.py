@@ -34,99 +34,10 @@ from typing import Any
 import numpy as np
 
 from qpservo.control.goal import Goal
-from qpservo.errors import QPServoError
 from qpservo.model.camera import SIDES, project, triangulate
-from qpservo.qp.relation_barrier import as_inequalities
+from qpservo.phases.spec import PhaseSpec
+from qpservo.phases.targets import equality_target, region_target, state_vector
 from qpservo.settings.controller import ControllerSettings
-from relations.names import HOLE_COLUMNS, PEG_COLUMNS
-
-_PEG = np.array(PEG_COLUMNS)
-_HOLE = np.array(HOLE_COLUMNS)
-
-
-class PhaseError(QPServoError, ValueError):
-    """A phase's relations cannot produce a target (empty region, no equalities...)."""
-
-
-@dataclass(frozen=True)
-class PhaseSpec:
-    """One phase: its kind, compiled rows over the 8 relation columns, completion rules."""
-
-    name: str
-    kind: str  # approach | alignment | insertion | release
-    A: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))  # (m, 8)
-    b: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (m,)
-    Aeq: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))  # (k, 8)
-    beq: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (k,)
-    tolerance_px: float = 1.0
-    dwell_s: float = 0.3
-    timeout_s: float = 30.0
-
-    @classmethod
-    def from_compiled(cls, name: str, kind: str, compiled: Any | None, **kw) -> PhaseSpec:
-        """From a ``relations.Compiled`` (``None`` for a phase without relation)."""
-        if compiled is None:
-            return cls(name, kind, **kw)
-        A, b = as_inequalities(compiled)
-        Aeq = np.asarray(getattr(compiled, "Aeq", np.zeros((0, 8))), float).reshape(-1, 8)
-        beq = np.asarray(getattr(compiled, "beq", np.zeros(0)), float).reshape(-1)
-        return cls(name, kind, A, b, Aeq, beq, **kw)
-
-
-def _split(s8: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    return ({"left": s8[0:2], "right": s8[4:6]}, {"left": s8[2:4], "right": s8[6:8]})
-
-
-def _s8(y_peg: Mapping[str, np.ndarray], y_hole: Mapping[str, np.ndarray]) -> np.ndarray:
-    return np.concatenate([np.r_[y_peg[s][:2], y_hole[s][:2]] for s in SIDES])
-
-
-def equality_target(spec: PhaseSpec, y_peg, y_hole) -> np.ndarray | None:
-    """Peg target (4,) ``[u_l, v_l, u_r, v_r]`` from the equalities, or None without any.
-    Coordinates the equalities leave free keep their current (measured) value."""
-    if spec.Aeq.shape[0] == 0:
-        return None
-    s = _s8(y_peg, y_hole)
-    Ap = spec.Aeq[:, _PEG]
-    rhs = spec.beq - spec.Aeq[:, _HOLE] @ s[_HOLE]
-    cur = s[_PEG]
-    return cur + np.linalg.lstsq(Ap, rhs - Ap @ cur, rcond=None)[0]
-
-
-def region_target(spec: PhaseSpec, toward: np.ndarray, y_hole, *, margin_px: float) -> np.ndarray:
-    """The point (4,) of the phase's region (``margin_px`` inside each row) nearest to
-    ``toward`` (4,). Raises :class:`PhaseError` when the region is empty."""
-    import daqp
-
-    hole = np.concatenate([y_hole[s][:2] for s in SIDES])
-    Ap = spec.A[:, _PEG]
-    norms = np.linalg.norm(Ap, axis=1)
-    rhs = spec.b - spec.A[:, _HOLE] @ hole
-    const = norms < 1e-12  # rows about the hole only: a check, not a target constraint
-    if np.any(rhs[const] < 0):
-        i = int(np.flatnonzero(const & (rhs < 0))[0])
-        raise PhaseError(
-            f"phase {spec.name!r}: relation row {i} involves only the hole point and does "
-            "not hold for the measured hole; fix the relation"
-        )
-    Ap, rhs, norms = Ap[~const], rhs[~const], norms[~const]
-    if Ap.shape[0] == 0:
-        return np.asarray(toward, float).copy()
-    for margin in (margin_px, 0.5 * margin_px, 0.0):
-        x, _, flag, _ = daqp.solve(
-            np.eye(4),
-            -toward,
-            Ap,
-            rhs - margin * norms,
-            np.full(Ap.shape[0], -1e30),
-            np.zeros(Ap.shape[0], np.int32),
-        )
-        if flag in (1, 2):
-            return np.asarray(x)
-    raise PhaseError(
-        f"phase {spec.name!r}: its relation's region is empty for the measured hole point; "
-        "loosen the relation's bounds"
-    )
 
 
 @dataclass
@@ -225,7 +136,6 @@ class PhaseMachine:
             self._started = True
             self._enter(0, t, p)
         spec = self.phase
-        s = self.settings
         if spec.kind == "release":
             if not st.done:
                 st.done = True
@@ -236,54 +146,65 @@ class PhaseMachine:
             return goal
         # completion
         if spec.kind == "insertion":
-            axis = np.asarray(s.insertion_axis, float)
-            axis = axis / np.linalg.norm(axis)
-            assert self._p_start is not None
-            if self._p_rim is None and all(y_peg[k][1] >= y_hole[k][1] for k in SIDES):
-                self._p_rim = np.asarray(p, float).copy()
-            ref = self._p_start if s.insertion_reference == "phase_start" else self._p_rim
-            descended = float(axis @ (p - ref)) if ref is not None else -np.inf
-            self._p_hist.append((t, p.copy()))
-            while self._p_hist and self._p_hist[0][0] < t - 1.0:
-                self._p_hist.pop(0)
-            ok = descended >= s.insertion_depth_m
-            descended = float(axis @ (p - self._p_start))
-            t0, p0 = self._p_hist[0]
-            stalled = (
-                t - t0 > 0.9
-                and t - st.started_s > 2.0
-                and axis @ (p - p0) < 0.1 * s.insertion_speed_m_s * (t - t0)
-            )
-            if ok or stalled:
-                self._complete(
-                    t, p, "depth reached" if ok else f"descent stalled at {descended * 1e3:.1f} mm"
-                )
-                return self._goal(self.phase, p, y_peg, y_hole, estimates)
+            reason = self._insertion_done(t, p, y_peg, y_hole)
         else:
-            err = max(
-                float(np.linalg.norm(np.asarray(y_peg[k])[:2] - goal.y_star[k])) for k in SIDES
-            )
-            inside = goal.A.shape[0] == 0 or bool(np.all(goal.b - goal.A @ _s8(y_peg, y_hole) >= 0))
-            # the median over the last dwell_s: one flickering measurement neither ends a
-            # phase nor keeps a converged one from ending
-            st.window.append((t, err, inside))
-            while st.window[0][0] < t - spec.dwell_s:
-                st.window.pop(0)
-            errs = [e for _, e, _ in st.window]
-            med = float(np.median(errs))
-            held = 2 * sum(i for _, _, i in st.window) > len(st.window)
-            if med < spec.tolerance_px and held:
-                if st.in_tol_since_s is None:
-                    st.in_tol_since_s = t
-                if t - st.started_s >= spec.dwell_s and t - st.in_tol_since_s >= 0.5 * spec.dwell_s:
-                    self._complete(t, p, f"median error {med:.2f} px over {spec.dwell_s:g} s")
-                    return self._goal(self.phase, p, y_peg, y_hole, estimates)
-            else:
-                st.in_tol_since_s = None
+            reason = self._servo_done(t, spec, goal, y_peg, y_hole)
+        if reason is not None:
+            self._complete(t, p, reason)
+            return self._goal(self.phase, p, y_peg, y_hole, estimates)
         if t - st.started_s > spec.timeout_s:
             st.failed = f"phase {spec.name!r} timed out after {spec.timeout_s:g} s"
             st.events.append(st.failed)
         return goal
+
+    def _insertion_done(self, t: float, p: np.ndarray, y_peg, y_hole) -> str | None:
+        """Why insertion is complete (depth reached, or the descent stalled), else None."""
+        st, s = self.status, self.settings
+        axis = np.asarray(s.insertion_axis, float)
+        axis = axis / np.linalg.norm(axis)
+        assert self._p_start is not None
+        if self._p_rim is None and all(y_peg[k][1] >= y_hole[k][1] for k in SIDES):
+            self._p_rim = np.asarray(p, float).copy()
+        ref = self._p_start if s.insertion_reference == "phase_start" else self._p_rim
+        descended = float(axis @ (p - ref)) if ref is not None else -np.inf
+        self._p_hist.append((t, p.copy()))
+        while self._p_hist and self._p_hist[0][0] < t - 1.0:
+            self._p_hist.pop(0)
+        ok = descended >= s.insertion_depth_m
+        descended = float(axis @ (p - self._p_start))
+        t0, p0 = self._p_hist[0]
+        stalled = (
+            t - t0 > 0.9
+            and t - st.started_s > 2.0
+            and axis @ (p - p0) < 0.1 * s.insertion_speed_m_s * (t - t0)
+        )
+        if ok:
+            return "depth reached"
+        return f"descent stalled at {descended * 1e3:.1f} mm" if stalled else None
+
+    def _servo_done(self, t: float, spec: PhaseSpec, goal: Goal, y_peg, y_hole) -> str | None:
+        """Why an approach/alignment phase is complete: the median error over the last
+        ``dwell_s`` below the tolerance with the relations held, for half a dwell; else None.
+        (The median: one flickering measurement neither ends a phase nor keeps a converged
+        one from ending.)"""
+        st = self.status
+        err = max(float(np.linalg.norm(np.asarray(y_peg[k])[:2] - goal.y_star[k])) for k in SIDES)
+        inside = goal.A.shape[0] == 0 or bool(
+            np.all(goal.b - goal.A @ state_vector(y_peg, y_hole) >= 0)
+        )
+        st.window.append((t, err, inside))
+        while st.window[0][0] < t - spec.dwell_s:
+            st.window.pop(0)
+        med = float(np.median([e for _, e, _ in st.window]))
+        held = 2 * sum(i for _, _, i in st.window) > len(st.window)
+        if not (med < spec.tolerance_px and held):
+            st.in_tol_since_s = None
+            return None
+        if st.in_tol_since_s is None:
+            st.in_tol_since_s = t
+        if t - st.started_s >= spec.dwell_s and t - st.in_tol_since_s >= 0.5 * spec.dwell_s:
+            return f"median error {med:.2f} px over {spec.dwell_s:g} s"
+        return None
 
     def _goal(self, spec: PhaseSpec, p, y_peg, y_hole, estimates) -> Goal:
         tgt = self.target(self.index, y_peg, y_hole, estimates)

@@ -19,7 +19,8 @@ import numpy as np
 from qpservo.control import Goal, TickRecord
 from qpservo.interfaces import Truth
 from qpservo.model.camera import SIDES
-from qpservo.phases.machine import PhaseSpec, equality_target
+from qpservo.phases.spec import PhaseSpec
+from qpservo.phases.targets import equality_target
 from qpservo.run.report import percentiles_ms
 from relations.names import PEG_COLUMNS
 

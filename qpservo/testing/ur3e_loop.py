@@ -17,7 +17,7 @@ import relations
 from qpservo.control import Goal, StereoServo, TickRecord
 from qpservo.model.camera import SIDES, look_at, perturbed, project
 from qpservo.model.kinematics import RobotModel
-from qpservo.phases.machine import PhaseMachine, PhaseSpec
+from qpservo.phases import PhaseMachine, PhaseSpec
 from qpservo.qp import QPProblem
 from qpservo.settings.controller import ControllerSettings
 

@@ -9,7 +9,7 @@ import pytest
 
 from qpservo.control.servo import StereoServo
 from qpservo.model.camera import look_at, perturbed, project
-from qpservo.phases.machine import PhaseMachine, PhaseSpec
+from qpservo.phases import PhaseMachine, PhaseSpec
 from qpservo.settings.controller import ControllerSettings
 
 relations = pytest.importorskip("relations")

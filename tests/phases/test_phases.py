@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qpservo.phases.machine import (
+from qpservo.phases import (
     PhaseError,
     PhaseMachine,
     PhaseSpec,
