@@ -51,13 +51,7 @@ class World:
     ) -> None:
         self.task = task
         scene = task.scene
-        if task.hole.length_m < scene.success.depth_m:
-            raise ValueError(
-                f"hole depth {task.hole.length_m} m is less than the required insertion depth "
-                f"{scene.success.depth_m} m: deepen hole.length_m or lower scene.success.depth_m"
-            )
-        if task.peg.shape != task.hole.shape:
-            raise ValueError(f"peg shape {task.peg.shape!r} != hole shape {task.hole.shape!r}")
+        _check_task(task)
         if image_size is None:
             image_size = (scene.camera.width, scene.camera.height)
         w, h = (int(x) for x in image_size)
@@ -84,6 +78,12 @@ class World:
         dt = self.model.opt.timestep
         self._nsub = max(1, round(1.0 / (scene.control_hz * dt)))
         self._period = self._nsub * dt
+        self._make_parts(randomize)
+        self.reset(seed, trial)
+
+    def _make_parts(self, randomize: bool) -> None:
+        """The arm, the cameras, the contact monitor and the trial draw over the model."""
+        scene = self.task.scene
         self.arm = Arm(
             self.model,
             self.data,
@@ -104,14 +104,13 @@ class World:
             for s in SIDES
         }
         self._draw = trials.TrialDraw(
-            task,
+            self.task,
             jitter=randomize,
             rim_z_m=self._fixture["top"],
             fk=self.arm.fk_tcp,
             ik=self.arm.ik,
             cam_base=cam_base,
         )
-        self.reset(seed, trial)
 
     def _nominal_layout(self, trial: int | None) -> sc.Layout:
         """Layout without jitter (for compiling; reset() moves things afterwards)."""
@@ -315,6 +314,18 @@ class World:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _check_task(task) -> None:
+    """A task the simulated cell can build, or ValueError saying what to change."""
+    scene = task.scene
+    if task.hole.length_m < scene.success.depth_m:
+        raise ValueError(
+            f"hole depth {task.hole.length_m} m is less than the required insertion depth "
+            f"{scene.success.depth_m} m: deepen hole.length_m or lower scene.success.depth_m"
+        )
+    if task.peg.shape != task.hole.shape:
+        raise ValueError(f"peg shape {task.peg.shape!r} != hole shape {task.hole.shape!r}")
 
 
 def open_world(

@@ -305,86 +305,54 @@ class StereoTracker:
     def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
         pred, state = self._lk_step(v, o, gray)
         if self.mode == "reanchor":
-            near = pred if pred is not None else self.uv[v][o]
-            try:
-                m = self._measure(v, o, image, near)
-            except (SegmentationError, SemanticError) as exc:
-                m, why = None, str(exc)
-            if m is not None:
-                jump = float(np.hypot(*(m - near)))
-                if pred is None or jump <= self.settings.reanchor_max_jump_px:
-                    g = self.settings.reanchor_gain
-                    if pred is not None and g < 1.0 and state.status in ("tracked", "carried"):
-                        m = pred + g * (m - pred)  # blend with the LK-propagated estimate
-                    self.uv[v][o] = m
-                    return TrackState(v, o, m, "reanchored", state.fb_error_px, state.n_support)
-                why = f"re-anchored point jumped {jump:.1f} px from the LK prediction"
-            if pred is not None and o == "peg":
-                self.uv[v][o] = pred
-                return TrackState(
-                    v,
-                    o,
-                    pred,
-                    state.status,
-                    state.fb_error_px,
-                    state.n_support,
-                    f"semantic point not measurable ({why}); using LK",
-                )
-            if o == "peg":
-                self.losses += 1
-                return TrackState(
-                    v,
-                    o,
-                    self.uv[v][o].copy(),
-                    "lost",
-                    state.fb_error_px,
-                    0,
-                    f"{state.message}; semantic point not measurable ({why})",
-                )
-            # the hole is static: hold it
-            return TrackState(
-                v,
-                o,
-                self.uv[v][o].copy(),
-                "held",
-                state.fb_error_px,
-                state.n_support,
-                f"semantic point not measurable ({why}); held",
-            )
-        # plain LK
+            return self._reanchor(v, o, image, pred, state)
+        return self._plain_lk(v, o, image, pred, state)
+
+    def _reanchor(self, v, o, image, pred: np.ndarray | None, state: TrackState) -> TrackState:
+        """The semantic point measured near the LK prediction; LK (peg), lost, or held (the
+        static hole) when it cannot be measured or jumps too far."""
+        near = pred if pred is not None else self.uv[v][o]
+        try:
+            m = self._measure(v, o, image, near)
+        except (SegmentationError, SemanticError) as exc:
+            m, why = None, str(exc)
+        if m is not None:
+            jump = float(np.hypot(*(m - near)))
+            if pred is None or jump <= self.settings.reanchor_max_jump_px:
+                g = self.settings.reanchor_gain
+                if pred is not None and g < 1.0 and state.status in ("tracked", "carried"):
+                    m = pred + g * (m - pred)  # blend with the LK-propagated estimate
+                self.uv[v][o] = m
+                return TrackState(v, o, m, "reanchored", state.fb_error_px, state.n_support)
+            why = f"re-anchored point jumped {jump:.1f} px from the LK prediction"
+        fb, n = state.fb_error_px, state.n_support
+        if pred is not None and o == "peg":
+            self.uv[v][o] = pred
+            msg = f"semantic point not measurable ({why}); using LK"
+            return TrackState(v, o, pred, state.status, fb, n, msg)
+        if o == "peg":
+            self.losses += 1
+            msg = f"{state.message}; semantic point not measurable ({why})"
+            return TrackState(v, o, self.uv[v][o].copy(), "lost", fb, 0, msg)
+        # the hole is static: hold it
+        msg = f"semantic point not measurable ({why}); held"
+        return TrackState(v, o, self.uv[v][o].copy(), "held", fb, n, msg)
+
+    def _plain_lk(self, v, o, image, pred: np.ndarray | None, state: TrackState) -> TrackState:
+        """LK's point; the hole held, a lost peg re-acquired by its semantic role."""
+        fb = state.fb_error_px
         if pred is not None:
             self.uv[v][o] = pred
             return state
         if o == "hole":
-            return TrackState(
-                v,
-                o,
-                self.uv[v][o].copy(),
-                "held",
-                state.fb_error_px,
-                state.n_support,
-                state.message + "; hole held (static)",
-            )
+            msg = state.message + "; hole held (static)"
+            return TrackState(v, o, self.uv[v][o].copy(), "held", fb, state.n_support, msg)
         self.losses += 1
         try:
             m = self._measure(v, o, image, self.uv[v][o])
         except (SegmentationError, SemanticError) as exc:
-            return TrackState(
-                v,
-                o,
-                self.uv[v][o].copy(),
-                "lost",
-                state.fb_error_px,
-                0,
-                state.message + f"; re-acquisition failed: {exc}",
-            )
+            msg = state.message + f"; re-acquisition failed: {exc}"
+            return TrackState(v, o, self.uv[v][o].copy(), "lost", fb, 0, msg)
         self.uv[v][o] = m
-        return TrackState(
-            v,
-            o,
-            m,
-            "reacquired",
-            state.fb_error_px,
-            0,
-            state.message + f"; re-acquired by its semantic role {SEMANTIC[o]}",
-        )
+        msg = state.message + f"; re-acquired by its semantic role {SEMANTIC[o]}"
+        return TrackState(v, o, m, "reacquired", fb, 0, msg)
