@@ -43,7 +43,7 @@ class Recording:
     servo_args: tuple  # (model, M0_left, M0_right, settings) to build an identical servo
 
 
-def _scene(urdf: Path, seed: int):
+def scene(urdf: Path, seed: int):
     true_model = RobotModel.from_urdf(urdf, point_offset=(0, 0, 0.17))
     model = RobotModel.from_urdf(urdf, point_offset=(0, 0, 0.175))
     hole = np.array([-0.30, -0.22, 0.0])
@@ -78,7 +78,7 @@ def _machine(settings: ControllerSettings) -> PhaseMachine:
 
 def record(urdf: str | Path, ticks: int, *, solver: str = "daqp", seed: int = 0) -> Recording:
     """Run ``ticks`` control ticks; keep each tick's inputs, record and built QP."""
-    true_model, model, hole, Mt, nominal = _scene(Path(urdf), seed)
+    true_model, model, hole, Mt, nominal = scene(Path(urdf), seed)
     settings = ControllerSettings(solver=solver, max_speed_m_s=0.08)
     servo = StereoServo(model, nominal["left"], nominal["right"], settings)
     machine = _machine(settings)

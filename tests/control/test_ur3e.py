@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from qpservo.control.servo import StereoServo
-from qpservo.model.camera import look_at, perturbed, project
+from qpservo.model.camera import look_at, project
 from qpservo.phases import PhaseMachine, PhaseSpec
 from qpservo.settings.controller import ControllerSettings
+from qpservo.testing import ur3e_loop
 
 relations = pytest.importorskip("relations")
 kinematics = pytest.importorskip("qpservo.model.kinematics")
@@ -40,20 +41,9 @@ class Limited:
 @pytest.mark.skipif(not URDF.is_file(), reason="sim/assets/ur3e.urdf not in the tree")
 @pytest.mark.parametrize("with_insertion", [False, True])
 def test_ur3e_closed_loop_with_joint_limits(with_insertion):
-    true_model = kinematics.RobotModel.from_urdf(URDF, point_offset=(0, 0, 0.17))
-    ctrl_model = kinematics.RobotModel.from_urdf(URDF, point_offset=(0, 0, 0.175))  # 5 mm off
-    q = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
-    hole = np.array([-0.30, -0.22, 0.0])
-    away = np.array([-0.7, -0.5, 0.6])
-    away /= np.linalg.norm(away)
-    side = np.cross([0, 0, 1.0], away)
-    side /= np.linalg.norm(side)
-    cams = {
-        s: look_at(hole + 0.9 * away + g * 0.2 * side, hole + [0, 0, 0.08], f_px=700)
-        for s, g in (("left", 1), ("right", -1))
-    }
-    Mt = {s: c.M for s, c in cams.items()}
-    nominal = {s: perturbed(cams[s], seed=k + 5).M for k, s in enumerate(SIDES)}
+    # the UR3e stereo scene of the benchmarks; the controller's point is 5 mm off
+    true_model, ctrl_model, hole, Mt, nominal = ur3e_loop.scene(URDF, seed=5)
+    q = ur3e_loop.Q0.copy()
     q_min = np.full(6, -2 * np.pi)
     q_max = np.full(6, 2 * np.pi)
     qd_max = np.full(6, 0.35)
