@@ -119,8 +119,8 @@ def calibrated_ibvs(
     p: np.ndarray,
     y: Mapping[str, np.ndarray],
     y_star: Mapping[str, np.ndarray],
-    gain: float,
     *,
+    gain: float,
     mask: Mapping[str, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Classical IBVS ``-gain L^+ dy`` (3,) [m/s] with the true ``M`` and true depth at ``p``."""
@@ -131,7 +131,7 @@ def calibrated_ibvs(
 
 
 def normalised_gain(
-    Ms: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray], p: np.ndarray, gain: float
+    Ms: Mapping[str, np.ndarray], y: Mapping[str, np.ndarray], p: np.ndarray, *, gain: float
 ) -> np.ndarray:
     """``K = k I`` (2, 2) such that the adaptive law's mean closed-loop rate is about
     ``gain`` [1/s]: ``k = gain / (trace(sum_c D_c^T D_c / z_c) / 3)``."""

@@ -247,7 +247,7 @@ class StereoServo:
         else:
             Ms = dict(zip(SIDES, cams.Ms, strict=True))
             yp = dict(zip(SIDES, vs.y_peg, strict=True))
-            v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, s.gain, mask=goal.mask)
+            v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, gain=s.gain, mask=goal.mask)
         if goal.feedforward_m_s is not None:
             ff = np.asarray(goal.feedforward_m_s, float)
             nff = np.linalg.norm(ff)
@@ -269,7 +269,7 @@ class StereoServo:
             self._K = s.gain * np.eye(2)
         else:
             Ms = dict(zip(SIDES, cams.Ms, strict=True))
-            self._K = laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, s.gain)
+            self._K = laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, gain=s.gain)
         return self._K
 
     def _build(self, ctx: TickContext, qd_nom: np.ndarray, providers: list[Provider]) -> QPProblem:

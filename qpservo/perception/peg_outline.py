@@ -134,7 +134,7 @@ def axis_of(left: Line, right: Line, v_levels: tuple[float, float]) -> Line:
     return Line(mids[0], d / np.linalg.norm(d))
 
 
-def bottom_chain(contour: np.ndarray, axis: Line, left: Line, right: Line, margin: float):
+def bottom_chain(contour: np.ndarray, axis: Line, left: Line, right: Line, *, margin: float):
     """Contour points below the silhouette's mid-height and strictly between the sides."""
     s = (contour - axis.point) @ axis.direction
     # inside between the side lines, with a margin
