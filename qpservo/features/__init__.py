@@ -5,7 +5,9 @@ feature kinds a servo stacks (points and moments)."""
 from qpservo.features.kinds import (
     Feature,
     MomentFeature,
+    PlaneFeature,
     PointFeature,
+    plane_tilt,
     point_interaction,
     wrap_half_turn,
 )
@@ -26,11 +28,13 @@ __all__ = [
     "MomentFeature",
     "MomentFeatures",
     "Moments",
+    "PlaneFeature",
     "PointFeature",
     "RegionError",
     "alpha_observable",
     "anisotropy",
     "moment_interaction",
+    "plane_tilt",
     "point_interaction",
     "wrap_half_turn",
 ]

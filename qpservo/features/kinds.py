@@ -127,3 +127,43 @@ class MomentFeature:
 
     def interaction(self) -> np.ndarray:
         return self.L if self.alpha_controlled else self.L[:3]
+
+
+def plane_tilt(plane: tuple[float, float, float]) -> np.ndarray:
+    """(t_x, t_y) = (A / C, B / C) of the plane ``1/Z = A x + B y + C``: the image of the
+    plane normal's direction (0 when the optical axis is along the normal)."""
+    A, B, C = (float(p) for p in plane)
+    if abs(C) < 1e-12:
+        raise ValueError("the plane contains the optical axis (C = 0): tilt undefined")
+    return np.array([A / C, B / C])
+
+
+@dataclass(frozen=True)
+class PlaneFeature:
+    """The target plane's tilt ``(t_x, t_y)`` (see :func:`plane_tilt`), from a depth image,
+    servoed to ``s_star`` (0 for an optical axis along the plane normal). A static
+    direction's image moves with the camera rotation only::
+
+        t_x_dot = t_x t_y w_x - (1 + t_x^2) w_y + t_y w_z
+        t_y_dot = (1 + t_y^2) w_x - t_x t_y w_y - t_x w_z
+    """
+
+    s: np.ndarray
+    s_star: np.ndarray
+    names: tuple[str, ...] = ("t_x", "t_y")
+
+    @classmethod
+    def from_plane(cls, plane, s_star=(0.0, 0.0)) -> PlaneFeature:
+        return cls(plane_tilt(plane), np.asarray(s_star, float))
+
+    def error(self) -> np.ndarray:
+        return np.asarray(self.s, float) - self.s_star
+
+    def interaction(self) -> np.ndarray:
+        tx, ty = (float(v) for v in self.s)
+        return np.array(
+            [
+                [0.0, 0.0, 0.0, tx * ty, -(1 + tx * tx), ty],
+                [0.0, 0.0, 0.0, 1 + ty * ty, -tx * ty, -tx],
+            ]
+        )

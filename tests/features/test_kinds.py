@@ -58,3 +58,23 @@ def test_alpha_error_wraps_modulo_half_turn():
     with pytest.raises(ValueError, match="interaction_at"):
         m = Moments.from_polygon(circle(0.1, 16))
         MomentFeature.from_moments(m, m, 0.15, interaction_at="nowhere")
+
+
+def test_plane_feature_interaction_matches_finite_differences():
+    from qpservo.features import PlaneFeature
+    from qpservo.testing.planar_projector import PlanarTarget, rotation
+
+    T_wo = np.eye(4)
+    T_wo[:3, :3] = rotation((0.3, 1, 0), 0.25)
+    target = PlanarTarget((circle(0.02, 8),), T_wo)
+    T_wc = looking_down(np.array([0.01, -0.02, 0.15]), np.zeros(3), yaw_rad=0.5)
+    f = PlaneFeature.from_plane(target.plane(T_wc))
+    h = 1e-6
+    fd = []
+    for k in range(6):
+        tw = np.zeros(6)
+        tw[k] = 1.0
+        sp = PlaneFeature.from_plane(target.plane(move_camera(T_wc, tw, h))).s
+        sm = PlaneFeature.from_plane(target.plane(move_camera(T_wc, tw, -h))).s
+        fd.append((sp - sm) / (2 * h))
+    np.testing.assert_allclose(f.interaction(), np.column_stack(fd), atol=1e-7)

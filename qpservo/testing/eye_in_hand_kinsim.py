@@ -1,0 +1,174 @@
+"""Kinematic eye-in-hand simulation (no MuJoCo): a free-flying camera over a planar
+refuelling port, driven by ``EyeInHandServo`` through the same QP as the arm.
+
+The port (``PortSpec``, keyed or keyless) lies in the world plane z = 0, its axis +z.
+The desired camera pose is ``z_star`` above the port centre looking down its axis. A
+seed draws the start: the desired pose moved by (dx, dy) in +-``lateral_m``, dz in
++-``depth_m``, turned by +-``yaw_deg`` about the optical axis and tilted by up to
+``tilt_deg`` about a random horizontal axis through the port centre (an orbit, as after
+a coarse positioning that keeps the port in view). Every tick the exact image of the
+region (``PlanarTarget``: projected contours, exact moments) and the exact target plane
+(what a depth image gives) are measured; the camera moves by the commanded twist.
+
+Used by tests/control/test_eye_in_hand_kinsim.py and benchmarks/moment_servo_bench.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qpservo.control.eye_in_hand import (
+    EyeInHandServo,
+    FreeCamera,
+    MomentGoal,
+    RegionObservation,
+)
+from qpservo.settings.eye_in_hand import EyeInHandSettings
+from qpservo.task.port import PortSpec
+from qpservo.testing.planar_projector import PlanarTarget, move_camera, rotation
+
+# a RealSense-like colour camera at 640 x 480 (D455-like, ~79 x 64 deg field of view)
+K_DEFAULT = np.array([[385.0, 0.0, 319.5], [0.0, 385.0, 239.5], [0.0, 0.0, 1.0]])
+SIZE_DEFAULT = (640, 480)
+# convergence: the issue's pose tolerances
+TOL_LATERAL_MM, TOL_DEPTH_MM, TOL_YAW_DEG = 0.5, 1.0, 0.5
+# an initial error below this is "already there" for the overshoot ratio
+_FLOOR = {"x_n": 2e-4, "y_n": 2e-4, "a_n": 2e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
+
+
+def desired_pose(z_star: float) -> np.ndarray:
+    """Camera ``z_star`` [m] above the port centre, optical axis down the port axis."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = z_star
+    return T
+
+
+def start_pose(
+    seed: int,
+    *,
+    z_star: float = 0.15,
+    lateral_m: float = 0.03,
+    depth_m: float = 0.05,
+    yaw_deg: float = 20.0,
+    tilt_deg: float = 10.0,
+) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    dx, dy = rng.uniform(-lateral_m, lateral_m, 2)
+    dz = rng.uniform(-depth_m, depth_m)
+    yaw = math.radians(rng.uniform(-yaw_deg, yaw_deg))
+    tilt = math.radians(rng.uniform(-tilt_deg, tilt_deg))
+    phi = rng.uniform(0, 2 * math.pi)
+    T = desired_pose(z_star)
+    T[:3, 3] += [dx, dy, dz]
+    T[:3, :3] = T[:3, :3] @ rotation((0, 0, 1), yaw)
+    orbit = np.eye(4)
+    orbit[:3, :3] = rotation((math.cos(phi), math.sin(phi), 0.0), tilt)
+    return orbit @ T
+
+
+def pose_error(T: np.ndarray, T_des: np.ndarray) -> dict[str, float]:
+    """Camera pose error: lateral (in the port plane) [mm], depth [mm], yaw about the
+    optical axis [deg], tilt of the optical axis [deg]."""
+    d = T[:3, 3] - T_des[:3, 3]
+    Rr = T_des[:3, :3].T @ T[:3, :3]
+    return {
+        "lateral_mm": 1e3 * math.hypot(d[0], d[1]),
+        "depth_mm": 1e3 * abs(d[2]),
+        "yaw_deg": math.degrees(abs(math.atan2(Rr[1, 0], Rr[0, 0]))),
+        "tilt_deg": math.degrees(math.acos(np.clip(Rr[2, 2], -1.0, 1.0))),
+    }
+
+
+def observe(target: PlanarTarget, T_wc: np.ndarray) -> RegionObservation:
+    return RegionObservation.from_contours(target.image_contours(T_wc), plane=target.plane(T_wc))
+
+
+@dataclass(frozen=True)
+class KinsimResult:
+    seed: int
+    keyed: bool
+    converged: bool
+    convergence_time_s: float | None  # from then on within tolerance
+    final: dict[str, float]  # pose_error at the end
+    overshoot: dict[str, float]  # per feature: crossing past zero / initial error
+    path_deviation_px: float  # centroid path's largest distance from the straight line
+    alpha_controlled: bool
+    ticks: int
+    errors: dict[str, np.ndarray] = field(repr=False)  # per feature (ticks,)
+    centroid_px: np.ndarray = field(repr=False)  # (ticks, 2)
+
+
+def _converged(err: dict[str, float], keyed: bool) -> bool:
+    ok = err["lateral_mm"] <= TOL_LATERAL_MM and err["depth_mm"] <= TOL_DEPTH_MM
+    return ok and (not keyed or err["yaw_deg"] <= TOL_YAW_DEG)
+
+
+def overshoot(e: np.ndarray, floor: float) -> float:
+    """How far a feature error crosses past zero, relative to its initial error."""
+    e0 = float(e[0])
+    past = float(np.max(-np.sign(e0) * e)) if e0 != 0 else float(np.max(np.abs(e)))
+    return max(0.0, past) / max(abs(e0), floor)
+
+
+def line_deviation(path: np.ndarray) -> float:
+    """Largest distance [path units] of a 2-D path (k, 2) from its start-end segment."""
+    a, b = path[0], path[-1]
+    d = b - a
+    n = float(np.linalg.norm(d))
+    if n < 1e-12:
+        return float(np.max(np.linalg.norm(path - a, axis=1)))
+    t = np.clip((path - a) @ d / n**2, 0.0, 1.0)
+    return float(np.max(np.linalg.norm(path - (a + t[:, None] * d), axis=1)))
+
+
+def run(
+    seed: int,
+    *,
+    keyed: bool = True,
+    settings: EyeInHandSettings | None = None,
+    z_star: float = 0.15,
+    dt: float = 1 / 30,
+    max_time_s: float = 10.0,
+    K: np.ndarray = K_DEFAULT,
+    port: PortSpec | None = None,
+) -> KinsimResult:
+    """One episode from ``start_pose(seed)``; returns its figures."""
+    port = port or PortSpec(keyed=keyed)
+    target = PlanarTarget(tuple(port.region_contours()), np.eye(4))
+    T_des = desired_pose(z_star)
+    goal = MomentGoal(target.moments(T_des), z_star)
+    servo = EyeInHandServo(FreeCamera(), K, SIZE_DEFAULT, settings)
+    T = start_pose(seed, z_star=z_star)
+    q = np.zeros(6)
+    errs: dict[str, list[float]] = {}
+    cen, conv_t, alpha_on = [], None, False
+    n = int(round(max_time_s / dt))
+    for k in range(n):
+        obs = observe(target, T)
+        cen.append(K[:2, :2] @ [obs.moments.xg, obs.moments.yg] + K[:2, 2])
+        v, rec = servo.tick(q, obs, goal, dt)
+        alpha_on = alpha_on or rec.alpha_controlled
+        for name, e in rec.errors.items():
+            errs.setdefault(name, []).append(e)
+        ok = _converged(pose_error(T, T_des), port.keyed)
+        conv_t = (conv_t if conv_t is not None else k * dt) if ok else None
+        T = move_camera(T, v, dt)
+    final = pose_error(T, T_des)
+    e = {k: np.asarray(v) for k, v in errs.items()}
+    return KinsimResult(
+        seed=seed,
+        keyed=port.keyed,
+        converged=_converged(final, port.keyed),
+        convergence_time_s=conv_t,
+        final=final,
+        overshoot={k: overshoot(v, _FLOOR[k]) for k, v in e.items()},
+        path_deviation_px=line_deviation(np.asarray(cen)),
+        alpha_controlled=alpha_on,
+        ticks=n,
+        errors=e,
+        centroid_px=np.asarray(cen),
+    )
