@@ -70,3 +70,22 @@ class Clock(Protocol):
     def tick(self) -> float:
         """Block/advance until the next control tick; return the new time [s]."""
         ...
+
+
+@runtime_checkable
+class RGBDCamera(Protocol):
+    """One camera on the flange (eye-in-hand) giving colour and depth, e.g. a RealSense."""
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) [px]."""
+        ...
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """(3, 3) camera matrix K [px], as calibrated."""
+        ...
+
+    def capture_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current (H, W, 3) uint8 RGB image and (H, W) depth along the optical axis [m]."""
+        ...

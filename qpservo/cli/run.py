@@ -83,6 +83,12 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from qpservo.task.eye_in_hand import task_mode
+
+    if task_mode(args.task) == "eye_in_hand":
+        from qpservo.cli.port import cmd_run_port
+
+        return cmd_run_port(args)
     from qpservo.run.runner import EpisodeOptions, run_episode_file
 
     out = args.out or f"runs/{Path(args.task).stem}-{args.seed}"
@@ -145,6 +151,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if not Path(p).is_file():
             print(f"qpservo bench: no task file {p!r}", file=sys.stderr)
             return 2
+    from qpservo.task.eye_in_hand import task_mode
+
+    modes = {task_mode(p) for p in paths}
+    if "eye_in_hand" in modes:
+        if len(modes) > 1:
+            print("qpservo bench: eye-in-hand and stereo tasks in one bench", file=sys.stderr)
+            return 2
+        from qpservo.cli.port import cmd_bench_port
+
+        return cmd_bench_port(args, paths)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     jobs = plan_jobs(
         [(Path(p).stem, p) for p in paths],

@@ -100,6 +100,18 @@ class ArmCamera:
         self.dof = model.dof
         self.q_min, self.q_max, self.qd_max = model.q_min, model.q_max, model.qd_max
 
+    @classmethod
+    def from_urdf(cls, path, *, camera_frame: str = "wrist_camera_optical") -> ArmCamera:
+        """The flange model of the URDF and the hand-eye transform its fixed camera frame
+        gives (tool0 -> ``camera_frame``), as calibrated."""
+        from qpservo.model.kinematics import RobotModel
+
+        flange = RobotModel.from_urdf(path)
+        cam = RobotModel.from_urdf(path, tip_frame=camera_frame)
+        q = np.zeros(flange.dof)
+        T_fc = np.linalg.inv(flange.flange_pose(q)) @ cam.flange_pose(q)
+        return cls(flange, T_fc)
+
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """(4, 4) camera pose in the base frame."""
         return self.model.flange_pose(q) @ self.T_fc

@@ -117,16 +117,21 @@ class Moments:
 
     @classmethod
     def from_mask(cls, mask: np.ndarray, K: np.ndarray | None = None) -> Moments:
-        """Moments of a binary mask (H, W). Without ``K``: pixel indices as coordinates
-        (x = column, y = row), sums over the set pixels, as ``cv2.moments(mask, True)``.
-        With ``K`` (3, 3): normalised coordinates ``[x, y, 1] ~ K^-1 [u, v, 1]``, each
-        pixel weighing its area ``|det K^-1|`` (so m00 is the area in normalised units)."""
+        """Moments of a mask (H, W): boolean, or soft (float weights in [0, 1], e.g. the
+        coverage of edge pixels, which makes the moments vary smoothly with sub-pixel
+        motion). Without ``K``: pixel indices as coordinates (x = column, y = row), sums
+        over the pixels weighted by the mask, as ``cv2.moments``. With ``K`` (3, 3):
+        normalised coordinates ``[x, y, 1] ~ K^-1 [u, v, 1]``, each pixel weighing its
+        area ``|det K^-1|`` too (so m00 is the area in normalised units)."""
         mask = np.asarray(mask)
         if mask.ndim != 2:
             raise RegionError(f"mask must be 2-D (H, W), got shape {mask.shape}")
         rows, cols = np.nonzero(mask)
         if rows.size == 0:
             raise RegionError("the mask is empty: no region to take moments of")
+        wts = np.ones(rows.size) if mask.dtype == bool else mask[rows, cols].astype(float)
+        if np.any(wts < 0) or not np.all(np.isfinite(wts)):
+            raise RegionError("mask weights must be finite and non-negative")
         u, v = cols.astype(float), rows.astype(float)
         w = 1.0
         if K is not None:
@@ -135,9 +140,10 @@ class Moments:
             u, v = pts[0] / pts[2], pts[1] / pts[2]
             w = abs(float(np.linalg.det(Ki[:2, :2])))
         # centre first (numerically better), then shift back exactly
-        uc, vc = float(u.mean()), float(v.mean())
+        tot = float(wts.sum())
+        uc, vc = float(wts @ u) / tot, float(wts @ v) / tot
         du, dv = u - uc, v - vc
-        cen = {(i, j): w * float(np.sum(du**i * dv**j)) for i, j in INDICES}
+        cen = {(i, j): w * float(wts @ (du**i * dv**j)) for i, j in INDICES}
         return cls(_shift(cen, uc, vc))
 
     # ------------------------------------------------------------ access

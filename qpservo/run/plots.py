@@ -165,3 +165,54 @@ def write_animation(path: str | Path, frames: Sequence[np.ndarray], *, fps: floa
         imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
     else:
         imageio.mimsave(path, list(frames), fps=fps)
+
+
+def plot_feature_errors(
+    path: str | Path,
+    t: np.ndarray,
+    errors: dict[str, np.ndarray],
+    *,
+    units: dict[str, str] | None = None,
+    title: str = "",
+) -> None:
+    """Each feature's error over time, one panel per feature (the second paper's Fig. 9).
+
+    ``t`` (n,) [s]; ``errors[name]`` (n,) in the feature's units (``units[name]``)."""
+    plt = _pyplot()
+    names = list(errors)
+    fig, axes = plt.subplots(len(names), 1, figsize=(7, 1.6 * len(names) + 0.6), dpi=110)
+    axes = np.atleast_1d(axes)
+    for ax, name in zip(axes, names, strict=True):
+        ax.plot(t, errors[name], lw=1.2)
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_ylabel(f"{name}{f' [{units[name]}]' if units and name in units else ''}", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    if title:
+        axes[0].set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_region_snapshots(
+    path: str | Path, frames: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]]
+) -> None:
+    """One panel per (label, image (H, W, 3), current region mask, desired region mask):
+    the current region O (yellow) over the desired one (cyan outline), as Figs. 7-8."""
+    import cv2
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(frames), figsize=(4.6 * len(frames), 3.8), dpi=100)
+    for ax, (label, img, cur, des) in zip(np.atleast_1d(axes), frames, strict=True):
+        out = np.asarray(img, float).copy()
+        out[cur] = 0.45 * out[cur] + 0.55 * np.array([255.0, 220.0, 0.0])
+        out = np.ascontiguousarray(out.astype(np.uint8))
+        cs, _ = cv2.findContours(des.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(out, cs, -1, (0, 255, 255), 1, cv2.LINE_AA)
+        ax.imshow(out)
+        ax.set_title(label, fontsize=9)
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -10,6 +10,8 @@ the same region.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydantic import Field, model_validator
 
@@ -45,3 +47,61 @@ class PortSpec(Section):
             x0, x1, w = self.hinge_inner_m, self.hinge_outer_m, self.hinge_half_width_m
             out.append(np.array([[x0, -w], [x1, -w], [x1, w], [x0, w]]))
         return out
+
+
+# ---------------------------------------------------------------- poses in the port frame
+def _rotation(axis, angle_rad: float) -> np.ndarray:
+    a = np.asarray(axis, float)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle_rad) * K + (1 - math.cos(angle_rad)) * K @ K
+
+
+def desired_pose(z_star: float) -> np.ndarray:
+    """Camera pose (4, 4) in the port frame: ``z_star`` [m] above the port centre, optical
+    axis down the port axis, camera x along the port's x (OpenCV camera axes)."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = z_star
+    return T
+
+
+def start_pose(
+    seed: int,
+    *,
+    z_star: float = 0.15,
+    lateral_m: float = 0.03,
+    depth_m: float = 0.05,
+    yaw_deg: float = 20.0,
+    tilt_deg: float = 10.0,
+) -> np.ndarray:
+    """A seeded start pose (4, 4) in the port frame: :func:`desired_pose` moved by
+    (dx, dy) in +-``lateral_m``, dz in +-``depth_m``, turned by +-``yaw_deg`` about the
+    optical axis, then tilted by +-``tilt_deg`` about a random horizontal axis through
+    the port centre (an orbit: the port stays in view, as after a coarse positioning)."""
+    rng = np.random.default_rng(seed)
+    dx, dy = rng.uniform(-lateral_m, lateral_m, 2)
+    dz = rng.uniform(-depth_m, depth_m)
+    yaw = math.radians(rng.uniform(-yaw_deg, yaw_deg))
+    tilt = math.radians(rng.uniform(-tilt_deg, tilt_deg))
+    phi = rng.uniform(0, 2 * math.pi)
+    T = desired_pose(z_star)
+    T[:3, 3] += [dx, dy, dz]
+    T[:3, :3] = T[:3, :3] @ _rotation((0, 0, 1), yaw)
+    orbit = np.eye(4)
+    orbit[:3, :3] = _rotation((math.cos(phi), math.sin(phi), 0.0), tilt)
+    return orbit @ T
+
+
+def pose_error(T: np.ndarray, T_des: np.ndarray) -> dict[str, float]:
+    """Camera pose error against the desired pose (both (4, 4) in one frame whose z is
+    the port axis): lateral (across the port axis) [mm], depth (along it) [mm], yaw about
+    the optical axis [deg], tilt of the optical axis [deg]."""
+    d = T[:3, 3] - T_des[:3, 3]
+    Rr = T_des[:3, :3].T @ T[:3, :3]
+    return {
+        "lateral_mm": 1e3 * math.hypot(d[0], d[1]),
+        "depth_mm": 1e3 * abs(float(d[2])),
+        "yaw_deg": math.degrees(abs(math.atan2(Rr[1, 0], Rr[0, 0]))),
+        "tilt_deg": math.degrees(math.acos(float(np.clip(Rr[2, 2], -1.0, 1.0)))),
+    }

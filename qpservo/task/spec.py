@@ -416,6 +416,9 @@ class Task(Section):
             raise TaskError(
                 source, [Problem("", f"the top level must be a mapping, not {type(data).__name__}")]
             )
+        if data.get("mode", "stereo") != "stereo":  # e.g. eye_in_hand: its own schema
+            msg = "not a stereo task; load it with qpservo.task.eye_in_hand.EyeInHandTask"
+            raise TaskError(source, [Problem("mode", f"mode {data['mode']!r}: {msg}")])
         lines, dupes = _yaml_index(text)
         if dupes:
             raise TaskError(source, dupes)

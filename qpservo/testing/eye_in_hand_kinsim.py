@@ -15,7 +15,6 @@ Used by tests/control/test_eye_in_hand_kinsim.py and benchmarks/moment_servo_ben
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,9 +25,21 @@ from qpservo.control.eye_in_hand import (
     MomentGoal,
     RegionObservation,
 )
+from qpservo.run.convergence import line_deviation, overshoot
 from qpservo.settings.eye_in_hand import EyeInHandSettings
-from qpservo.task.port import PortSpec
+from qpservo.task.port import PortSpec, desired_pose, pose_error, start_pose
 from qpservo.testing.planar_projector import PlanarTarget, move_camera, rotation
+
+__all__ = [
+    "KinsimResult",
+    "desired_pose",
+    "move_camera",
+    "observe",
+    "pose_error",
+    "rotation",
+    "run",
+    "start_pose",
+]
 
 # a RealSense-like colour camera at 640 x 480 (D455-like, ~79 x 64 deg field of view)
 K_DEFAULT = np.array([[385.0, 0.0, 319.5], [0.0, 385.0, 239.5], [0.0, 0.0, 1.0]])
@@ -37,50 +48,6 @@ SIZE_DEFAULT = (640, 480)
 TOL_LATERAL_MM, TOL_DEPTH_MM, TOL_YAW_DEG = 0.5, 1.0, 0.5
 # an initial error below this is "already there" for the overshoot ratio
 _FLOOR = {"x_n": 2e-4, "y_n": 2e-4, "a_n": 2e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
-
-
-def desired_pose(z_star: float) -> np.ndarray:
-    """Camera ``z_star`` [m] above the port centre, optical axis down the port axis."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[2, 3] = z_star
-    return T
-
-
-def start_pose(
-    seed: int,
-    *,
-    z_star: float = 0.15,
-    lateral_m: float = 0.03,
-    depth_m: float = 0.05,
-    yaw_deg: float = 20.0,
-    tilt_deg: float = 10.0,
-) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    dx, dy = rng.uniform(-lateral_m, lateral_m, 2)
-    dz = rng.uniform(-depth_m, depth_m)
-    yaw = math.radians(rng.uniform(-yaw_deg, yaw_deg))
-    tilt = math.radians(rng.uniform(-tilt_deg, tilt_deg))
-    phi = rng.uniform(0, 2 * math.pi)
-    T = desired_pose(z_star)
-    T[:3, 3] += [dx, dy, dz]
-    T[:3, :3] = T[:3, :3] @ rotation((0, 0, 1), yaw)
-    orbit = np.eye(4)
-    orbit[:3, :3] = rotation((math.cos(phi), math.sin(phi), 0.0), tilt)
-    return orbit @ T
-
-
-def pose_error(T: np.ndarray, T_des: np.ndarray) -> dict[str, float]:
-    """Camera pose error: lateral (in the port plane) [mm], depth [mm], yaw about the
-    optical axis [deg], tilt of the optical axis [deg]."""
-    d = T[:3, 3] - T_des[:3, 3]
-    Rr = T_des[:3, :3].T @ T[:3, :3]
-    return {
-        "lateral_mm": 1e3 * math.hypot(d[0], d[1]),
-        "depth_mm": 1e3 * abs(d[2]),
-        "yaw_deg": math.degrees(abs(math.atan2(Rr[1, 0], Rr[0, 0]))),
-        "tilt_deg": math.degrees(math.acos(np.clip(Rr[2, 2], -1.0, 1.0))),
-    }
 
 
 def observe(target: PlanarTarget, T_wc: np.ndarray) -> RegionObservation:
@@ -105,24 +72,6 @@ class KinsimResult:
 def _converged(err: dict[str, float], keyed: bool) -> bool:
     ok = err["lateral_mm"] <= TOL_LATERAL_MM and err["depth_mm"] <= TOL_DEPTH_MM
     return ok and (not keyed or err["yaw_deg"] <= TOL_YAW_DEG)
-
-
-def overshoot(e: np.ndarray, floor: float) -> float:
-    """How far a feature error crosses past zero, relative to its initial error."""
-    e0 = float(e[0])
-    past = float(np.max(-np.sign(e0) * e)) if e0 != 0 else float(np.max(np.abs(e)))
-    return max(0.0, past) / max(abs(e0), floor)
-
-
-def line_deviation(path: np.ndarray) -> float:
-    """Largest distance [path units] of a 2-D path (k, 2) from its start-end segment."""
-    a, b = path[0], path[-1]
-    d = b - a
-    n = float(np.linalg.norm(d))
-    if n < 1e-12:
-        return float(np.max(np.linalg.norm(path - a, axis=1)))
-    t = np.clip((path - a) @ d / n**2, 0.0, 1.0)
-    return float(np.max(np.linalg.norm(path - (a + t[:, None] * d), axis=1)))
 
 
 def run(

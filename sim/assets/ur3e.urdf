@@ -248,4 +248,16 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
   <link name="tool0"/>
+
+  <!-- The wrist camera (eye-in-hand mode, issue 14): a RealSense-like colour camera fixed on
+       the flange, 55 mm off the flange axis (tool0 -y), its lens 30 mm out from the flange
+       face, looking along the tool's z. wrist_camera_optical is the camera frame in OpenCV
+       axes (x right, y down, z forward): this fixed transform IS the hand-eye calibration
+       both Pinocchio and MuJoCo read. Massless frames; the stereo tasks do not use them. -->
+  <joint name="wrist_camera_joint" type="fixed">
+    <parent link="tool0"/>
+    <child link="wrist_camera_optical"/>
+    <origin xyz="0 -0.055 0.03" rpy="0 0 0"/>
+  </joint>
+  <link name="wrist_camera_optical"/>
 </robot>

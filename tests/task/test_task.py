@@ -16,7 +16,10 @@ import relations  # noqa: E402
 from qpservo.task.spec import ObjectSpec, Phase, Task, TaskError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-TASK_FILES = sorted((ROOT / "tasks").glob("*.yaml"))
+# stereo task files (eye-in-hand ones, mode: eye_in_hand, have their own schema and tests)
+TASK_FILES = sorted(
+    p for p in (ROOT / "tasks").glob("*.yaml") if "\nmode: eye_in_hand" not in p.read_text()
+)
 
 
 def make_task(**changes):

@@ -1,0 +1,217 @@
+"""The eye-in-hand episode: teach the desired region, then servo the wrist camera onto it.
+
+Everything runs behind qpservo's ``Robot`` / ``RGBDCamera`` / ``Clock`` protocols; the
+desired view comes from the world's ``desired_view()`` (on hardware: the frame captured
+with the arm jogged to the desired pose; in simulation: rendered there, the paper's
+Fig. 8). Ground truth (``truth()``) is read only to score the run.
+
+Per tick: capture RGB-D -> segment (region O) -> moments, extreme points, plane from
+depth -> ``EyeInHandServo.tick`` (features, nominal twist, QP) -> command. The loop ends
+when the feature errors have stayed settled for ``success.dwell_s``, at
+``success.max_time_s``, or when the port is lost; every exit commands zero velocity
+before anything else.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpservo.control.eye_in_hand import EyeInHandServo, MomentGoal
+from qpservo.perception.port_segmentation import SegmentationFailed, Segmenter
+from qpservo.perception.region_observation import observe_region
+from qpservo.run.convergence import overshoot, settle_time
+from qpservo.run.report import REPORT_FIELDS, ReportWriter, percentiles_ms
+
+# feature errors below these count as settled (x_n, y_n, a_n in metres, angles in rad)
+SETTLED = {"x_n": 1e-4, "y_n": 1e-4, "a_n": 3e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
+UNITS = {"x_n": "m", "y_n": "m", "a_n": "m", "alpha": "rad", "t_x": "1", "t_y": "1"}
+_FLOOR = {"x_n": 2e-4, "y_n": 2e-4, "a_n": 2e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
+
+
+@dataclass
+class PortLog:
+    t: list[float] = field(default_factory=list)
+    errors: dict[str, list[float]] = field(default_factory=dict)
+    pose: list[dict[str, float]] = field(default_factory=list)  # truth (scoring only)
+    alpha_controlled: list[bool] = field(default_factory=list)
+    tick_s: list[float] = field(default_factory=list)
+    qp_s: list[float] = field(default_factory=list)
+    perception_s: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+
+
+def teach(world: Any, segmenter: Segmenter, K: np.ndarray, z_star: float, alpha_tol: float):
+    """The goal from the desired view: its region's moments and the plane seen there."""
+    rgb, depth = world.desired_view()
+    masks = segmenter.segment(rgb)
+    mask = masks["port_top"]
+    obs = observe_region(masks.get("port_top_soft", mask), depth, K)
+    goal = MomentGoal(obs.moments, z_star, alpha_tol=alpha_tol, plane=obs.plane, name="taught")
+    return goal, rgb, mask
+
+
+class PortEpisode:
+    """One eye-in-hand episode (see module docstring)."""
+
+    def __init__(
+        self,
+        task: Any,
+        robot: Any,
+        camera: Any,
+        clock: Any,
+        *,
+        servo: EyeInHandServo,
+        segmenter: Segmenter,
+        scoring: Any = None,
+        report: ReportWriter | None = None,
+        frame_hook: Any = None,
+    ) -> None:
+        self.task, self.robot, self.camera, self.clock = task, robot, camera, clock
+        self.servo, self.segmenter, self.scoring = servo, segmenter, scoring
+        self.report = report or ReportWriter(None)
+        self.frame_hook = frame_hook
+        self.log = PortLog()
+        self.goal: MomentGoal | None = None
+        self.first: tuple[np.ndarray, np.ndarray] | None = None
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
+        self.desired: tuple[np.ndarray, np.ndarray] | None = None
+
+    def run(self) -> dict:
+        t_wall = time.perf_counter()
+        reason, status = "timeout", "ok"
+        try:
+            K = self.camera.intrinsics
+            c = self.task.controller
+            goal, rgb_d, mask_d = teach(
+                self.camera, self.segmenter, K, self.task.desired_distance_m, c.alpha_tol
+            )
+            self.goal, self.desired = goal, (rgb_d, mask_d)
+            self.report.update(
+                alpha_observable=goal.alpha_observable,
+                observability=(
+                    "alpha observable: the desired region has an orientation (keyed port); "
+                    "w_z servoed on alpha"
+                    if goal.alpha_observable
+                    else "alpha unobservable: the desired region has no orientation "
+                    "(ring-symmetric port); w_z held, yaw not servoed"
+                ),
+            )
+            reason = self._loop(K)
+        except SegmentationFailed as exc:
+            reason, status = f"port lost: {exc}", "failed"
+        except KeyboardInterrupt:
+            reason, status = "interrupted", "interrupted"
+            raise
+        except Exception as exc:
+            reason, status = f"{type(exc).__name__}: {exc}", "crashed"
+            raise
+        finally:
+            self.robot.command_joint_velocity(np.zeros(self.robot.dof))  # first, always
+            self._score(time.perf_counter() - t_wall)
+            self.result = self.report.finish(status, reason)
+        return self.result
+
+    def _loop(self, K: np.ndarray) -> str:
+        s = self.task.success
+        dt = self.clock.control_period_s
+        settled_since: float | None = None
+        goal = self.goal
+        assert goal is not None
+        while True:
+            t0 = time.perf_counter()
+            t = self.clock.now()
+            rgb, depth = self.camera.capture_rgbd()
+            masks = self.segmenter.segment(rgb)
+            mask = masks["port_top"]
+            obs = observe_region(masks.get("port_top_soft", mask), depth, K)
+            t1 = time.perf_counter()
+            qd, rec = self.servo.tick(self.robot.joint_positions(), obs, goal, dt)
+            self.robot.command_joint_velocity(qd)
+            self._record(t, rec, t1 - t0, time.perf_counter() - t0)
+            if self.first is None:
+                self.first = (rgb, mask)
+            self.last = (rgb, mask)
+            if self.frame_hook is not None:
+                self.frame_hook(t, rgb, mask, self.desired[1] if self.desired else None)
+            ok = all(abs(v) <= SETTLED[k] for k, v in rec.errors.items())
+            settled_since = (settled_since if settled_since is not None else t) if ok else None
+            if settled_since is not None and t - settled_since >= s.dwell_s:
+                return "converged: feature errors settled"
+            if rec.status == "failed":
+                return f"QP failed: {rec.solver_status}"
+            if self.clock.tick() > s.max_time_s:
+                return f"timeout ({s.max_time_s} s)"
+
+    def _record(self, t: float, rec, perception_s: float, tick_s: float) -> None:
+        L = self.log
+        L.t.append(t)
+        for k, v in rec.errors.items():
+            L.errors.setdefault(k, [np.nan] * (len(L.t) - 1)).append(v)
+        for k in L.errors:
+            if len(L.errors[k]) < len(L.t):
+                L.errors[k].append(np.nan)
+        L.alpha_controlled.append(rec.alpha_controlled)
+        L.tick_s.append(tick_s)
+        L.qp_s.append(rec.solve_time_s)
+        L.perception_s.append(perception_s)
+        L.status.append(rec.status)
+        if self.scoring is not None:
+            L.pose.append(self.scoring.truth().error)
+
+    def _score(self, wall_s: float) -> None:
+        L, s = self.log, self.task.success
+        obs_alpha = bool(self.goal is not None and self.goal.alpha_observable)
+        final: dict[str, Any] = {}
+        conv_t = None
+        success = None
+        if self.scoring is not None and L.pose:
+            e = self.scoring.truth().error
+            final = {
+                "lateral_mm": e["lateral_mm"],
+                "depth_mm": e["depth_mm"],
+                "yaw_deg": e["yaw_deg"] if obs_alpha else None,
+                "tilt_deg": e["tilt_deg"],
+            }
+            ok = np.array(
+                [
+                    p["lateral_mm"] <= s.lateral_mm
+                    and p["depth_mm"] <= s.depth_mm
+                    and (not obs_alpha or p["yaw_deg"] <= s.yaw_deg)
+                    for p in L.pose
+                ]
+            )
+            conv_t = settle_time(ok, np.asarray(L.t))
+            success = bool(ok[-1]) and conv_t is not None and conv_t <= s.max_time_s
+        errs = {k: np.asarray(v, float) for k, v in L.errors.items()}
+        self.report.update(
+            success=success,
+            final_pose_error=final or None,
+            final_feature_errors={k: float(v[-1]) for k, v in errs.items() if v.size},
+            convergence_time_s=conv_t,
+            overshoot={
+                k: overshoot(v[np.isfinite(v)], _FLOOR[k])
+                for k, v in errs.items()
+                if np.isfinite(v).any()
+            },
+            alpha_controlled_ticks=int(np.sum(L.alpha_controlled)),
+            ticks=len(L.t),
+            infeasible_ticks=int(sum(x != "optimal" for x in L.status)),
+            tick_ms=percentiles_ms(L.tick_s),
+            qp_ms=percentiles_ms(L.qp_s),
+            perception_ms=percentiles_ms(L.perception_s),
+            sim_time_s=L.t[-1] if L.t else 0.0,
+            wall_time_s=wall_s,
+        )
+
+
+def port_report(out_dir, **initial: Any) -> ReportWriter:
+    """A ReportWriter carrying only the eye-in-hand fields (not the stereo ones)."""
+    rep = ReportWriter(out_dir, **initial)
+    for k in REPORT_FIELDS:
+        if k not in initial and k not in ("success", "sim_time_s", "wall_time_s", "seed"):
+            rep.data.pop(k, None)
+    return rep
