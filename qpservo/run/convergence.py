@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+#: overshoot is measured against the initial error, or against this when the initial
+#: error is smaller (a feature starting at its goal has no transient to overshoot):
+#: 0.5 mm for x_n, y_n, a_n [m], 5 mrad for alpha and the plane tilt t_x, t_y
+OVERSHOOT_FLOOR = {"x_n": 5e-4, "y_n": 5e-4, "a_n": 5e-4, "alpha": 5e-3, "t_x": 5e-3, "t_y": 5e-3}
+
 
 def overshoot(e: np.ndarray, floor: float) -> float:
     """How far a feature error series (k,) crosses past zero, relative to its initial

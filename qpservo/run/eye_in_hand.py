@@ -23,13 +23,12 @@ import numpy as np
 from qpservo.control.eye_in_hand import EyeInHandServo, MomentGoal
 from qpservo.perception.port_segmentation import SegmentationFailed, Segmenter
 from qpservo.perception.region_observation import observe_region
-from qpservo.run.convergence import overshoot, settle_time
+from qpservo.run.convergence import OVERSHOOT_FLOOR, overshoot, settle_time
 from qpservo.run.report import REPORT_FIELDS, ReportWriter, percentiles_ms
 
 # feature errors below these count as settled (x_n, y_n, a_n in metres, angles in rad)
 SETTLED = {"x_n": 1e-4, "y_n": 1e-4, "a_n": 3e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
 UNITS = {"x_n": "m", "y_n": "m", "a_n": "m", "alpha": "rad", "t_x": "1", "t_y": "1"}
-_FLOOR = {"x_n": 2e-4, "y_n": 2e-4, "a_n": 2e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
 
 
 @dataclass
@@ -193,7 +192,7 @@ class PortEpisode:
             final_feature_errors={k: float(v[-1]) for k, v in errs.items() if v.size},
             convergence_time_s=conv_t,
             overshoot={
-                k: overshoot(v[np.isfinite(v)], _FLOOR[k])
+                k: overshoot(v[np.isfinite(v)], OVERSHOOT_FLOOR[k])
                 for k, v in errs.items()
                 if np.isfinite(v).any()
             },

@@ -25,7 +25,7 @@ from qpservo.control.eye_in_hand import (
     MomentGoal,
     RegionObservation,
 )
-from qpservo.run.convergence import line_deviation, overshoot
+from qpservo.run.convergence import OVERSHOOT_FLOOR, line_deviation, overshoot
 from qpservo.settings.eye_in_hand import EyeInHandSettings
 from qpservo.task.port import PortSpec, desired_pose, pose_error, start_pose
 from qpservo.testing.planar_projector import PlanarTarget, move_camera, rotation
@@ -46,8 +46,6 @@ K_DEFAULT = np.array([[385.0, 0.0, 319.5], [0.0, 385.0, 239.5], [0.0, 0.0, 1.0]]
 SIZE_DEFAULT = (640, 480)
 # convergence: the pose tolerances
 TOL_LATERAL_MM, TOL_DEPTH_MM, TOL_YAW_DEG = 0.5, 1.0, 0.5
-# an initial error below this is "already there" for the overshoot ratio
-_FLOOR = {"x_n": 2e-4, "y_n": 2e-4, "a_n": 2e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
 
 
 def observe(target: PlanarTarget, T_wc: np.ndarray) -> RegionObservation:
@@ -114,7 +112,7 @@ def run(
         converged=_converged(final, port.keyed),
         convergence_time_s=conv_t,
         final=final,
-        overshoot={k: overshoot(v, _FLOOR[k]) for k, v in e.items()},
+        overshoot={k: overshoot(v, OVERSHOOT_FLOOR[k]) for k, v in e.items()},
         path_deviation_px=line_deviation(np.asarray(cen)),
         alpha_controlled=alpha_on,
         ticks=n,
