@@ -102,8 +102,8 @@ class PortWorld:
         guess = HOME_Q.copy()
         guess[0] += math.atan2(xy[1], xy[0]) - math.atan2(-0.354, 0.131)
         guess[5] += yaw
-        self.desired_q = self._ik(self.T_wc_star, guess)
-        self.q0 = self._ik(T0, self.desired_q)
+        self.desired_q = self._ik_any(self.T_wc_star, (guess, HOME_Q))
+        self.q0 = self._ik_any(T0, (self.desired_q, guess))
         m = self.model
         mujoco.mj_resetData(m, d)
         d.mocap_pos[self._port] = T_wp[:3, 3]
@@ -136,6 +136,17 @@ class PortWorld:
         T[:3, :3] = d.xmat[self._cam_body].reshape(3, 3)
         T[:3, 3] = d.xpos[self._cam_body]
         return T
+
+    def _ik_any(self, T: np.ndarray, guesses) -> np.ndarray:
+        """IK from the first initial guess that converges (RuntimeError if none does)."""
+        err: RuntimeError | None = None
+        for g in guesses:
+            try:
+                return self._ik(T, g)
+            except RuntimeError as exc:
+                err = exc
+        assert err is not None
+        raise RuntimeError(f"{err} from every initial guess: is the pose within reach?")
 
     def _ik(self, T: np.ndarray, q_init: np.ndarray) -> np.ndarray:
         """Damped least squares on the camera body's pose (MuJoCo kinematics)."""

@@ -44,7 +44,7 @@ class WristCameraSettings(Section):
 class PanelSettings(Section):
     """The car-body panel the port sits in (a painted box, top face horizontal)."""
 
-    centre_xy_m: tuple[float, float] = (0.13, -0.40)
+    centre_xy_m: tuple[float, float] = (0.12, -0.32)  # within the UR3e's reach of all starts
     size_m: tuple[float, float] = (0.60, 0.45)
     top_z_m: float = Field(0.09, gt=0)
     rgba: tuple[float, float, float, float] = (0.45, 0.05, 0.07, 1.0)
