@@ -157,11 +157,20 @@ def _error_json(exc: relations.RelationError) -> dict[str, Any]:
 
 
 def _task_check(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
+    from qpservo.task.eye_in_hand import EyeInHandTask, task_mode
+
     out = out or sys.stdout
     status = EXIT_OK
     report: list[dict[str, Any]] = []
     for path in args.files:
         try:
+            if task_mode(path) == "eye_in_hand":
+                t = EyeInHandTask.from_yaml(path)
+                report.append({"file": path, "ok": True, "task": t.name, "mode": t.mode})
+                if not args.json:
+                    keyed = "keyed" if t.port.keyed else "keyless"
+                    print(f"ok   {path}: eye-in-hand task {t.name!r} ({keyed} port)", file=out)
+                continue
             task = Task.from_yaml(path)
         except TaskError as exc:
             status = EXIT_BAD
