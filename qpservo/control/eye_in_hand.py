@@ -253,8 +253,8 @@ class EyeInHandServo:
         v = np.zeros(6)
         v[cols] = -s.gain * np.linalg.lstsq(L[:, cols], e, rcond=None)[0]
         scale = max(
-            np.linalg.norm(v[:3]) / (0.9 * s.max_speed_m_s),
-            np.linalg.norm(v[3:]) / s.max_angular_speed_rad_s,
+            float(np.linalg.norm(v[:3])) / (0.9 * s.max_speed_m_s),
+            float(np.linalg.norm(v[3:])) / s.max_angular_speed_rad_s,
             1.0,
         )
         return (

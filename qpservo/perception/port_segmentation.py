@@ -86,9 +86,11 @@ class ClassicalPortSegmenter:
         return {"port_top": top, "ring": ring, "port_top_soft": coverage(img, top)}
 
     def _hinge(self, steel: np.ndarray, outer: np.ndarray, ring: np.ndarray) -> np.ndarray:
-        """Steel components (not the ring) within one ring radius of the ring's outline."""
+        """Steel components other than the ring, 1-50 % of its area, whose centroid lies
+        within two ring radii of the ring's centre."""
         (cx, cy), r = cv2.minEnclosingCircle(outer)
-        n, lab, stats, cent = cv2.connectedComponentsWithStats(steel & ~ring.astype(np.uint8), 8)
+        rest = (steel.astype(bool) & ~ring).astype(np.uint8)
+        n, lab, stats, cent = cv2.connectedComponentsWithStats(rest, connectivity=8)
         out = np.zeros(steel.shape, bool)
         for k in range(1, n):
             area = stats[k, cv2.CC_STAT_AREA]
