@@ -177,3 +177,22 @@ class Scoring(Protocol):
     def true_projection(self, side: str) -> np.ndarray: ...
     def mark_insertion_started(self) -> None: ...
     def success(self) -> SuccessReport: ...
+
+
+@runtime_checkable
+class RGBDCamera(Protocol):
+    """One camera on the flange (eye-in-hand) giving colour and depth, e.g. a RealSense."""
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) [px]."""
+        ...
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """(3, 3) camera matrix K [px], as calibrated."""
+        ...
+
+    def capture_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current (H, W, 3) uint8 RGB image and (H, W) depth along the optical axis [m]."""
+        ...
