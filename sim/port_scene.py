@@ -19,7 +19,7 @@ import math
 import mujoco
 import numpy as np
 
-from sim.scene import ARMATURE, GREY_DARK, GREY_ROBOT, JOINTS, KP, ROBOT_BODIES, URDF_PATH
+from sim.scene import GREY_DARK, URDF_PATH, set_up_arm
 
 STEEL_RGBA = (0.52, 0.53, 0.55, 1.0)
 OPENING_RGBA = (0.03, 0.03, 0.035, 1.0)
@@ -27,31 +27,6 @@ RING_HEIGHT = 0.004  # the ring stands this proud of the panel [m]
 OPENING_DEPTH = 0.0035  # the dark opening's floor below the ring's top face [m]
 FLOOR_RGBA = (0.55, 0.56, 0.57, 1.0)
 PORT_TOP_GEOMS = ("port_ring_top", "port_hinge")
-
-
-def _add_arm(spec: mujoco.MjSpec) -> None:
-    """Grey visual links, inert collision copies, gravity compensation, position+velocity
-    servos per joint (as sim.scene.build_spec does for the stereo world)."""
-    for gi, g in enumerate(spec.geoms):
-        g.contype = g.conaffinity = 0
-        if g.group == 1:
-            g.rgba = list(GREY_DARK if gi % 4 == 0 else GREY_ROBOT)
-        else:
-            g.group = 3
-    for name in ROBOT_BODIES:
-        spec.body(name).gravcomp = 1.0
-    for jname, kp, arm in zip(JOINTS, KP, ARMATURE, strict=True):
-        spec.joint(jname).armature = arm
-        pos = spec.add_actuator()
-        pos.name = f"{jname}_pos"
-        pos.target = jname
-        pos.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        pos.set_to_position(kp=kp)
-        vel = spec.add_actuator()
-        vel.name = f"{jname}_vel"
-        vel.target = jname
-        vel.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        vel.set_to_velocity(kv=1.0)  # set after compile from the mass matrix
 
 
 def _annulus_mesh(spec, name: str, r_out: float, r_in: float, z0: float, z1: float, *, n=128):
@@ -194,7 +169,7 @@ def build_port_spec(task, *, image_size: tuple[int, int]) -> mujoco.MjSpec:
     spec.visual.quality.offsamples = scene.render_samples
     spec.visual.map.znear = 0.01
     spec.stat.extent = 1.0
-    _add_arm(spec)
+    set_up_arm(spec)
     _materials(spec, task)
     _add_camera(spec, task)
     floor = spec.worldbody.add_geom()

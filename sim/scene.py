@@ -149,7 +149,7 @@ def build_spec(task, layout: Layout, *, image_size: tuple[int, int]) -> tuple[mu
     scene = task.scene
     spec = mujoco.MjSpec.from_file(str(URDF_PATH))
     _set_options(spec, task, image_size)
-    _set_up_arm(spec)
+    set_up_arm(spec)
     peg = peg_geometry(task.peg.shape, task.peg.size_m, task.peg.length_m)
     add_gripper(spec, spec.body("tool0"), peg)
     _add_table(spec, scene)
@@ -182,7 +182,7 @@ def _set_options(spec: mujoco.MjSpec, task, image_size: tuple[int, int]) -> None
     spec.stat.center = list(scene.look_at_m)
 
 
-def _set_up_arm(spec: mujoco.MjSpec) -> None:
+def set_up_arm(spec: mujoco.MjSpec) -> None:
     """The URDF arm: grey visuals, inert collision copies, gravity compensation, and a
     position and a velocity servo per joint."""
     # the arm: visual geoms grey, collision copies hidden and inert (links do not collide)
