@@ -137,6 +137,11 @@ class PortWorld:
         T[:3, 3] = d.xpos[self._cam_body]
         return T
 
+    def ik_camera(self, T_wc: np.ndarray) -> np.ndarray:
+        """Sim-side (benchmarks, teaching): joint values (6,) putting the camera at the pose
+        ``T_wc`` (4, 4), started from the desired configuration."""
+        return self._ik_any(np.asarray(T_wc, float), (self.desired_q, HOME_Q))
+
     def _ik_any(self, T: np.ndarray, guesses) -> np.ndarray:
         """IK from the first initial guess that converges (RuntimeError if none does)."""
         err: RuntimeError | None = None

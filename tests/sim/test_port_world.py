@@ -67,3 +67,15 @@ def test_desired_view_segments_to_the_true_region_and_sets_observability(keyed):
         assert w.truth().error["lateral_mm"] > 0.5
     finally:
         w.close()
+
+
+def test_ik_camera_puts_the_camera_at_the_asked_pose():
+    from qpservo.task.port import start_pose
+
+    w = _world(True)
+    try:
+        for seed in range(3):
+            T = w.T_wp @ start_pose(seed, lateral_m=0.02, depth_m=0.01, yaw_deg=90, tilt_deg=3)
+            np.testing.assert_allclose(w.camera_pose(w.ik_camera(T)), T, atol=1e-6)
+    finally:
+        w.close()
