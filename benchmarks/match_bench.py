@@ -311,6 +311,8 @@ def renders(folder: Path) -> dict:
             r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
             p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
             row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
+            if fr.get("angle_deg") is not None and m.angle_deg is not None:
+                row["angle_deg"] = abs((m.angle_deg - fr["angle_deg"] + 180.0) % 360.0 - 180.0)
             if fr.get("true_mask"):
                 tm = cv2.imread(str(folder / fr["true_mask"]), cv2.IMREAD_GRAYSCALE) > 127
                 truth = mask_moments(tm)
@@ -326,6 +328,7 @@ def renders(folder: Path) -> dict:
             "frames": len(rs),
             "within_1px_pct": float(100 * np.mean(np.asarray(pos) <= 1.0)),
             "pos_px": stats([p for p in pos if np.isfinite(p)]),
+            "angle_deg": stats([r["angle_deg"] for r in rs if "angle_deg" in r]),
             "ms": stats([r["ms"] for r in rs]),
         }
         for side in ("matched", "raw"):

@@ -59,6 +59,14 @@ def _pose(seed: int, args: argparse.Namespace) -> np.ndarray:
     )
 
 
+def port_angle_deg(world, q: np.ndarray) -> float:
+    """The image angle [deg] of the port's x axis seen from configuration ``q`` (x right,
+    y down, as the matcher's rotation acts on pixel coordinates)."""
+    R_wc = world.camera_pose(q)[:3, :3]
+    x_c = R_wc.T @ world.T_wp[:3, 0]
+    return float(np.degrees(np.arctan2(x_c[1], x_c[0])))
+
+
 def save_png(path: Path, image: np.ndarray) -> None:
     img = image.astype(np.uint8) * 255 if image.dtype == bool else image
     if img.ndim == 3:
@@ -86,6 +94,7 @@ def main(argv=None) -> int:
         save_png(args.out / "template.png", rgb)
         save_png(args.out / "template_mask.png", world.region_mask(world.desired_q))
         ref = port_centre_px(world, world.desired_q)
+        a0 = port_angle_deg(world, world.desired_q)
         for seed in range(args.n):
             world.reset(seed)
             q = world.q0 if args.starts else world.ik_camera(world.T_wp @ _pose(seed, args))
@@ -101,7 +110,8 @@ def main(argv=None) -> int:
             except SegmentationFailed:
                 pass
             u, v = port_centre_px(world, q)
-            frames.append({**frame, "x": float(u), "y": float(v)})
+            da = (port_angle_deg(world, q) - a0 + 180.0) % 360.0 - 180.0
+            frames.append({**frame, "x": float(u), "y": float(v), "angle_deg": da})
             print(f"\r{seed + 1}/{args.n} frames", end="", file=sys.stderr)
     print(file=sys.stderr)
     truth = {
