@@ -36,6 +36,11 @@ if TYPE_CHECKING:
 
 TOP_RADIUS_PX = 8.0  # the top pyramid level keeps the template at least this large
 SWEEP_RADIUS_PX = 24.0  # a weakly keyed template's angle is swept where it is this large
+# a template whose angle-telling (key) points are fewer than this share of its edge points is
+# weakly keyed too: its ring dominates eq. 2, so a plain coarse search ranks the angle by noise
+# (measured on the rendered refuelling port: a hinge with 5.9 % of the points, 14/60 angles right
+# without the sweep, 30/30 with it; the bracket's share is 58 %, the synthetic rings' 0.9 %)
+WEAK_KEY_SHARE = 0.15
 UNOBSERVABLE_PX = 2.0  # rotation information below this many px of tangential edge: none
 
 
@@ -124,7 +129,8 @@ class ShapeModel:
         self.sweep_level = int(
             np.clip(np.floor(np.log2(max(r_max / SWEEP_RADIUS_PX, 1.0))), 0, self.n_levels - 1)
         )
-        self.rotation_weak = self.rotation_observable and self._weak_at_top(coverage)
+        few_keys = float(self.levels[0].key.mean()) < WEAK_KEY_SHARE
+        self.rotation_weak = self.rotation_observable and (few_keys or self._weak_at_top(coverage))
         self._cache: dict = {}
 
     def _level(self, contours: list[EdgeContour], lv: int) -> LevelPoints:
