@@ -28,6 +28,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     show.add_argument("--no-jitter", action="store_true", help="exact trial, no randomisation")
     show.set_defaults(func=_cmd_show)
     sim.set_defaults(func=lambda args: (sim.print_help(), 2)[1])
+    from sim import data_cli
+
+    data_cli.add_commands(sub)  # ``qpservo data ...``
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
