@@ -14,7 +14,7 @@ import sys
 from importlib.metadata import entry_points
 
 # modules of this package that add command groups (each has add_commands(subparsers))
-_BUILTIN = ["qpservo.cli.relations", "qpservo.cli.select", "qpservo.cli.run"]
+_BUILTIN = ["qpservo.cli.relations", "qpservo.cli.select", "qpservo.cli.run", "qpservo.cli.train"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,161 @@
+"""Learned segmentation: a small U-Net run through OpenCV's ``cv2.dnn`` (no PyTorch here).
+
+``UNetSegmenter`` implements the ``Segmenter`` protocol of
+``qpservo.perception.port_segmentation``: ``segment(image_rgb) -> {name: (H, W) bool}``.
+The network is a fixed-input-size ONNX file shipped in ``qpservo/models/`` with a JSON
+sidecar (class names, input size, SHA-256 of the ONNX file) and a model card (``.md``).
+The image is resized to the network's input, the per-class logits are resized back to the
+full image (bilinear) and each pixel takes its arg-max class, so the masks are at full
+resolution and never overlap.
+
+Model files are read from the package only; nothing is fetched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from qpservo.errors import QPServoError
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+# task family -> the shipped model's file stem in MODELS_DIR
+FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
+
+
+class ModelFileError(QPServoError, RuntimeError):
+    """A segmentation model file is missing, corrupt or does not match its sidecar."""
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """The sidecar of a model file.
+
+    classes: class names, index 0 is the background (never returned as a mask).
+    input_size: (width, height) the ONNX graph was exported at [px].
+    sha256: hex digest of the ONNX file.
+    """
+
+    classes: tuple[str, ...]
+    input_size: tuple[int, int]
+    sha256: str
+
+    @classmethod
+    def read(cls, path: Path) -> ModelInfo:
+        try:
+            raw = json.loads(path.read_text())
+            info = cls(
+                classes=tuple(str(c) for c in raw["classes"]),
+                input_size=(int(raw["input_size"][0]), int(raw["input_size"][1])),
+                sha256=str(raw["sha256"]),
+            )
+        except FileNotFoundError as exc:
+            raise ModelFileError(
+                f"model sidecar {path} is missing: every .onnx in {MODELS_DIR} needs a "
+                "JSON beside it with classes, input_size, sha256 (qpservo train-seg writes it)"
+            ) from exc
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            raise ModelFileError(f"model sidecar {path} is not valid: {exc!r}") from exc
+        if len(info.classes) < 2 or info.classes[0] != "background":
+            raise ModelFileError(
+                f"model sidecar {path}: classes must start with 'background' and name at "
+                f"least one object, got {info.classes}"
+            )
+        return info
+
+
+def sha256_of(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class UNetSegmenter:
+    """Per-pixel classes from a fixed-size ONNX U-Net through ``cv2.dnn``.
+
+    model_path: the .onnx file; its sidecar is ``model_path.with_suffix('.json')``.
+    threads: OpenCV's thread count for inference (``None``: leave OpenCV's setting).
+    """
+
+    def __init__(self, model_path: str | Path, *, threads: int | None = None) -> None:
+        path = Path(model_path)
+        if not path.is_file():
+            raise ModelFileError(
+                f"segmentation model {path} not found; shipped models: "
+                f"{sorted(p.name for p in MODELS_DIR.glob('*.onnx'))} (train one with "
+                "`qpservo train-seg --data DIR --out MODEL.onnx`)"
+            )
+        self.info = ModelInfo.read(path.with_suffix(".json"))
+        digest = sha256_of(path)
+        if digest != self.info.sha256:
+            raise ModelFileError(
+                f"segmentation model {path} is corrupt or was replaced: SHA-256 {digest[:12]}.. "
+                f"!= {self.info.sha256[:12]}.. recorded in its sidecar"
+            )
+        try:
+            self.net = cv2.dnn.readNetFromONNX(str(path))
+        except cv2.error as exc:
+            raise ModelFileError(f"cv2.dnn cannot load {path}: {exc}") from exc
+        if threads is not None:
+            cv2.setNumThreads(int(threads))
+        self.path = path
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The object names ``segment`` returns (the classes without the background)."""
+        return self.info.classes[1:]
+
+    @classmethod
+    def for_task(cls, task, *, threads: int | None = None) -> UNetSegmenter:
+        """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``)."""
+        family = task_family(task)
+        path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
+        if not path.is_file():
+            raise ModelFileError(
+                f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
+                f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
+            )
+        return cls(path, threads=threads)
+
+    def logits(self, image_rgb: np.ndarray) -> np.ndarray:
+        """Raw network output (1, C, h, w) float32 at the network's input size."""
+        img = _check_rgb(image_rgb)
+        w, h = self.info.input_size
+        small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        blob = cv2.dnn.blobFromImage(small, scalefactor=1.0 / 255.0, swapRB=False)
+        self.net.setInput(blob)
+        return self.net.forward()
+
+    def labels(self, image_rgb: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 class index per pixel at the image's full resolution."""
+        out = self.logits(image_rgb)[0]
+        h, w = np.asarray(image_rgb).shape[:2]
+        up = [cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in out]
+        return np.argmax(np.stack(up), axis=0).astype(np.uint8)
+
+    def segment(self, image_rgb: np.ndarray) -> dict[str, np.ndarray]:
+        """{name: (H, W) bool} for every object class of the model."""
+        lab = self.labels(image_rgb)
+        return {n: lab == k for k, n in enumerate(self.info.classes) if k > 0}
+
+
+def task_family(task) -> str:
+    """'port' for an eye-in-hand refuelling-port task, 'stereo' for peg-in-hole."""
+    mode = getattr(task, "mode", None)
+    if mode == "eye_in_hand" or hasattr(task, "port"):
+        return "port"
+    return "stereo"
+
+
+def _check_rgb(image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(
+            f"UNetSegmenter: expected an (H, W, 3) uint8 RGB image, got {img.shape} {img.dtype}"
+        )
+    return np.ascontiguousarray(img)

@@ -1,0 +1,46 @@
+"""Training pipeline smoke test (needs the ``train`` extra; skipped without PyTorch): a few
+steps on tiny renders lower the loss, the export loads in cv2.dnn and matches PyTorch, and
+the sidecar lets UNetSegmenter run it. Without PyTorch the CLI says what to install."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from qpservo.cli.main import main
+from qpservo.perception.unet import UNetSegmenter
+from qpservo.task.spec import Task
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    from sim.dataset import render_split
+
+    root = tmp_path_factory.mktemp("tinyseg")
+    render_split([Task.from_yaml("tasks/cylinder.yaml")], root, "train", 4, size=(64, 48))
+    return root
+
+
+def test_a_few_steps_lower_the_loss_and_export_round_trips(tiny_data, tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    from qpservo.learn.train import train
+
+    res = train(tiny_data, tmp_path / "m.onnx", size=(64, 48), steps=4, batch=4, lr=1e-2)
+    assert len(res.losses) == 4 and res.n_samples == 4
+    assert res.losses[-1] < res.losses[0]
+    seg = UNetSegmenter(res.out)
+    ref = np.load(tmp_path / "m_ref.npz")
+    for img, logits in zip(ref["images"], ref["logits"], strict=True):
+        out = seg.logits(img)[0][:, :: int(ref["stride"]), :: int(ref["stride"])]
+        np.testing.assert_allclose(out, logits, atol=1e-4)
+    masks = seg.segment(np.zeros((120, 160, 3), np.uint8))
+    assert set(masks) == {"peg", "hole"} and masks["peg"].shape == (120, 160)
+
+
+def test_train_seg_without_torch_says_install_the_extra(tiny_data, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "torch", None)  # import torch -> ModuleNotFoundError
+    monkeypatch.delitem(sys.modules, "qpservo.learn.train", raising=False)
+    rc = main(["train-seg", "--data", str(tiny_data), "--out", str(tmp_path / "m.onnx")])
+    assert rc == 2
+    assert "train extra" in capsys.readouterr().err
