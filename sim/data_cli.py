@@ -13,7 +13,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     data = sub.add_parser("data", help="segmentation datasets rendered from the sim")
     dsub = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND")
     r = dsub.add_parser("render", help="render images + labels under randomised lighting")
-    r.add_argument("tasks", nargs="+", help="task files (YAML) of the peg-in-hole family")
+    r.add_argument("tasks", nargs="+", help="task files (YAML) of one family (stereo or port)")
     r.add_argument("--n", type=int, required=True, help="training samples per task")
     r.add_argument(
         "--test-n", type=int, default=None, help="held-out samples per task (default: n // 4)"
@@ -25,25 +25,24 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    from qpservo.task.eye_in_hand import EyeInHandTask, task_mode
     from qpservo.task.spec import Task
     from sim.dataset import render_split
 
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
-        tasks = [Task.from_yaml(t) for t in args.tasks]
+        tasks = [
+            EyeInHandTask.from_yaml(t) if task_mode(t) == "eye_in_hand" else Task.from_yaml(t)
+            for t in args.tasks
+        ]
+        if args.n < 0:
+            raise ValueError(f"--n must be >= 0, got {args.n}")
+        test_n = args.n // 4 if args.test_n is None else args.test_n
+        log = lambda m: print(m, end="", file=sys.stderr, flush=True)  # noqa: E731
+        made = render_split(tasks, args.out, "train", args.n, size=(w, h), log=log)
+        made += render_split(tasks, args.out, "test", test_n, size=(w, h), log=log)
     except (OSError, ValueError) as exc:
         print(f"qpservo data render: {exc}", file=sys.stderr)
         return 2
-    bad = [t.name for t in tasks if getattr(t, "mode", "stereo") == "eye_in_hand"]
-    if bad or args.n < 0:
-        print(
-            f"qpservo data render: only peg-in-hole tasks so far (not {bad}); --n >= 0",
-            file=sys.stderr,
-        )
-        return 2
-    test_n = args.n // 4 if args.test_n is None else args.test_n
-    log = lambda m: print(m, end="", file=sys.stderr, flush=True)  # noqa: E731
-    made = render_split(tasks, args.out, "train", args.n, size=(w, h), log=log)
-    made += render_split(tasks, args.out, "test", test_n, size=(w, h), log=log)
     print(f"rendered {made} new samples into {args.out}")
     return 0

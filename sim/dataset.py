@@ -11,7 +11,8 @@ and the arm, the lights' specular strength) and image-space effects (exposure ga
 defocus, motion blur, sensor noise, JPEG). Regimes push one of these to an extreme.
 The held-out split uses seeds from ``TEST_SEED_BASE`` on (never used in training).
 
-Not yet here: the eye-in-hand port family, distractors and occluders.
+Port family (``PortRenderer``): the wrist camera between the seeded start pose and the
+desired pose, label ``port_top`` (ring + hinge). Not yet here: distractors and occluders.
 """
 
 from __future__ import annotations
@@ -19,12 +20,15 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import mujoco
 import numpy as np
 
 STEREO_CLASSES = ("background", "peg", "hole")
+PORT_CLASSES = ("background", "port_top")
 REGIMES = (
     "nominal",
     "bright",
@@ -85,16 +89,77 @@ def draw_params(regime: str, rng: np.random.Generator, n_lights: int) -> dict:
     return p
 
 
+@dataclass(frozen=True)
+class SceneBase:
+    """The model fields a sample changes, as compiled (restored before each draw)."""
+
+    ambient: np.ndarray
+    light_dir: np.ndarray
+    light_diffuse: np.ndarray
+    geom_rgba: np.ndarray
+    mat_rgba: np.ndarray
+    mat_specular: np.ndarray
+    mat_shininess: np.ndarray
+
+    @classmethod
+    def of(cls, m: mujoco.MjModel) -> SceneBase:
+        return cls(
+            m.vis.headlight.ambient.copy(),
+            m.light_dir.copy(),
+            m.light_diffuse.copy(),
+            m.geom_rgba.copy(),
+            m.mat_rgba.copy(),
+            m.mat_specular.copy(),
+            m.mat_shininess.copy(),
+        )
+
+
+def draw_materials(seed: int, regime: str) -> dict:
+    """Material draws (specular, shininess scale) from their own stream, so they do not
+    shift the other draws of the sample."""
+    rng = np.random.default_rng((seed, 1))
+    lo, hi = (1.5, 2.5) if regime == "glare" else (0.6, 1.4)
+    return {
+        "mat_specular_scale": float(rng.uniform(lo, hi)),
+        "mat_shininess_scale": float(rng.uniform(0.6, 1.4)),
+    }
+
+
+def randomise_scene(m: mujoco.MjModel, p: dict, groups: list, base: SceneBase) -> None:
+    """Apply a sample's scene draws: each light's direction (tilted from its current one),
+    intensity and colour, the ambient light, colour jitter per geom group (on the geoms'
+    rgba and on their materials'), the materials' specular and shininess."""
+    for k in range(m.nlight):
+        d = m.light_dir[k].copy()
+        tilt = math.radians(p["light_tilt_deg"][k])
+        axis = np.cross(d, [0.0, 0.0, 1.0])
+        axis /= max(np.linalg.norm(axis), 1e-9)
+        d = d * math.cos(tilt) + np.cross(axis, d) * math.sin(tilt)  # Rodrigues, axis ⟂ d
+        m.light_dir[k] = d / np.linalg.norm(d)
+        m.light_diffuse[k] = m.light_diffuse[k] * p["light_scale"][k] * np.array(p["light_colour"])
+        m.light_specular[k] = [p["specular"]] * 3
+    m.vis.headlight.ambient = base.ambient * p["ambient_scale"] * np.array(p["light_colour"])
+    m.geom_rgba[:] = base.geom_rgba
+    m.mat_rgba[:] = base.mat_rgba
+    for group, jit in zip(groups, p["rgba_jitter"], strict=True):
+        m.geom_rgba[group, :3] = np.clip(base.geom_rgba[group, :3] + jit, 0.0, 1.0)
+        mats = sorted({int(m.geom_matid[g]) for g in group} - {-1})
+        m.mat_rgba[mats, :3] = np.clip(base.mat_rgba[mats, :3] + jit, 0.0, 1.0)
+    m.mat_specular[:] = np.clip(base.mat_specular * p.get("mat_specular_scale", 1.0), 0, 1)
+    m.mat_shininess[:] = np.clip(base.mat_shininess * p.get("mat_shininess_scale", 1.0), 0, 1)
+
+
 class StereoRenderer:
     """Draws and renders samples of the peg-in-hole family from one task's world."""
+
+    classes = STEREO_CLASSES
 
     def __init__(self, task, *, size: tuple[int, int]) -> None:
         from sim.world import World
 
         self.world = World(task, seed=0, trial=None, image_size=size, randomize=True)
         m, ids = self.world.model, self.world.ids
-        self._ambient = m.vis.headlight.ambient.copy()
-        self._rgba = m.geom_rgba.copy()
+        self._base = SceneBase.of(m)
         self._groups = [
             sorted(ids.peg_geoms),
             sorted(ids.red_geoms),
@@ -116,32 +181,14 @@ class StereoRenderer:
             return  # keep the drawn start pose
         w.arm.start(q)
 
-    def _scene(self, p: dict) -> None:
-        m = self.world.model
-        for k in range(m.nlight):
-            d = m.light_dir[k].copy()
-            tilt = math.radians(p["light_tilt_deg"][k])
-            axis = np.cross(d, [0.0, 0.0, 1.0])
-            axis /= max(np.linalg.norm(axis), 1e-9)
-            d = d * math.cos(tilt) + np.cross(axis, d) * math.sin(tilt)  # Rodrigues, axis ⟂ d
-            m.light_dir[k] = d / np.linalg.norm(d)
-            m.light_diffuse[k] = (
-                m.light_diffuse[k] * p["light_scale"][k] * np.array(p["light_colour"])
-            )
-            m.light_specular[k] = [p["specular"]] * 3
-        m.vis.headlight.ambient = self._ambient * p["ambient_scale"] * np.array(p["light_colour"])
-        m.geom_rgba[:] = self._rgba
-        for group, jit in zip(self._groups, p["rgba_jitter"], strict=True):
-            m.geom_rgba[group, :3] = np.clip(self._rgba[group, :3] + jit, 0.0, 1.0)
-
     def render(self, seed: int, regime: str) -> tuple[np.ndarray, np.ndarray, dict]:
         """One sample: (H, W, 3) uint8 RGB, (H, W) uint8 label, its record."""
         rng = np.random.default_rng(seed)
         w = self.world
-        w.reset(seed=seed, trial=None)  # restores the lights' intensity and direction
-        p = draw_params(regime, rng, w.model.nlight)
+        w.reset(seed=seed, trial=None)  # the trial's lights (intensity, direction)
+        p = draw_params(regime, rng, w.model.nlight) | draw_materials(seed, regime)
         self._place(p, rng)
-        self._scene(p)
+        randomise_scene(w.model, p, self._groups, self._base)
         view = "left" if rng.random() < 0.5 else "right"
         img = w.render(view)
         seg = w.segmentation(view)
@@ -150,6 +197,44 @@ class StereoRenderer:
         label[seg["peg"]] = 1 + STEREO_CLASSES[1:].index("peg")
         img = image_effects(img, p, rng)
         return img, label, {"seed": seed, "regime": regime, "view": view, "params": p}
+
+
+class PortRenderer:
+    """Samples of the eye-in-hand refuelling-port family: the wrist camera at a joint-space
+    blend of the seeded start pose and the desired pose (the approach's views), the port's
+    top face (ring + hinge) labelled ``port_top``."""
+
+    classes = PORT_CLASSES
+
+    def __init__(self, task, *, size: tuple[int, int]) -> None:
+        from sim.port_world import PortWorld
+
+        self.world = PortWorld(task, seed=0, image_size=size)
+        m = self.world.model
+        self._base = SceneBase.of(m)
+        top = set(self.world._top_geoms)
+        self._groups = [sorted(top), [i for i in range(m.ngeom) if i not in top], []]
+
+    def render(self, seed: int, regime: str) -> tuple[np.ndarray, np.ndarray, dict]:
+        rng = np.random.default_rng(seed)
+        w, m, b = self.world, self.world.model, self._base
+        w.reset(seed=seed)
+        m.light_dir[:], m.light_diffuse[:] = b.light_dir, b.light_diffuse
+        p = draw_params(regime, rng, m.nlight) | draw_materials(seed, regime)
+        p["pose_blend"] = float(rng.uniform(0.0, 1.0))
+        randomise_scene(m, p, self._groups, b)
+        q = w.q0 + p["pose_blend"] * (w.desired_q - w.q0)
+        img, _ = w.render_at(q)
+        label = w.region_mask(q).astype(np.uint8)
+        img = image_effects(img, p, rng)
+        return img, label, {"seed": seed, "regime": regime, "view": "wrist", "params": p}
+
+
+def renderer_for(task, *, size: tuple[int, int]):
+    """The family's renderer: PortRenderer for an eye-in-hand task, else StereoRenderer."""
+    if getattr(task, "mode", None) == "eye_in_hand":
+        return PortRenderer(task, size=size)
+    return StereoRenderer(task, size=size)
 
 
 def image_effects(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndarray:
@@ -189,7 +274,11 @@ def render_split(
         raise ValueError(f"split must be one of {tuple(SPLIT_SEED_BASE)}, got {split!r}")
     d = Path(out) / split
     d.mkdir(parents=True, exist_ok=True)
-    (Path(out) / "classes.json").write_text(json.dumps(list(STEREO_CLASSES)) + "\n")
+    families = {getattr(t, "mode", None) == "eye_in_hand" for t in tasks}
+    if len(families) != 1:
+        raise ValueError("render one task family per dataset (peg-in-hole or port), not both")
+    classes = PORT_CLASSES if families.pop() else STEREO_CLASSES
+    (Path(out) / "classes.json").write_text(json.dumps(list(classes)) + "\n")
     index = d / "index.jsonl"
     done = set()
     if index.is_file():
@@ -202,7 +291,7 @@ def render_split(
                 sid = f"{task.name}_{i:06d}"
                 if sid in done:
                     continue
-                renderer = renderer or StereoRenderer(task, size=size)
+                renderer = renderer or renderer_for(task, size=size)
                 seed = SPLIT_SEED_BASE[split] + ti * 100_000 + i
                 img, lab, rec = renderer.render(seed, REGIMES[seed % len(REGIMES)])
                 cv2.imwrite(str(d / f"{sid}.png"), img[..., ::-1])

@@ -79,3 +79,23 @@ def test_render_split_index_resume_and_heldout(task, tmp_path):
         assert "light_scale" in s.record["params"]
     lines = (tmp_path / "train" / "index.jsonl").read_text().splitlines()
     assert len({json.loads(x)["id"] for x in lines}) == 4
+
+
+def test_port_family_labels_are_the_region_mask(tmp_path):
+    from qpservo.task.eye_in_hand import EyeInHandTask
+    from sim.dataset import PortRenderer
+
+    r = PortRenderer(EyeInHandTask.from_yaml("tasks/refuel_port.yaml"), size=SIZE)
+    img, lab, rec = r.render(4, "coloured")
+    q = r.world.q0 + rec["params"]["pose_blend"] * (r.world.desired_q - r.world.q0)
+    assert np.array_equal(lab == 1, r.world.region_mask(q)) and (lab == 1).sum() > 20
+    assert img.shape == (SIZE[1], SIZE[0], 3) and rec["view"] == "wrist"
+    r.world.close()
+
+
+def test_one_family_per_dataset(task, tmp_path):
+    from qpservo.task.eye_in_hand import EyeInHandTask
+
+    port = EyeInHandTask.from_yaml("tasks/refuel_port.yaml")
+    with pytest.raises(ValueError, match="one task family per dataset"):
+        render_split([task, port], tmp_path, "train", 1, size=SIZE)
