@@ -33,6 +33,8 @@ phases:
     relation: "|u_peg - u_hole| < 3"
   - name: release
     kind: release
+perception:
+  segmenter: hsv             # hsv (colour thresholds) | unet (the shipped learned model)
 controller:
   gain: 2.0             # [1/s]: image error decays as exp(-2 t) (speed bounds permitting)
   # descend 35 mm below the rim (the hole is 45 mm deep), then release: the peg never

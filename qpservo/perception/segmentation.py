@@ -8,6 +8,7 @@ are kept: the red fixture's inner contour is the hole's top rim.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -210,18 +211,28 @@ def refine_contour(
 
 
 def segment_object(
-    image: np.ndarray, name: str, settings: PerceptionSettings, *, view: str = "?"
+    image: np.ndarray,
+    name: str,
+    settings: PerceptionSettings,
+    *,
+    view: str = "?",
+    raw: np.ndarray | None = None,
 ) -> ObjectMask:
-    """Segment one object ('peg' or 'hole') in one RGB image; raises SegmentationError."""
+    """Segment one object ('peg' or 'hole') in one RGB image; raises SegmentationError.
+    raw: the object's (H, W) uint8 {0, 255} mask from another segmenter (default: the
+    HSV thresholds of ``settings``); the clean-up and the contours are the same."""
     if name not in OBJECTS:
         raise ValueError(f"segment_object: object must be one of {OBJECTS}, got {name!r}")
-    ranges = settings.peg_hsv if name == "peg" else settings.hole_hsv
-    raw = clean_mask(hsv_mask(image, ranges), kernel_px=settings.morph_kernel_px)
+    if raw is None:
+        ranges = settings.peg_hsv if name == "peg" else settings.hole_hsv
+        raw = hsv_mask(image, ranges)
+    raw = clean_mask(raw, kernel_px=settings.morph_kernel_px)
     mask, area = largest_component(raw)
     if area < settings.min_area_px:
+        what = "perception.unet_model" if settings.segmenter == "unet" else f"perception.{name}_hsv"
         raise SegmentationError(
             f"{name} not found in the {view} image (largest {name} component has {area} px "
-            f"< min_area_px={settings.min_area_px}); check perception.{name}_hsv in the task "
+            f"< min_area_px={settings.min_area_px}); check {what} in the task "
             f"file and that the object is in view"
         )
     outer, inner = contours_of(mask)
@@ -241,7 +252,22 @@ def segment_object(
 def segment(image: np.ndarray, settings: PerceptionSettings, *, view: str = "?") -> dict:
     """Both objects in one view -> {'peg': ObjectMask, 'hole': ObjectMask}."""
     _check_image(image, f"segment({view})")
-    return {n: segment_object(image, n, settings, view=view) for n in OBJECTS}
+    raw: dict[str, np.ndarray | None] = dict.fromkeys(OBJECTS)
+    if settings.segmenter == "unet":
+        masks = unet_segmenter(settings.unet_model).segment(image)
+        raw = {n: masks[n].astype(np.uint8) * 255 for n in OBJECTS}
+    return {n: segment_object(image, n, settings, view=view, raw=raw[n]) for n in OBJECTS}
+
+
+@functools.lru_cache(maxsize=4)
+def unet_segmenter(model_path: str | None):
+    """The learned segmenter of ``perception.segmenter: unet``: the shipped stereo model or
+    ``model_path``. Loaded once per path (the loaded network is read-only; the cache keeps a
+    run from reading the file every frame)."""
+    from qpservo.perception.unet import FAMILY_MODELS, MODELS_DIR, UNetSegmenter
+
+    path = model_path or MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"
+    return UNetSegmenter(path)
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

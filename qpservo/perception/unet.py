@@ -132,16 +132,35 @@ class UNetSegmenter:
         return self.net.forward()
 
     def labels(self, image_rgb: np.ndarray) -> np.ndarray:
-        """(H, W) uint8 class index per pixel at the image's full resolution."""
+        """(H, W) uint8 class index per pixel at the image's full resolution: the logits
+        resized bilinearly (all classes in one ``cv2.resize``), then the arg-max."""
         out = self.logits(image_rgb)[0]
         h, w = np.asarray(image_rgb).shape[:2]
-        up = [cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in out]
-        return np.argmax(np.stack(up), axis=0).astype(np.uint8)
+        return argmax_upsampled(out, (w, h))
 
     def segment(self, image_rgb: np.ndarray) -> dict[str, np.ndarray]:
         """{name: (H, W) bool} for every object class of the model."""
         lab = self.labels(image_rgb)
         return {n: lab == k for k, n in enumerate(self.info.classes) if k > 0}
+
+
+def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(C, h, w) logits -> (H, W) uint8 arg-max class of the bilinearly resized logits.
+    size: (W, H). Ties go to the lower class (as ``np.argmax``)."""
+    hwc = np.ascontiguousarray(logits.transpose(1, 2, 0), np.float32)
+    w, h = size
+    chunks = [  # cv2.resize takes up to 4 channels at once
+        cv2.resize(hwc[..., k : k + 4], (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w, -1)
+        for k in range(0, hwc.shape[2], 4)
+    ]
+    up = np.concatenate(chunks, axis=2)
+    lab = np.zeros(up.shape[:2], np.uint8)
+    best = up[..., 0].copy()
+    for k in range(1, up.shape[2]):
+        m = up[..., k] > best
+        lab[m] = k
+        np.maximum(best, up[..., k], out=best)
+    return lab
 
 
 def task_family(task) -> str:

@@ -22,6 +22,14 @@ class PerceptionSettings(Section):
         default_factory=lambda: [((0, 100, 30), (10, 255, 255)), ((170, 100, 30), (180, 255, 255))]
     )
     tracking: Literal["lk", "reanchor"] = "reanchor"
+    segmenter: Literal["hsv", "unet"] = Field(
+        "hsv",
+        description="hsv: the colour thresholds below; unet: the learned segmentation "
+        "(qpservo.perception.unet, the shipped stereo model unless unet_model is set)",
+    )
+    unet_model: str | None = Field(
+        None, description="segmenter unet: an .onnx path instead of the shipped stereo model"
+    )
     # segmentation clean-up
     morph_kernel_px: int = Field(3, ge=1, description="opening/closing kernel size [px]")
     min_area_px: int = Field(200, ge=1, description="smallest accepted object area [px^2]")

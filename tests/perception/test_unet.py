@@ -1,0 +1,122 @@
+"""UNetSegmenter (cv2.dnn, no PyTorch): the shipped model's contract against its stored
+PyTorch outputs, the Segmenter interface on a real render, the task-file switch, and clear
+errors for a missing or corrupt model."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from qpservo.perception import UNetSegmenter, segment
+from qpservo.perception.port_segmentation import Segmenter
+from qpservo.perception.segmentation import iou
+from qpservo.perception.unet import MODELS_DIR, ModelFileError, sha256_of
+from qpservo.settings import PerceptionSettings
+from qpservo.task.spec import Task
+
+SHIPPED = MODELS_DIR / "unet_stereo.onnx"
+
+
+@pytest.fixture(scope="module")
+def seg():
+    return UNetSegmenter(SHIPPED)
+
+
+@pytest.fixture(scope="module")
+def render():
+    """A held-out-seed render of the peg-in-hole cell (nominal light) and its labels."""
+    from sim.dataset import TEST_SEED_BASE, StereoRenderer
+
+    r = StereoRenderer(Task.from_yaml("tasks/cylinder.yaml"), size=(320, 240))
+    img, lab, _ = r.render(TEST_SEED_BASE + 900, "nominal")
+    r.world.close()
+    return img, lab
+
+
+def test_shipped_model_through_cv2_dnn_matches_stored_pytorch_outputs(seg):
+    ref = np.load(SHIPPED.with_name("unet_stereo_ref.npz"))
+    k = int(ref["stride"])
+    for img, logits in zip(ref["images"], ref["logits"], strict=True):
+        out = seg.logits(img)[0][:, ::k, ::k]
+        np.testing.assert_allclose(out, logits, atol=1e-4, rtol=0)
+
+
+def test_segmenter_interface_on_a_render(seg, render):
+    img, lab = render
+    assert isinstance(seg, Segmenter)
+    masks = seg.segment(img)
+    assert set(masks) == {"peg", "hole"}
+    for m in masks.values():
+        assert m.dtype == bool and m.shape == img.shape[:2]
+    assert not (masks["peg"] & masks["hole"]).any()
+    assert iou(masks["peg"], lab == 1) > 0.7
+    assert iou(masks["hole"], lab == 2) > 0.7
+
+
+def test_for_task_picks_the_family_model():
+    s = UNetSegmenter.for_task(Task.from_yaml("tasks/cylinder.yaml"))
+    assert s.path == SHIPPED and s.names == ("peg", "hole")
+
+
+def test_for_task_without_a_shipped_model_says_so():
+    class PortTask:
+        mode = "eye_in_hand"
+
+    if (MODELS_DIR / "unet_port.onnx").exists():
+        pytest.skip("a port model is shipped")
+    with pytest.raises(ModelFileError, match="no shipped U-Net for the 'port'"):
+        UNetSegmenter.for_task(PortTask())
+
+
+def test_missing_model_file(tmp_path):
+    with pytest.raises(ModelFileError, match="not found"):
+        UNetSegmenter(tmp_path / "nope.onnx")
+
+
+def test_corrupt_model_file(tmp_path):
+    bad = tmp_path / "m.onnx"
+    shutil.copy(SHIPPED, bad)
+    shutil.copy(SHIPPED.with_suffix(".json"), bad.with_suffix(".json"))
+    data = bytearray(bad.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ModelFileError, match="corrupt"):
+        UNetSegmenter(bad)
+
+
+def test_unloadable_model_with_matching_sidecar(tmp_path):
+    bad = tmp_path / "m.onnx"
+    bad.write_bytes(b"not an onnx graph")
+    side = json.loads(SHIPPED.with_suffix(".json").read_text())
+    side["sha256"] = sha256_of(bad)
+    bad.with_suffix(".json").write_text(json.dumps(side))
+    with pytest.raises(ModelFileError, match="cannot load"):
+        UNetSegmenter(bad)
+
+
+def test_missing_or_bad_sidecar(tmp_path):
+    m = tmp_path / "m.onnx"
+    shutil.copy(SHIPPED, m)
+    with pytest.raises(ModelFileError, match="sidecar .* is missing"):
+        UNetSegmenter(m)
+    m.with_suffix(".json").write_text('{"classes": ["peg"], "input_size": [8, 8], "sha256": ""}')
+    with pytest.raises(ModelFileError, match="background"):
+        UNetSegmenter(m)
+
+
+def test_bad_image_is_a_value_error(seg):
+    with pytest.raises(ValueError, match="uint8 RGB"):
+        seg.segment(np.zeros((10, 10), np.uint8))
+
+
+def test_perception_segmenter_setting(render):
+    img, lab = render
+    default = PerceptionSettings()
+    assert default.segmenter == "hsv"
+    hsv = segment(img, default, view="left")
+    unet = segment(img, PerceptionSettings(segmenter="unet"), view="left")
+    for name, k in (("peg", 1), ("hole", 2)):
+        assert iou(unet[name].mask, lab == k) > 0.7
+        assert unet[name].outer.shape[1] == 2 and hsv[name].area_px > 0
+    assert Task.from_yaml("tasks/square.yaml").perception.segmenter == "hsv"
