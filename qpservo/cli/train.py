@@ -21,6 +21,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--base", type=int, default=8, help="channels of the first level")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--class-weights",
+        choices=("sqrt", "none"),
+        default="sqrt",
+        help="cross-entropy class weights: inverse sqrt frequency, or none",
+    )
     p.set_defaults(func=_cmd_train)
 
 
@@ -53,6 +59,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             base=args.base,
             seed=args.seed,
             threads=args.threads,
+            weighting=args.class_weights,
             log=lambda m: print(m, file=sys.stderr, flush=True),
         )
     except ValueError as exc:

@@ -64,10 +64,15 @@ def train(
     base: int = 8,
     seed: int = 0,
     threads: int = 2,
+    weighting: str = "sqrt",
     log=None,
 ) -> TrainResult:
     """Train for ``steps`` Adam steps on random batches of ``data``'s train split, export.
-    size: (w, h), multiples of 8."""
+    size: (w, h), multiples of 8. weighting: ``sqrt`` weighs each class's cross-entropy by
+    the inverse square root of its pixel frequency (pushes the boundary outwards: masks
+    come out dilated); ``none``: plain cross-entropy."""
+    if weighting not in ("sqrt", "none"):
+        raise ValueError(f"train: weighting must be 'sqrt' or 'none', got {weighting!r}")
     if size[0] % 8 or size[1] % 8:
         raise ValueError(f"train: size {size} must be multiples of 8 (three 2x poolings)")
     torch.manual_seed(seed)
@@ -76,7 +81,8 @@ def train(
     classes = read_classes(data)
     x, y = load_arrays(data, "train", size)
     model = UNet(len(classes), base=base)
-    loss_fn = nn.CrossEntropyLoss(weight=torch.from_numpy(class_weights(y, len(classes))))
+    weight = torch.from_numpy(class_weights(y, len(classes))) if weighting == "sqrt" else None
+    loss_fn = nn.CrossEntropyLoss(weight=weight)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 2))
     losses, t0 = [], time.perf_counter()

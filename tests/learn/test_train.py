@@ -44,3 +44,13 @@ def test_train_seg_without_torch_says_install_the_extra(tiny_data, tmp_path, mon
     rc = main(["train-seg", "--data", str(tiny_data), "--out", str(tmp_path / "m.onnx")])
     assert rc == 2
     assert "train extra" in capsys.readouterr().err
+
+
+def test_class_weights_and_bad_weighting(tiny_data, tmp_path):
+    pytest.importorskip("torch")
+    from qpservo.learn.train import class_weights, train
+
+    w = class_weights(np.array([0] * 90 + [1] * 9 + [2] * 1), 3)
+    assert w[0] < w[1] < w[2] and np.isclose(w.mean(), 1.0)
+    with pytest.raises(ValueError, match="weighting"):
+        train(tiny_data, tmp_path / "m.onnx", size=(64, 48), steps=1, weighting="cubic")
