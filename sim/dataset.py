@@ -244,10 +244,10 @@ def image_effects(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndar
         out = cv2.GaussianBlur(out, (0, 0), p["defocus_sigma_px"])
     if p["motion_px"] >= 1.0:
         n = int(math.ceil(p["motion_px"])) | 1
-        k = np.zeros((n, n), np.float32)
-        k[n // 2, :] = 1.0
+        line = np.zeros((n, n), np.float32)
+        line[n // 2, :] = 1.0
         rot = cv2.getRotationMatrix2D((n / 2 - 0.5, n / 2 - 0.5), p["motion_angle_deg"], 1.0)
-        k = cv2.warpAffine(k, rot, (n, n))
+        k = np.asarray(cv2.warpAffine(line, rot, (n, n)), np.float32)
         out = cv2.filter2D(out, -1, k / max(k.sum(), 1e-6))
     out = out + rng.normal(0.0, p["noise_sigma"], out.shape).astype(np.float32)
     out = np.clip(out, 0, 255).astype(np.uint8)
@@ -255,7 +255,10 @@ def image_effects(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndar
         ok, buf = cv2.imencode(
             ".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, p["jpeg_quality"]]
         )
-        out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        if decoded is None:
+            raise RuntimeError("JPEG round trip failed (cv2.imdecode returned nothing)")
+        out = decoded[..., ::-1]
     return np.ascontiguousarray(out)
 
 
