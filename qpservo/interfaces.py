@@ -4,7 +4,8 @@ The episode loop talks only to these. ``sim.World`` is one implementation; a rea
 UR3e (RTDE ``speedj``) with two real cameras would be another. Nothing in qpservo/
 may assume it runs in simulation, and ground truth is never read through these:
 
-* :class:`Robot`, :class:`StereoCamera`, :class:`Clock` -- what the loop drives and reads;
+* :class:`Robot`, :class:`StereoCamera`, :class:`Clock` -- what the loop drives and reads
+  (:class:`ForceSensing`: an optional contact-force signal of the robot);
 * :class:`WorldBackend` -- what the runner needs to set an episode up (robot description,
   image size, a rough first guess of each camera), opened by name from the
   ``qpservo.worlds`` entry points;
@@ -43,8 +44,23 @@ class Robot(Protocol):
         (joint servos with an acceleration limit) until the next command."""
         ...
 
+    def stop(self, deceleration_rad_s2: float) -> None:
+        """Bring every joint to rest, each decelerating at most ``deceleration_rad_s2``
+        [rad/s^2] (UR's ``speedStop``/``stopj``); a later velocity command resumes motion."""
+        ...
+
     def set_gripper(self, closed: bool) -> None:
         """Close (grasp) or open (release) the gripper."""
+        ...
+
+
+@runtime_checkable
+class ForceSensing(Protocol):
+    """Optional: a contact-force signal of the robot (the simulator's peg-fixture force,
+    a UR's TCP force magnitude). The safety layer stops the arm on it."""
+
+    def contact_force_N(self) -> float:
+        """The current contact force magnitude [N]."""
         ...
 
 
@@ -176,4 +192,6 @@ class Scoring(Protocol):
     def truth(self) -> Truth: ...
     def true_projection(self, side: str) -> np.ndarray: ...
     def mark_insertion_started(self) -> None: ...
-    def success(self) -> SuccessReport: ...
+    def success(self, *, settle: bool = True) -> SuccessReport:
+        """Score the run; ``settle=False``: as it stands now (no extra physics)."""
+        ...

@@ -57,6 +57,7 @@ class Arm:
         self.q_ref = np.zeros(6)
         self.qd_ref = np.zeros(6)
         self.qd_cmd = np.zeros(6)
+        self.stop_decel: float | None = None  # [rad/s^2] while a commanded stop is active
 
     # ------------------------------------------------------------------ start
     def start(self, q0: np.ndarray) -> None:
@@ -85,6 +86,7 @@ class Arm:
         d.ctrl[ids.act_vel] = 0.0
         self.released_at = None
         self.stopped = False
+        self.stop_decel = None
 
     def _tune_servos(self) -> None:
         """Critically damped joint servos: kv = 2 sqrt(kp * M_jj) at the start pose."""
@@ -132,6 +134,16 @@ class Arm:
         if self.stopped:
             return  # protective stop: the arm ignores motion commands until reset()
         self.qd_cmd = np.clip(qd, -self.qd_max, self.qd_max)
+        self.stop_decel = None  # a motion command ends a commanded stop
+
+    def stop(self, deceleration_rad_s2: float) -> None:
+        """Commanded stop (UR ``speedStop``/``stopj``): the velocity reference ramps to zero,
+        each joint decelerating at ``deceleration_rad_s2`` [rad/s^2], until a new command."""
+        a = float(deceleration_rad_s2)
+        if not (math.isfinite(a) and a > 0):
+            raise ValueError(f"stop deceleration must be positive and finite, got {a}")
+        self.qd_cmd = np.zeros(6)
+        self.stop_decel = a
 
     def protective_stop(self) -> None:
         """Stop where the arm is and hold (like the UR's force safety limit)."""
@@ -144,8 +156,8 @@ class Arm:
         """``n`` physics steps tracking the velocity reference; ``after_step`` after each."""
         m, d, ids = self.model, self.data, self.ids
         dt = m.opt.timestep
-        amax = self.accel_limit * dt
         for _ in range(n):
+            amax = (self.accel_limit if self.stop_decel is None else self.stop_decel) * dt
             # velocity reference over [t, t + dt], under the acceleration limit; stop at a
             # joint limit (the reference would leave the range within this step)
             self.qd_ref += np.clip(self.qd_cmd - self.qd_ref, -amax, amax)

@@ -197,6 +197,15 @@ class World:
     def command_joint_velocity(self, qd: np.ndarray) -> None:
         self.arm.command(qd)
 
+    def stop(self, deceleration_rad_s2: float) -> None:
+        """Ramp every joint to rest at ``deceleration_rad_s2`` [rad/s^2] (``speedStop``)."""
+        self.arm.stop(deceleration_rad_s2)
+
+    def contact_force_N(self) -> float:
+        """The robot's contact-force signal [N]: the peg-fixture normal force (the
+        simulator's analogue of a UR's TCP force; ``ForceSensing``)."""
+        return float(self.monitor.last_force)
+
     def set_gripper(self, closed: bool) -> None:
         """Close: fingers close and, if the peg sits between them, it is welded to the
         gripper. Open: the weld is switched off and the fingers open."""

@@ -17,8 +17,15 @@ from importlib.metadata import entry_points
 _BUILTIN = ["qpservo.cli.relations", "qpservo.cli.select", "qpservo.cli.run"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr, exit status 2 (sub-commands inherit it)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="qpservo",
         description="Calibration-free, constraint-safe stereo visual servoing.",
     )

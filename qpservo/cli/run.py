@@ -65,6 +65,7 @@ def _episode_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="sim", help="world backend (entry point qpservo.worlds)")
     p.add_argument(
         "--image-size",
+        type=_image_size,
         default=None,
         metavar="WxH",
         help="camera resolution, e.g. 320x240 (default: the task file's)",
@@ -76,14 +77,34 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
         return None
     try:
         w, h = (int(x) for x in text.lower().split("x"))
+        if w <= 0 or h <= 0:
+            raise ValueError
     except ValueError:
-        msg = f"qpservo: --image-size expects WxH such as 640x480, got {text!r}"
-        raise SystemExit(msg) from None
+        raise argparse.ArgumentTypeError(
+            f"expects WxH with positive integers such as 640x480, got {text!r}"
+        ) from None
     return w, h
+
+
+def check_writable(out: str | Path) -> None:
+    """Make ``out`` (a folder) and prove a file can be written there, before the robot
+    moves; ``OSError`` with what to fix otherwise."""
+    path = Path(out)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".qpservo-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(
+            f"cannot write to the output folder {str(path)!r} ({exc.strerror or exc}); "
+            "choose a writable --out"
+        ) from None
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from qpservo.run.runner import EpisodeOptions, run_episode_file
+    from qpservo.run.safety import Terminated, terminate_on_signals
 
     out = args.out or f"runs/{Path(args.task).stem}-{args.seed}"
     opts = EpisodeOptions(
@@ -93,16 +114,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
         transcript=args.transcript,
         controller=args.controller,
         world=args.world,
-        image_size=_image_size(args.image_size),
+        image_size=args.image_size,
         video=not args.no_video,
         progress=not args.quiet,
         record=args.record,
     )
     try:
-        report = run_episode_file(args.task, out_dir=out, options=opts)
+        check_writable(out)
+    except OSError as exc:
+        print(f"qpservo run: {exc}", file=sys.stderr)
+        return 2
+    try:
+        with terminate_on_signals():
+            report = run_episode_file(args.task, out_dir=out, options=opts)
     except KeyboardInterrupt:
         print(f"\ninterrupted; partial report in {out}/report.json", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"\n{exc}; the arm was stopped; report in {out}/report.json", file=sys.stderr)
+        return exc.exit_code
     except ValueError as exc:  # bad task file, bad relation, ... (clear messages)
         print(f"qpservo run: {exc}", file=sys.stderr)
         return 2
@@ -186,7 +216,7 @@ def _job_options(job: Any, args: argparse.Namespace) -> dict[str, Any]:
         transcript=_episode_transcript(args.transcript, job),
         controller=job.controller,
         world=args.world,
-        image_size=_image_size(args.image_size),
+        image_size=args.image_size,
         video=False,
         progress=False,
         record=args.record,

@@ -27,6 +27,14 @@ from qpservo.phases.machine import PhaseMachine
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
 from qpservo.run.report import ReportWriter
+from qpservo.run.safety import (
+    ContactGuard,
+    SafetySettings,
+    Terminated,
+    Watchdog,
+    stop_and_wait,
+    stop_robot,
+)
 
 __all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
 
@@ -65,6 +73,7 @@ class Episode:
         report: ReportWriter | None = None,
         seed: int = 0,
         limits: LoopLimits = LoopLimits(),
+        safety: SafetySettings | None = None,
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
     ) -> None:
@@ -77,6 +86,14 @@ class Episode:
         self.report = report or ReportWriter(None)
         self.seed = seed
         self.limits = limits
+        self.safety = safety = safety or SafetySettings()
+        self.watchdog = Watchdog(
+            robot,
+            timeout_s=safety.watchdog_timeout_s,
+            deceleration_rad_s2=safety.stop_deceleration_rad_s2,
+            now=clock.now,
+        )
+        self.guard = ContactGuard(robot, safety)
         self.progress = progress
         self.frame_hook = frame_hook
         self.metrics = EpisodeMetrics()
@@ -148,6 +165,8 @@ class Episode:
         )
         if kind == "insertion" and self.scoring is not None:
             self.scoring.mark_insertion_started()
+        self.report.update(phases=self.phases)
+        self.report.flush()  # a killed run still shows the phases it reached
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -158,13 +177,18 @@ class Episode:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
-        """Run to the end (or an error); returns the report dict. The report file is
-        flushed after selection, at release and at the end, also on a crash or Ctrl-C."""
+        """Run to the end (or an error); returns the report dict. Every exit (success,
+        abort, exception, Ctrl-C, :class:`~qpservo.run.safety.Terminated`) first stops the
+        arm (deceleration-bounded) and waits for it to rest, then writes the report. The
+        report file is flushed after selection, at every phase change and at the end."""
         self.report.update(seed=self.seed)
         try:
             self._run()
         except KeyboardInterrupt:
             self._finish("interrupted", "interrupted by the user (Ctrl-C)")
+            raise
+        except Terminated as exc:
+            self._finish("terminated", str(exc))
             raise
         except EpisodeAbort as exc:
             return self._finish("failed", str(exc))
@@ -211,6 +235,9 @@ class Episode:
                     f"in phase {self.machine.phase.name!r}"
                 )
             t_tick0 = time.perf_counter()
+            contact = self.guard.check(self.machine.phase.kind)
+            if contact is not None:
+                self._abort(f"{contact} at t={t:.2f}s")
             q = robot.joint_positions()
             p = self.servo.model.point(q)
             if released_at is None:
@@ -220,11 +247,11 @@ class Episode:
             goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
             self._phase_log(t)
             if self.machine.failed:
-                raise EpisodeAbort(self.machine.failed)
+                self._abort(self.machine.failed)
             spec = self.machine.phase
             if spec.kind == "release":
+                self._command(np.zeros(robot.dof))
                 if released_at is None:
-                    robot.command_joint_velocity(np.zeros(robot.dof))
                     robot.set_gripper(False)
                     released_at = t
                     self.report.flush()
@@ -234,12 +261,11 @@ class Episode:
                 continue
             qd, rec = self.servo.tick(q, y_peg, self.y_hole, goal, self.clock.control_period_s)
             if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
-                robot.command_joint_velocity(np.zeros(robot.dof))
-                raise EpisodeAbort(
+                self._abort(
                     f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
                     f"{', '.join(rec.violated) or '-'}"
                 )
-            robot.command_joint_velocity(qd)
+            self._command(qd)
             self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
             truth = self.scoring.truth() if self.scoring is not None else None
             self.metrics.score(truth, goal, spec, self.y_hole)
@@ -252,14 +278,34 @@ class Episode:
             if self.frame_hook is not None:
                 self.frame_hook(t, images, y_peg, self.y_hole, goal)
 
+    def _command(self, qd: np.ndarray) -> None:
+        """A fresh motion command (feeds the watchdog)."""
+        self.robot.command_joint_velocity(qd)
+        self.watchdog.feed()
+
+    def _abort(self, reason: str) -> None:
+        """Stop the arm, then end the episode as failed with ``reason``."""
+        stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+        raise EpisodeAbort(reason)
+
     def _tick(self) -> float:
         t0 = time.perf_counter()
+        self.watchdog.check()  # never a control period on a stale command
         t = self.clock.tick()
         self.log.clock_s.append(time.perf_counter() - t0)
         return t
 
     # ------------------------------------------------------------------ report
+    def _stop_on_exit(self, reason: str) -> dict[str, Any]:
+        """The exit's stop: commanded, then waited for (bounded); its record."""
+        try:
+            return stop_and_wait(self.robot, self.clock, reason, self.safety).as_dict()
+        except Exception as exc:  # a broken robot/clock must not hide the run's outcome
+            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+            return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
+
     def _finish(self, status: str, reason: str) -> dict:
+        stop = self._stop_on_exit(reason)
         t_end = self.clock.now()
         if self.phases and self.phases[-1]["end_s"] is None:
             self.phases[-1]["end_s"] = t_end
@@ -269,6 +315,9 @@ class Episode:
             "phases": self.phases,
             **self.metrics.fields(perception_s),
             "sim_time_s": t_end,
+            "stop": stop,
+            "watchdog_trips_s": list(self.watchdog.trips),
+            **self.guard.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }
         if self.scoring is not None:
@@ -285,21 +334,21 @@ class Episode:
                 s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
             }
         }
-        try:
-            sr = self.scoring.success() if status == "ok" else None
+        try:  # a run that did not finish is scored as it stands (no settling physics)
+            sr = self.scoring.success(settle=status == "ok")
         except Exception as exc:  # scoring must not hide the run's own outcome
-            sr = None
             out["scoring_error"] = f"{type(exc).__name__}: {exc}"
-        if sr is not None:
-            out.update(
-                success=bool(sr.success),
-                insertion_depth_mm=1e3 * sr.depth_m,
-                collisions_before_insertion=int(bool(sr.collision_before_insertion)),
-                success_detail=sr.as_dict(),
-            )
-        else:
             tr = self.scoring.truth()
             out.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
+            return out
+        out.update(
+            success=bool(sr.success) and status == "ok",
+            insertion_depth_mm=1e3 * sr.depth_m,
+            collisions_before_insertion=int(bool(sr.collision_before_insertion)),
+            true_peak_contact_force_N=sr.max_force_N,
+            true_peak_contact_force_before_insertion_N=sr.max_force_before_insertion_N,
+            success_detail=sr.as_dict(),
+        )
         return out
 
 

@@ -78,6 +78,7 @@ def test_interrupted_run_leaves_its_report(tmp_path, monkeypatch):
     assert "Ctrl-C" in report["stop_reason"]
     assert report["phases"][0]["name"] == "approach" and report["sim_time_s"] > 0
     assert report["tick_ms"]["median"] > 0
+    assert report["stop"]["still_after_s"] is not None  # the arm was stopped first
     assert (tmp_path / "error.png").exists()  # pictures of what ran
 
 

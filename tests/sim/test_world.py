@@ -258,3 +258,24 @@ def test_scene_settings_are_validated():
     shallow = task.model_copy(update={"hole": task.hole.model_copy(update={"length_m": 0.02})})
     with pytest.raises(ValueError, match="depth"):
         open_world(shallow, trial=1)
+
+
+def test_a_commanded_stop_is_deceleration_bounded_and_a_new_command_resumes(world):
+    world.command_joint_velocity(np.full(6, 0.6))
+    for _ in range(12):  # 0.6 rad/s at 3 rad/s^2: 0.2 s
+        world.tick()
+    np.testing.assert_allclose(world.arm.qd_ref, 0.6)
+    world.stop(6.0)
+    world.tick()
+    # one control period at 6 rad/s^2: 0.6 -> 0.4 rad/s, not an instant halt
+    np.testing.assert_allclose(world.arm.qd_ref, 0.4, atol=1e-9)
+    for _ in range(5):
+        world.tick()
+    assert np.abs(world.joint_velocities()).max() < 2e-3
+    with pytest.raises(ValueError, match="deceleration"):
+        world.stop(0.0)
+    world.command_joint_velocity(np.full(6, 0.1))
+    for _ in range(3):
+        world.tick()
+    np.testing.assert_allclose(world.arm.qd_ref, 0.1)
+    assert world.contact_force_N() == 0.0  # the peg touches nothing at the start
