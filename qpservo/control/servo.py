@@ -154,9 +154,14 @@ class StereoServo:
         y_hole: Mapping[str, np.ndarray],
         goal: Goal,
         dt: float,
+        *,
+        learn: Mapping[str, bool] | None = None,
     ) -> tuple[np.ndarray, TickRecord]:
         """One control tick. ``q`` (dof,) [rad]; ``y_peg``/``y_hole`` ``{side: (2,)}`` [px];
-        ``dt`` control period [s]. Returns the joint velocity command (dof,) and the record."""
+        ``dt`` control period [s]; ``learn``: per view, whether ``y_peg`` is a fresh
+        measurement the estimator may learn from (default: all; a held, stale or lost
+        view's point must not be). Returns the joint velocity command (dof,) and the
+        record."""
         t0 = time.perf_counter()
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -171,7 +176,7 @@ class StereoServo:
         ).reshape(2, 4)
         Y = pts[:, :2]  # (2, 2) [px]
         kin = self._kinematics(q)
-        cams = self._estimate(kin.p, Y, dt)
+        cams = self._estimate(kin.p, Y, dt, learn)
         views = self._views(cams, pts, kin)
         dY = self._errors(Y, goal)
         qd_nom = self._nominal(cams, kin, views, dY, goal)
@@ -191,10 +196,13 @@ class StereoServo:
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
-    def _estimate(self, p: np.ndarray, Y: np.ndarray, dt: float) -> _Cameras:
+    def _estimate(
+        self, p: np.ndarray, Y: np.ndarray, dt: float, learn: Mapping[str, bool] | None = None
+    ) -> _Cameras:
         """Fold this tick's sample (``p`` (3,) [m], ``Y`` (2, 2) [px], views in
-        :data:`SIDES` order) into both estimates (the paper's Lyapunov term uses the last
-        tick's error); return the matrices the law and the QP use this tick, stacked."""
+        :data:`SIDES` order) into the estimates of the views ``learn`` allows (the paper's
+        Lyapunov term uses the last tick's error); return the matrices the law and the QP
+        use this tick, stacked."""
         s = self.settings
         p_prev, self._p_prev = self._p_prev, p
         if s.law == "calibrated":
@@ -206,6 +214,8 @@ class StereoServo:
             p_dot = (p - p_prev) / dt if lyapunov and p_prev is not None else None
             dY = self._dy_prev if lyapunov else None
             for i, est in enumerate(self._estimator_list):
+                if learn is not None and not learn.get(SIDES[i], True):
+                    continue  # a stale or held point: nothing new to learn
                 est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
             Ms = (self._estimator_list[0].M, self._estimator_list[1].M)
         c = self._cams

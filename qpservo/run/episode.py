@@ -45,7 +45,8 @@ class LoopLimits:
 
     max_time_s: float = 90.0  # episode time limit [s]
     release_wait_s: float = 0.5  # wait after opening the gripper [s]
-    max_lost_frames: int = 10  # consecutive frames a view may lose the peg
+    max_lost_frames: int = 45  # consecutive frames a view may be lost (the arm waits stopped)
+    max_stale_frames: int = 3  # consecutive repeated frames before a view counts as lost
     occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
     progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
 
@@ -57,6 +58,7 @@ class Episode:
     ``tracker.update(images) -> {side: (2,) or None}`` (None: lost this frame).
     ``progress``: called with a one-line status at most every ``limits.progress_every_s``.
     ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames.
+    ``phase_hook(name, t)``: called when a phase begins (e.g. to time injected faults).
     """
 
     def __init__(
@@ -76,6 +78,7 @@ class Episode:
         safety: SafetySettings | None = None,
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
+        phase_hook: Callable[[str, float], None] | None = None,
     ) -> None:
         self.task = task
         self.robot, self.camera, self.clock = robot, camera, clock
@@ -94,8 +97,11 @@ class Episode:
             now=clock.now,
         )
         self.guard = ContactGuard(robot, safety)
+        self.blind_holds: list[dict] = []  # the arm stopped for lost/stale views
+        self._blind: dict | None = None
         self.progress = progress
         self.frame_hook = frame_hook
+        self.phase_hook = phase_hook
         self.metrics = EpisodeMetrics()
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
@@ -167,6 +173,8 @@ class Episode:
             self.scoring.mark_insertion_started()
         self.report.update(phases=self.phases)
         self.report.flush()  # a killed run still shows the phases it reached
+        if self.phase_hook is not None:
+            self.phase_hook(name, t)
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -218,6 +226,7 @@ class Episode:
             self.y_hole,
             max_lost_frames=self.limits.max_lost_frames,
             occlusion_guard_px=self.limits.occlusion_guard_px,
+            max_stale_frames=self.limits.max_stale_frames,
         )
         return images
 
@@ -244,6 +253,12 @@ class Episode:
                 Ms = self.servo.models_in_use()
                 self.measurement.measure(images, p, self.machine.phase.kind, Ms)
             y_peg = self.measurement.last
+            if released_at is None and self.measurement.blind:
+                self._blind_hold(t)  # the arm decelerates to a stop until the views are back
+                t = self._tick()
+                images = self.last_images = self._capture()
+                continue
+            self._blind_end(t)
             goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
             self._phase_log(t)
             if self.machine.failed:
@@ -259,7 +274,14 @@ class Episode:
                     break
                 t = self._tick()
                 continue
-            qd, rec = self.servo.tick(q, y_peg, self.y_hole, goal, self.clock.control_period_s)
+            qd, rec = self.servo.tick(
+                q,
+                y_peg,
+                self.y_hole,
+                goal,
+                self.clock.control_period_s,
+                learn=self.measurement.fresh,
+            )
             if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
                 self._abort(
                     f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
@@ -282,6 +304,20 @@ class Episode:
         """A fresh motion command (feeds the watchdog)."""
         self.robot.command_joint_velocity(qd)
         self.watchdog.feed()
+
+    def _blind_hold(self, t: float) -> None:
+        """A view is lost (or stale too long): stop once, then hold the stop."""
+        assert self.measurement is not None
+        if self._blind is None:
+            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+            self._blind = {"start_s": t, "end_s": None, "views": list(self.measurement.blind)}
+            self.blind_holds.append(self._blind)
+        self.watchdog.feed()  # the stop is the command in force
+
+    def _blind_end(self, t: float) -> None:
+        if self._blind is not None:
+            self._blind["end_s"] = t
+            self._blind = None
 
     def _abort(self, reason: str) -> None:
         """Stop the arm, then end the episode as failed with ``reason``."""
@@ -317,6 +353,9 @@ class Episode:
             "sim_time_s": t_end,
             "stop": stop,
             "watchdog_trips_s": list(self.watchdog.trips),
+            "blind_holds": self.blind_holds,
+            "lost_frames": self.measurement.lost_frames if self.measurement else 0,
+            "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             **self.guard.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }

@@ -1,11 +1,16 @@
 """The episode's peg measurement: tracked while visible, dead-reckoned inside the hole.
 
 Per tick :meth:`PegMeasurement.measure` returns the peg point per view. While tracked, it is
-the tracker's point; a view lost for a frame holds its last point, and more than
-``max_lost_frames`` in a row aborts the episode. Once the peg's bottom is about to
-disappear into the opening (insertion, within ``occlusion_guard_px`` of the hole point),
-the point is dead-reckoned from the cameras in use and the robot's kinematics, anchored
-at the last measurement.
+the tracker's point. A frame that repeats an earlier one while the arm moved (stale, see
+:class:`~qpservo.run.frames.FrameGate`) is not given to the tracker; the views hold their
+last points and the tick is marked not fresh (the estimator does not learn from it). A view
+the tracker lost holds its last point and is not fresh either. :attr:`PegMeasurement.blind`
+names the views lost this tick, or stale for more than ``max_stale_frames`` in a row: the
+loop stops the arm while it is not empty and resumes when the views are back. More than
+``max_lost_frames`` in a row abort the episode. Once the peg's bottom is about to disappear
+into the opening (insertion, within ``occlusion_guard_px`` of the hole point), the point is
+dead-reckoned from the cameras in use and the robot's kinematics, anchored at the last
+measurement.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import numpy as np
 
 from qpservo.errors import QPServoError
 from qpservo.model.camera import SIDES, project
+from qpservo.run.frames import FrameGate
 
 
 class EpisodeAbort(QPServoError, RuntimeError):
@@ -41,13 +47,21 @@ class PegMeasurement:
         *,
         max_lost_frames: int,
         occlusion_guard_px: float,
+        max_stale_frames: int = 3,
+        gate: FrameGate | None = None,
     ) -> None:
         self.tracker = tracker
         self.last: dict[str, np.ndarray] = {s: np.asarray(first[s], float)[:2] for s in SIDES}
         self.y_hole = y_hole
         self.max_lost_frames = max_lost_frames
         self.occlusion_guard_px = occlusion_guard_px
+        self.max_stale_frames = max_stale_frames
+        self.gate = gate or FrameGate()
         self.lost = {s: 0 for s in SIDES}  # consecutive frames without a measurement
+        self.stale = {s: 0 for s in SIDES}  # consecutive stale frames
+        self.fresh = {s: True for s in SIDES}  # this tick's point is a new measurement
+        self.blind: tuple[str, ...] = ()  # views lost, or stale too long, this tick
+        self.lost_frames = 0  # (view, frame) pairs lost so far
         self.anchor: dict[str, np.ndarray] | None = None  # dead-reckoning offsets [px]
         self.perception_s: list[float] = []  # time spent in the tracker per frame [s]
 
@@ -70,26 +84,46 @@ class PegMeasurement:
                 self.anchor = {s: self.last[s] - project(Ms[s], p) for s in SIDES}
         if self.anchor is not None:
             out = {s: project(Ms[s], p) + self.anchor[s] for s in SIDES}
+            self.fresh, self.blind = {s: True for s in SIDES}, ()
         else:
-            out = self._track(images)
+            stale = self.gate.stale(images, p)
+            out = self._held(stale) if any(stale.values()) else self._track(images)
         self.last = out
         return out
+
+    def _held(self, stale: Mapping[str, bool]) -> dict[str, np.ndarray]:
+        """A stale frame: not tracked, every view holds its point and learns nothing."""
+        for s in SIDES:
+            self.stale[s] = self.stale[s] + 1 if stale[s] else 0
+            self._check_abort(s, self.stale[s], "stale (repeated) frames")
+        self.fresh = {s: False for s in SIDES}
+        self.blind = tuple(s for s in SIDES if self.stale[s] > self.max_stale_frames)
+        return dict(self.last)
 
     def _track(self, images: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         t0 = time.perf_counter()
         meas = self.tracker.update(images)
         self.perception_s.append(time.perf_counter() - t0)
-        out = {}
+        out, blind = {}, []
         for s in SIDES:
+            self.stale[s] = 0
             y = meas.get(s)
             if y is None:
                 self.lost[s] += 1
-                if self.lost[s] > self.max_lost_frames:
-                    raise EpisodeAbort(
-                        f"tracking of the peg point lost in the {s} view for {self.lost[s]} frames"
-                    )
-                y = self.last[s]  # hold the last measurement for a few frames
+                self.lost_frames += 1
+                self._check_abort(s, self.lost[s], "frames without the peg point")
+                y = self.last[s]  # held, not learned from; the loop stops the arm
+                blind.append(s)
             else:
                 self.lost[s] = 0
+            self.fresh[s] = y is not self.last[s]
             out[s] = np.asarray(y, float)[:2]
+        self.blind = tuple(blind)
         return out
+
+    def _check_abort(self, side: str, count: int, what: str) -> None:
+        if count > self.max_lost_frames:
+            raise EpisodeAbort(
+                f"tracking of the peg point lost in the {side} view: {count} {what} in a row"
+                f" (more than {self.max_lost_frames})"
+            )

@@ -15,6 +15,7 @@ calibrated baseline is given the true matrices.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -129,9 +130,12 @@ def run_episode(
     *,
     out_dir: str | Path | None,
     options: EpisodeOptions = EpisodeOptions(),
+    wrap: Callable[[Any], Any] | None = None,
 ) -> dict:
     """Run one episode of the task (file or ``Task``) and return its report (also written
-    to ``out_dir/report.json`` with the pictures, when ``out_dir`` is given)."""
+    to ``out_dir/report.json`` with the pictures, when ``out_dir`` is given). ``wrap``:
+    applied to the opened world before the loop sees it (e.g.
+    :class:`qpservo.testing.faults.FaultyWorld` to inject faults)."""
     report = ReportWriter(
         out_dir,
         version=__version__,
@@ -149,7 +153,7 @@ def run_episode(
         options.world, spec, seed=options.seed, trial=options.trial, image_size=options.image_size
     )
     try:
-        return _run_in(world, spec, report, out_dir, options)
+        return _run_in(world if wrap is None else wrap(world), spec, report, out_dir, options)
     finally:
         world.close()
 
@@ -183,6 +187,7 @@ def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: Epis
         limits=LoopLimits(max_time_s=options.max_time_s),
         progress=_progress_printer() if options.progress else None,
         frame_hook=frame_hook,
+        phase_hook=getattr(world, "phase_started", None),
     )
     try:
         result = ep.run()
