@@ -2,7 +2,8 @@
 
 Per view, four rows ``-u, +u, -v, +v`` as control-barrier conditions:
 ``S B qd <= gamma (c - S y)`` with ``B`` the view's image Jacobian (2, n) and
-``c = [-m, W - m, -m, H - m]``.
+``c = [-m, W - m, -m, H - m]``. The rows are hard (not slackable): an infeasible tick gives
+way on the relations, never on keeping the peg in view.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ _KINDS = ("u_min", "u_max", "v_min", "v_max")
 
 
 class FieldOfView:
-    slackable = True
+    slackable = False  # hard: the least-violating QP never trades the view for a relation
     name = "fov"
 
     def __init__(self, *, margin_px: float, gamma: float) -> None:

@@ -24,6 +24,7 @@ from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
 from qpservo.model.camera import SIDES, relative_error
 from qpservo.phases.machine import PhaseMachine
+from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
 from qpservo.run.report import ReportWriter
@@ -49,6 +50,8 @@ class LoopLimits:
     max_stale_frames: int = 3  # consecutive repeated frames before a view counts as lost
     occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
     progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
+    on_infeasible: str = "stop"  # persistent infeasible relations: stop | least_violating
+    infeasible_persist_s: float = 0.5  # ... after this long without progress [s]
 
 
 class Episode:
@@ -97,6 +100,10 @@ class Episode:
             now=clock.now,
         )
         self.guard = ContactGuard(robot, safety)
+        self.infeasible = InfeasibilityMonitor(
+            policy=limits.on_infeasible,  # type: ignore[arg-type]
+            persist_s=limits.infeasible_persist_s,
+        )
         self.blind_holds: list[dict] = []  # the arm stopped for lost/stale views
         self._blind: dict | None = None
         self.progress = progress
@@ -287,6 +294,9 @@ class Episode:
                     f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
                     f"{', '.join(rec.violated) or '-'}"
                 )
+            stop = self.infeasible.on_tick(t, spec.name, rec)
+            if stop is not None:
+                self._abort(stop)
             self._command(qd)
             self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
             truth = self.scoring.truth() if self.scoring is not None else None
@@ -357,6 +367,7 @@ class Episode:
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             **self.guard.fields(),
+            **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }
         if self.scoring is not None:
