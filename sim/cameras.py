@@ -133,6 +133,20 @@ class Cameras:
             out[side] = rough.M
         return out
 
+    def move(self, side: str, *, pan_rad: float = 0.0, shift_m=(0.0, 0.0, 0.0)) -> None:
+        """Bump a camera (fault injection): pan it by ``pan_rad`` about the vertical through
+        its centre and shift it by ``shift_m`` (3,) [m] in the base frame."""
+        cid = self.camera_id(side)
+        m = self.model
+        qz = np.array([math.cos(pan_rad / 2), 0.0, 0.0, math.sin(pan_rad / 2)])
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, qz, m.cam_quat[cid].copy())
+        m.cam_quat[cid] = q
+        m.cam_pos[cid] = m.cam_pos[cid] + np.asarray(shift_m, float)
+        mujoco.mj_kinematics(m, self.data)
+        mujoco.mj_comPos(m, self.data)
+        mujoco.mj_camlight(m, self.data)  # camera poses now, not at the next step
+
     def close(self) -> None:
         for r in self._renderers.values():
             r.close()

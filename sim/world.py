@@ -279,6 +279,11 @@ class World:
         """Pixel (u, v) of a base-frame point through the true camera, shape (2,)."""
         return self.cameras.project(side, p)
 
+    def move_camera(self, side: str, *, pan_deg: float = 0.0, shift_m=(0.0, 0.0, 0.0)) -> None:
+        """Bump a camera mid-episode (fault injection; the controller is not told): pan by
+        ``pan_deg`` about the vertical, shift by ``shift_m`` (3,) [m]. Truth follows."""
+        self.cameras.move(side, pan_rad=math.radians(pan_deg), shift_m=shift_m)
+
     def initial_camera_guess(self, *, seed: int, guess: CameraGuess) -> dict[str, np.ndarray]:
         """The adaptive law's start: the true cameras perturbed by ``guess`` (seeded)."""
         return self.cameras.initial_camera_guess(seed=seed, guess=guess)

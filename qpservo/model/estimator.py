@@ -95,6 +95,7 @@ class ProjectionEstimator:
         self._p_ref: np.ndarray | None = None
         self._theta: np.ndarray | None = None
         self._P: np.ndarray | None = None
+        self._prior_rel_std: float | None = None  # a reopen()'s prior (None: the settings')
 
     # ------------------------------------------------------------------ public
     @property
@@ -107,6 +108,26 @@ class ProjectionEstimator:
     def samples(self) -> int:
         """Number of samples used so far."""
         return self._samples
+
+    def reopen(self, *, prior_rel_std: float | None = None) -> None:
+        """Forget what was learned about the camera but keep the current estimate as the
+        new start (the camera moved): the RLS prior (relative std ``prior_rel_std``,
+        default the settings') is set again around the current ``M`` at the next sample,
+        the gradient window is emptied."""
+        self._p_ref = self._theta = self._P = None
+        self._win_n = self._win_i = 0
+        self._last_p = None
+        self._prior_rel_std = prior_rel_std
+
+    def shift_image(self, shift_px: np.ndarray, *, prior_rel_std: float = 0.05) -> None:
+        """The camera moved so that the work area's image moved by ``shift_px`` (2,) [px]
+        (a small pan or shift): ``M <- [[I, d], [0, 1]] M``, then :meth:`reopen` with a
+        tight prior (the translated estimate is close to the moved camera)."""
+        d = np.asarray(shift_px, float)[:2]
+        T = np.eye(3)
+        T[:2, 2] = d
+        self._M = _read_only(normalise(T @ self._M))
+        self.reopen(prior_rel_std=prior_rel_std)
 
     def excitation(self) -> np.ndarray:
         """Singular values (3,) [m] of the spread of the sampled points: a near-zero value
@@ -217,12 +238,13 @@ class ProjectionEstimator:
         Mc = Mc / Mc[2, 3]  # m'34 = 1 (depth of p_ref > 0 for a sensible guess)
         self._p_ref = p.copy()
         self._theta = np.concatenate([Mc[0], Mc[1], Mc[2, :3]])
+        rel = s.prior_rel_std if self._prior_rel_std is None else self._prior_rel_std
         std = np.empty(11)
-        std[0:3] = s.prior_rel_std * np.linalg.norm(Mc[0, :3])
-        std[4:7] = s.prior_rel_std * np.linalg.norm(Mc[1, :3])
+        std[0:3] = rel * np.linalg.norm(Mc[0, :3])
+        std[4:7] = rel * np.linalg.norm(Mc[1, :3])
         # the image position of p_ref is measured: its prior is loose
-        std[3] = std[7] = max(1.0, s.prior_rel_std * np.hypot(Mc[0, 3], Mc[1, 3]))
-        std[8:11] = s.prior_rel_std * np.linalg.norm(Mc[2, :3])
+        std[3] = std[7] = max(1.0, rel * np.hypot(Mc[0, 3], Mc[1, 3]))
+        std[8:11] = rel * np.linalg.norm(Mc[2, :3])
         self._P = np.diag(std**2)
 
     def _rls_update(self, p: np.ndarray, y: np.ndarray) -> None:

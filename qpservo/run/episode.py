@@ -24,6 +24,7 @@ from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
 from qpservo.model.camera import SIDES, relative_error
 from qpservo.phases.machine import PhaseMachine
+from qpservo.run.hole import HoleMonitor
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
@@ -50,6 +51,7 @@ class LoopLimits:
     max_stale_frames: int = 3  # consecutive repeated frames before a view counts as lost
     occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
     progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
+    camera_moved_px: float = 2.0  # hole point shift that means a camera moved [px]
     on_infeasible: str = "stop"  # persistent infeasible relations: stop | least_violating
     infeasible_persist_s: float = 0.5  # ... after this long without progress [s]
 
@@ -118,6 +120,7 @@ class Episode:
         self.y_hole: dict[str, np.ndarray] = {}
         self.compiled: dict[str, Any] = {}
         self.measurement: PegMeasurement | None = None
+        self.hole_monitor: HoleMonitor | None = None
         self._t_wall0 = time.perf_counter()
 
     @property
@@ -235,6 +238,7 @@ class Episode:
             occlusion_guard_px=self.limits.occlusion_guard_px,
             max_stale_frames=self.limits.max_stale_frames,
         )
+        self.hole_monitor = HoleMonitor(self.y_hole, moved_px=self.limits.camera_moved_px)
         return images
 
     def _run(self) -> None:
@@ -260,6 +264,7 @@ class Episode:
                 Ms = self.servo.models_in_use()
                 self.measurement.measure(images, p, self.machine.phase.kind, Ms)
             y_peg = self.measurement.last
+            self._check_cameras(t)
             if released_at is None and self.measurement.blind:
                 self._blind_hold(t)  # the arm decelerates to a stop until the views are back
                 t = self._tick()
@@ -315,6 +320,24 @@ class Episode:
         self.robot.command_joint_velocity(qd)
         self.watchdog.feed()
 
+    def _check_cameras(self, t: float) -> None:
+        """The hole re-measured: a camera that moved gets the new hole point and a fresh
+        start of its estimate (see :mod:`qpservo.run.hole`)."""
+        assert self.measurement is not None and self.hole_monitor is not None
+        assert self.machine is not None
+        hole = self.measurement.hole_measured
+        if not hole:
+            return
+        for ev in self.hole_monitor.update(t, self.machine.phase.name, hole):
+            self.servo.estimators[ev.view].shift_image(np.array(ev.shift_px))
+            moved = getattr(self.measurement.tracker, "camera_moved", None)
+            if callable(moved):
+                moved(ev.view, np.array(ev.shift_px))
+            if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
+                self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + ev.shift_px
+            self.report.update(camera_moved=[e.as_dict() for e in self.hole_monitor.events])
+            self.report.flush()
+
     def _blind_hold(self, t: float) -> None:
         """A view is lost (or stale too long): stop once, then hold the stop."""
         assert self.measurement is not None
@@ -351,6 +374,9 @@ class Episode:
             return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
 
     def _finish(self, status: str, reason: str) -> dict:
+        moved = self.hole_monitor.events if self.hole_monitor is not None else []
+        if moved and status != "ok":
+            reason = f"{reason} ({self.hole_monitor.summary()})"  # type: ignore[union-attr]
         stop = self._stop_on_exit(reason)
         t_end = self.clock.now()
         if self.phases and self.phases[-1]["end_s"] is None:
@@ -364,6 +390,7 @@ class Episode:
             "stop": stop,
             "watchdog_trips_s": list(self.watchdog.trips),
             "blind_holds": self.blind_holds,
+            "camera_moved": [e.as_dict() for e in moved],
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             **self.guard.fields(),

@@ -62,6 +62,8 @@ class PegMeasurement:
         self.fresh = {s: True for s in SIDES}  # this tick's point is a new measurement
         self.blind: tuple[str, ...] = ()  # views lost, or stale too long, this tick
         self.lost_frames = 0  # (view, frame) pairs lost so far
+        #: the hole point measured this tick by the tracker, {side: (2,)} (may be empty)
+        self.hole_measured: dict[str, np.ndarray] = {}
         self.anchor: dict[str, np.ndarray] | None = None  # dead-reckoning offsets [px]
         self.perception_s: list[float] = []  # time spent in the tracker per frame [s]
 
@@ -82,6 +84,7 @@ class PegMeasurement:
             gap = min(self.y_hole[s][1] - self.last[s][1] for s in SIDES)
             if gap < self.occlusion_guard_px or kind == "release":
                 self.anchor = {s: self.last[s] - project(Ms[s], p) for s in SIDES}
+        self.hole_measured = {}
         if self.anchor is not None:
             out = {s: project(Ms[s], p) + self.anchor[s] for s in SIDES}
             self.fresh, self.blind = {s: True for s in SIDES}, ()
@@ -104,6 +107,7 @@ class PegMeasurement:
         t0 = time.perf_counter()
         meas = self.tracker.update(images)
         self.perception_s.append(time.perf_counter() - t0)
+        self.hole_measured = dict(getattr(self.tracker, "hole", None) or {})
         out, blind = {}, []
         for s in SIDES:
             self.stale[s] = 0

@@ -55,15 +55,34 @@ class EpisodeOptions:
 
 class _PegTracker:
     """The episode's view of ``perception.tracking.StereoTracker``: the peg point per view,
-    None for a view where the track is lost this frame (the hole point is static)."""
+    None for a view where the track is lost this frame. The hole point as measured this
+    frame (``hole``: ``{side: (2,)}``, only the views where it was measured again, not
+    held) is kept for the camera-motion check (:mod:`qpservo.run.hole`)."""
 
     def __init__(self, task: Any, selection: Any, images: Any) -> None:
         from qpservo.perception.tracking import StereoTracker
 
         self.tracker = StereoTracker(task, selection, images)
+        self.hole: dict[str, np.ndarray] = {}
+
+    def camera_moved(self, side: str, shift_px: np.ndarray) -> None:
+        """A camera moved by about ``shift_px`` (2,) at the hole: what the tracker keeps of
+        the static hole (its rim, its plane's homography) is translated with it."""
+        from dataclasses import replace
+
+        rim = self.tracker.rims.get(side)
+        if rim is not None:
+            self.tracker.rims[side] = rim + shift_px
+        plane = self.tracker.planes.get(side)
+        if plane is not None and plane.homography is not None:
+            T = np.eye(3)
+            T[:2, 2] = shift_px
+            self.tracker.planes[side] = replace(plane, homography=T @ plane.homography)
 
     def update(self, images: Any) -> dict[str, np.ndarray | None]:
         states = self.tracker.update(images)
+        measured = [s for s in SIDES if states[s]["hole"].status == "reanchored"]
+        self.hole = {s: states[s]["hole"].uv.copy() for s in measured}
         return {
             s: None if states[s]["peg"].status == "lost" else states[s]["peg"].uv for s in SIDES
         }

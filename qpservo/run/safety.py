@@ -38,7 +38,7 @@ class SafetySettings:
 
     stop_deceleration_rad_s2: float = 10.0  # joint deceleration of a commanded stop
     watchdog_timeout_s: float = 0.1  # stop when no command arrived for this long [s]
-    still_speed_rad_s: float = 1e-3  # joints at rest below this speed [rad/s]
+    still_speed_rad_s: float = 5e-3  # joints at rest below this speed [rad/s] (~1 mm/s)
     still_timeout_s: float = 0.5  # how long a stop may take to bring the arm to rest [s]
     contact_limit_N: float = 10.0  # contact force that stops the arm before insertion [N]
     contact_limit_insertion_N: float = 60.0  # ... during insertion (sliding in the hole) [N]

@@ -208,8 +208,12 @@ class FaultyWorld:
         self._speed.last = (t, p)
 
     def capture(self) -> tuple[np.ndarray, np.ndarray]:
-        left, right = self._world.capture()
         t = float(self._world.now())
+        for fault in self.faults:
+            hook = getattr(fault, "before_capture", None)
+            if hook is not None:
+                hook(self, t)
+        left, right = self._world.capture()
         self._measure_speed(t)
         frame = len(self.output_history)
         out = {"left": left, "right": right}
@@ -225,3 +229,25 @@ class FaultyWorld:
         if len(self.output_history) > 64:  # keep memory bounded (faults look back briefly)
             self.output_history[len(self.output_history) - 65] = {}
         return out["left"], out["right"]
+
+
+class CameraBump(Fault):
+    """At ``at``, the world's camera ``side`` is panned by ``pan_deg`` and/or shifted by
+    ``shift_m`` (3,) [m], once: the camera really moves (the images and the world's truth
+    follow). Needs a backend with ``move_camera(side, pan_deg=, shift_m=)`` (the simulator)."""
+
+    name = "camera_bump"
+
+    def __init__(self, at: At, side: str, *, pan_deg: float = 0.0, shift_m=(0.0, 0.0, 0.0)):
+        super().__init__(at, 1, (side,))
+        self.side, self.pan_deg, self.shift_m = side, float(pan_deg), tuple(shift_m)
+        self.applied_at_s: float | None = None
+
+    def before_capture(self, world: FaultyWorld, t: float) -> None:
+        frame = len(world.output_history)
+        if self.applied_at_s is None and self.active(frame, t, world.phase_starts):
+            world.move_camera(self.side, pan_deg=self.pan_deg, shift_m=self.shift_m)
+            self.applied_at_s = t
+
+    def apply(self, side, image, frame, world):
+        return image  # the motion is in the world; the images show it after the move
