@@ -18,6 +18,7 @@ import sys
 from typing import Any, TextIO
 
 import relations
+from qpservo.task.regions import empty_regions
 from qpservo.task.spec import Task, TaskError
 
 EXIT_OK = 0
@@ -175,6 +176,14 @@ def _task_check(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
                     ],
                 }
             )
+            continue
+        empty = empty_regions(task)
+        if empty:
+            status = EXIT_BAD
+            size = (task.scene.camera.width, task.scene.camera.height)
+            msgs = [e.message(size) for e in empty]
+            print(f"FAIL {path}: " + "; ".join(msgs), file=sys.stderr)
+            report.append({"file": path, "ok": False, "problems": [{"message": m} for m in msgs]})
             continue
         phases = []
         lines = [f"ok   {path}: task {task.name!r}, {len(task.phases)} phases"]

@@ -86,6 +86,18 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
     return w, h
 
 
+def _check_task(path: str, image_size: tuple[int, int] | None) -> None:
+    """The task file loads and no phase's relation has an empty region (ValueError)."""
+    from qpservo.task.regions import empty_regions
+    from qpservo.task.spec import Task
+
+    task = Task.from_yaml(path)
+    size = image_size or (task.scene.camera.width, task.scene.camera.height)
+    empty = empty_regions(task, size)
+    if empty:
+        raise ValueError("; ".join(e.message(size) for e in empty))
+
+
 def check_writable(out: str | Path) -> None:
     """Make ``out`` (a folder) and prove a file can be written there, before the robot
     moves; ``OSError`` with what to fix otherwise."""
@@ -120,9 +132,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         record=args.record,
     )
     try:
+        _check_task(args.task, args.image_size)
         check_writable(out)
-    except OSError as exc:
-        print(f"qpservo run: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:
+        print(f"qpservo run: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     try:
         with terminate_on_signals():

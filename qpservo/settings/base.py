@@ -1,7 +1,8 @@
-"""Common base for settings models: unknown keys are errors (typos never pass silently)."""
+"""Common base for settings models: unknown keys are errors (typos never pass silently),
+and so are non-finite numbers (``.inf``, ``.nan``) anywhere."""
 
 from pydantic import BaseModel, ConfigDict
 
 
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)

@@ -182,7 +182,9 @@ def test_template_compiles_only_with_its_params(tmp_path):
         (lambda d: d["phases"][1].update(kind="hover"), "phases[1].kind", "Input should be"),
         (lambda d: d["phases"][1].update(name="approach"), "phases[1].name", "duplicate phase"),
         (lambda d: d["params"].update(u_peg=3), "params", "shadow"),
-        (lambda d: d["params"].update(big=float("inf")), "params", "not finite"),
+        (lambda d: d["params"].update(big=float("inf")), "params.big", "finite number"),
+        (lambda d: d["controller"].update(gain=float("inf")), "controller.gain", "finite number"),
+        (lambda d: d["peg"].update(size_m=float("nan")), "peg.size_m", "finite number"),
         (lambda d: d.update(phases=[]), "phases", "at least 1"),
     ],
 )  # fmt: skip
