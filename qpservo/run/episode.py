@@ -22,9 +22,9 @@ import numpy as np
 
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
-from qpservo.model.camera import SIDES, relative_error
+from qpservo.model.camera import SIDES, project, relative_error
 from qpservo.phases.machine import PhaseMachine
-from qpservo.run.hole import HoleMonitor
+from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
@@ -121,6 +121,8 @@ class Episode:
         self.compiled: dict[str, Any] = {}
         self.measurement: PegMeasurement | None = None
         self.hole_monitor: HoleMonitor | None = None
+        self.step_detector = PegStepDetector()
+        self._prev_meas: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
         self._t_wall0 = time.perf_counter()
 
     @property
@@ -264,7 +266,7 @@ class Episode:
                 Ms = self.servo.models_in_use()
                 self.measurement.measure(images, p, self.machine.phase.kind, Ms)
             y_peg = self.measurement.last
-            self._check_cameras(t)
+            self._check_cameras(t, p)
             if released_at is None and self.measurement.blind:
                 self._blind_hold(t)  # the arm decelerates to a stop until the views are back
                 t = self._tick()
@@ -320,23 +322,42 @@ class Episode:
         self.robot.command_joint_velocity(qd)
         self.watchdog.feed()
 
-    def _check_cameras(self, t: float) -> None:
-        """The hole re-measured: a camera that moved gets the new hole point and a fresh
-        start of its estimate (see :mod:`qpservo.run.hole`)."""
+    def _check_cameras(self, t: float, p: np.ndarray) -> None:
+        """Signs of camera motion: the hole re-measured somewhere else, or (the hole hidden)
+        a step in one view's peg point the motion does not explain. A camera that moved
+        gets the new hole point and a translated, re-opened estimate (:mod:`.hole`)."""
         assert self.measurement is not None and self.hole_monitor is not None
         assert self.machine is not None
-        hole = self.measurement.hole_measured
-        if not hole:
-            return
-        for ev in self.hole_monitor.update(t, self.machine.phase.name, hole):
-            self.servo.estimators[ev.view].shift_image(np.array(ev.shift_px))
-            moved = getattr(self.measurement.tracker, "camera_moved", None)
-            if callable(moved):
-                moved(ev.view, np.array(ev.shift_px))
-            if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
-                self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + ev.shift_px
-            self.report.update(camera_moved=[e.as_dict() for e in self.hole_monitor.events])
-            self.report.flush()
+        m, phase = self.measurement, self.machine.phase.name
+        hole = m.hole_measured
+        events = self.hole_monitor.update(t, phase, hole) if hole else []
+        if events:
+            self.step_detector.reset()
+        prev, fresh = self._prev_meas, all(m.fresh.values()) and not m.dead_reckoning
+        self._prev_meas = ({s: m.last[s].copy() for s in SIDES}, p.copy()) if fresh else None
+        if fresh and prev is not None and not events:
+            Ms = self.servo.models_in_use()
+            res = {
+                s: m.last[s] - (prev[0][s] + project(Ms[s], p) - project(Ms[s], prev[1]))
+                for s in SIDES
+            }
+            for ev in self.step_detector.update(t, phase, res, set(hole)):
+                self.hole_monitor.adopt(ev)
+                events.append(ev)
+        for ev in events:
+            self._camera_moved(ev)
+
+    def _camera_moved(self, ev: CameraMotion) -> None:
+        assert self.measurement is not None and self.hole_monitor is not None
+        shift = np.array(ev.shift_px)
+        self.servo.estimators[ev.view].shift_image(shift)
+        moved = getattr(self.measurement.tracker, "camera_moved", None)
+        if callable(moved):
+            moved(ev.view, shift)
+        if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
+            self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + shift
+        self.report.update(camera_moved=[e.as_dict() for e in self.hole_monitor.events])
+        self.report.flush()
 
     def _blind_hold(self, t: float) -> None:
         """A view is lost (or stale too long): stop once, then hold the stop."""

@@ -78,8 +78,69 @@ class HoleMonitor:
             new.append(ev)
         return new
 
+    def adopt(self, ev: CameraMotion) -> None:
+        """A motion found another way (:class:`PegStepDetector`): move the hole point."""
+        self.y_hole[ev.view] = self.y_hole[ev.view] + np.array(ev.shift_px)
+        self._streak[ev.view].clear()
+        self.events.append(ev)
+
     def summary(self) -> str:
         return "; ".join(
             f"the {e.view} camera moved ({e.magnitude_px:.1f} px at the hole, t={e.time_s:.2f}s)"
             for e in self.events
         )
+
+
+class PegStepDetector:
+    """Camera motion while the hole is hidden (the peg hovering over it): a step in one
+    view's peg measurement that the robot's own motion does not explain.
+
+    Per tick, the peg point each view should show is predicted from the last measurement
+    and the kinematic point's motion through the estimate (``y + proj(M, p) - proj(M,
+    p_prev)``; the estimate's error cancels to first order). A residual above ``jump_px``
+    in one view while the other view agrees with the prediction (below ``jump_px / 2``),
+    followed by ``confirm_frames`` frames that agree with the *new* level (residuals below
+    ``quiet_px``; a one-frame outlier would snap back), is a camera motion by that step.
+    For a small pan or shift the hole's image moves by about the same step (both points
+    are a few cm apart at the same depth)."""
+
+    def __init__(
+        self, *, jump_px: float = 4.0, quiet_px: float = 1.5, confirm_frames: int = 3
+    ) -> None:
+        self.jump_px, self.quiet_px, self.confirm = float(jump_px), float(quiet_px), confirm_frames
+        self._candidate: tuple[str, float, np.ndarray, int] | None = None  # view, t, step, n
+
+    def reset(self) -> None:
+        self._candidate = None
+
+    def update(
+        self,
+        t: float,
+        phase: str,
+        residual: Mapping[str, np.ndarray],
+        hole_seen: frozenset[str] | set[str] = frozenset(),
+    ) -> list[CameraMotion]:
+        """``residual``: ``{side: measured - predicted (2,)}`` [px] of this tick (both
+        views, fresh measurements only); ``hole_seen``: views whose hole point was measured
+        this tick (there :class:`HoleMonitor` decides). The camera motions confirmed now."""
+        r = {s: float(np.hypot(*v)) for s, v in residual.items()}
+        c = self._candidate
+        if c is not None:
+            view, t0, step, n = c
+            if view in hole_seen or max(r.values(), default=0.0) > self.quiet_px:
+                self._candidate = None  # not a clean step
+            elif n + 1 >= self.confirm:
+                self._candidate = None
+                return [CameraMotion(view, float(t0), phase, (float(step[0]), float(step[1])))]
+            else:
+                self._candidate = (view, t0, step, n + 1)
+            return []
+        jumped = [s for s, v in r.items() if v > self.jump_px]
+        if (
+            len(jumped) == 1
+            and jumped[0] not in hole_seen
+            and all(v < self.jump_px / 2 for s, v in r.items() if s != jumped[0])
+        ):
+            s = jumped[0]
+            self._candidate = (s, t, np.asarray(residual[s], float)[:2].copy(), 0)
+        return []

@@ -86,3 +86,26 @@ def test_the_simulated_camera_really_moves():
         np.testing.assert_allclose(w.project("right", hole), w.project("right", hole))
     finally:
         w.close()
+
+
+def test_a_step_in_one_view_is_a_camera_motion_an_outlier_or_a_common_jump_is_not():
+    from qpservo.run.hole import PegStepDetector
+
+    z = np.zeros(2)
+    step = np.array([9.8, -0.2])
+    det = PegStepDetector(jump_px=4.0, quiet_px=1.5, confirm_frames=3)
+    assert det.update(1.0, "alignment", {"left": step, "right": z + 0.3}) == []
+    assert det.update(1.03, "alignment", {"left": z + 0.2, "right": z}) == []
+    assert det.update(1.07, "alignment", {"left": z, "right": z}) == []
+    (ev,) = det.update(1.1, "alignment", {"left": z, "right": z})
+    assert ev.view == "left" and ev.time_s == 1.0 and ev.shift_px == (9.8, -0.2)
+    # a one-frame outlier snaps back: the residual the frame after is -step
+    assert det.update(2.0, "alignment", {"left": step, "right": z}) == []
+    assert det.update(2.03, "alignment", {"left": -step, "right": z}) == []
+    assert all(det.update(2.1 + k, "alignment", {"left": z, "right": z}) == [] for k in range(4))
+    # both views jump: the robot moved (or was hit), not one camera
+    assert det.update(3.0, "alignment", {"left": step, "right": step}) == []
+    assert all(det.update(3.1 + k, "alignment", {"left": z, "right": z}) == [] for k in range(4))
+    # where the hole is measured, the hole monitor decides
+    assert det.update(4.0, "alignment", {"left": step, "right": z}, {"left"}) == []
+    assert all(det.update(4.1 + k, "alignment", {"left": z, "right": z}) == [] for k in range(4))
