@@ -100,7 +100,9 @@ class PegStepDetector:
     p_prev)``; the estimate's error cancels to first order). A residual above ``jump_px``
     in one view while the other view agrees with the prediction (below ``jump_px / 2``),
     followed by ``confirm_frames`` frames that agree with the *new* level (residuals below
-    ``quiet_px``; a one-frame outlier would snap back), is a camera motion by that step.
+    ``quiet_px`` or a fifth of the step, whichever is larger: the servo reacts to the step,
+    which the prediction follows only roughly; a one-frame outlier would snap back by the
+    whole step), is a camera motion by that step.
     For a small pan or shift the hole's image moves by about the same step (both points
     are a few cm apart at the same depth)."""
 
@@ -127,7 +129,8 @@ class PegStepDetector:
         c = self._candidate
         if c is not None:
             view, t0, step, n = c
-            if view in hole_seen or max(r.values(), default=0.0) > self.quiet_px:
+            quiet = max(self.quiet_px, 0.2 * float(np.hypot(*step)))
+            if view in hole_seen or max(r.values(), default=0.0) > quiet:
                 self._candidate = None  # not a clean step
             elif n + 1 >= self.confirm:
                 self._candidate = None

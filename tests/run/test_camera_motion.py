@@ -109,3 +109,20 @@ def test_a_step_in_one_view_is_a_camera_motion_an_outlier_or_a_common_jump_is_no
     # where the hole is measured, the hole monitor decides
     assert det.update(4.0, "alignment", {"left": step, "right": z}, {"left"}) == []
     assert all(det.update(4.1 + k, "alignment", {"left": z, "right": z}) == [] for k in range(4))
+
+
+def test_a_large_step_is_confirmed_while_the_servo_reacts_to_it():
+    from qpservo.run.hole import PegStepDetector
+
+    z = np.zeros(2)
+    big = np.array([29.3, -0.2])  # 3 deg of pan at 640x480
+    det = PegStepDetector()
+    det.update(3.1, "alignment", {"left": big, "right": z})
+    react = np.array([3.5, -1.0])  # the prediction follows the servo's reaction roughly
+    assert det.update(3.13, "alignment", {"left": react, "right": z + 0.8}) == []
+    assert det.update(3.17, "alignment", {"left": react, "right": z}) == []
+    (ev,) = det.update(3.2, "alignment", {"left": react, "right": z})
+    assert ev.magnitude_px == pytest.approx(29.3, abs=0.01)
+    det.update(4.0, "alignment", {"left": big, "right": z})
+    assert det.update(4.03, "alignment", {"left": -big, "right": z}) == []  # snapped back
+    assert all(det.update(4.1 + k, "alignment", {"left": z, "right": z}) == [] for k in range(4))

@@ -279,3 +279,19 @@ def test_a_commanded_stop_is_deceleration_bounded_and_a_new_command_resumes(worl
         world.tick()
     np.testing.assert_allclose(world.arm.qd_ref, 0.1)
     assert world.contact_force_N() == 0.0  # the peg touches nothing at the start
+
+
+def test_the_watchdog_stops_the_simulated_arm_when_commands_stop(world):
+    from qpservo.run.safety import Watchdog, WatchedClock
+
+    dog = Watchdog(world, timeout_s=0.1, deceleration_rad_s2=10.0, now=world.now)
+    clock = WatchedClock(world, dog)
+    for _ in range(10):
+        world.command_joint_velocity(np.full(6, 0.2))
+        dog.feed()
+        clock.tick()
+    assert np.abs(world.joint_velocities()).min() > 0.15
+    for _ in range(10):  # the controller went quiet: no command for 0.33 s
+        clock.tick()
+    assert len(dog.trips) == 1
+    assert np.abs(world.joint_velocities()).max() < 5e-3
