@@ -197,6 +197,15 @@ class World:
     def command_joint_velocity(self, qd: np.ndarray) -> None:
         self.arm.command(qd)
 
+    def stop(self, deceleration_rad_s2: float) -> None:
+        """Ramp every joint to rest at ``deceleration_rad_s2`` [rad/s^2] (``speedStop``)."""
+        self.arm.stop(deceleration_rad_s2)
+
+    def contact_force_N(self) -> float:
+        """The robot's contact-force signal [N]: the peg-fixture normal force (the
+        simulator's analogue of a UR's TCP force; ``ForceSensing``)."""
+        return float(self.monitor.last_force)
+
     def set_gripper(self, closed: bool) -> None:
         """Close: fingers close and, if the peg sits between them, it is welded to the
         gripper. Open: the weld is switched off and the fingers open."""
@@ -269,6 +278,11 @@ class World:
     def project(self, side: str, p: np.ndarray) -> np.ndarray:
         """Pixel (u, v) of a base-frame point through the true camera, shape (2,)."""
         return self.cameras.project(side, p)
+
+    def move_camera(self, side: str, *, pan_deg: float = 0.0, shift_m=(0.0, 0.0, 0.0)) -> None:
+        """Bump a camera mid-episode (fault injection; the controller is not told): pan by
+        ``pan_deg`` about the vertical, shift by ``shift_m`` (3,) [m]. Truth follows."""
+        self.cameras.move(side, pan_rad=math.radians(pan_deg), shift_m=shift_m)
 
     def initial_camera_guess(self, *, seed: int, guess: CameraGuess) -> dict[str, np.ndarray]:
         """The adaptive law's start: the true cameras perturbed by ``guess`` (seeded)."""

@@ -22,11 +22,21 @@ import numpy as np
 
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
-from qpservo.model.camera import SIDES, relative_error
+from qpservo.model.camera import SIDES, project, relative_error
 from qpservo.phases.machine import PhaseMachine
+from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
+from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
 from qpservo.run.report import ReportWriter
+from qpservo.run.safety import (
+    ContactGuard,
+    SafetySettings,
+    Terminated,
+    Watchdog,
+    stop_and_wait,
+    stop_robot,
+)
 
 __all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
 
@@ -37,9 +47,13 @@ class LoopLimits:
 
     max_time_s: float = 90.0  # episode time limit [s]
     release_wait_s: float = 0.5  # wait after opening the gripper [s]
-    max_lost_frames: int = 10  # consecutive frames a view may lose the peg
+    max_lost_frames: int = 45  # consecutive frames a view may be lost (the arm waits stopped)
+    max_stale_frames: int = 3  # consecutive repeated frames before a view counts as lost
     occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
     progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
+    camera_moved_px: float = 2.0  # hole point shift that means a camera moved [px]
+    on_infeasible: str = "stop"  # persistent infeasible relations: stop | least_violating
+    infeasible_persist_s: float = 0.5  # ... after this long without progress [s]
 
 
 class Episode:
@@ -49,6 +63,7 @@ class Episode:
     ``tracker.update(images) -> {side: (2,) or None}`` (None: lost this frame).
     ``progress``: called with a one-line status at most every ``limits.progress_every_s``.
     ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames.
+    ``phase_hook(name, t)``: called when a phase begins (e.g. to time injected faults).
     """
 
     def __init__(
@@ -65,8 +80,10 @@ class Episode:
         report: ReportWriter | None = None,
         seed: int = 0,
         limits: LoopLimits = LoopLimits(),
+        safety: SafetySettings | None = None,
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
+        phase_hook: Callable[[str, float], None] | None = None,
     ) -> None:
         self.task = task
         self.robot, self.camera, self.clock = robot, camera, clock
@@ -77,8 +94,23 @@ class Episode:
         self.report = report or ReportWriter(None)
         self.seed = seed
         self.limits = limits
+        self.safety = safety = safety or SafetySettings()
+        self.watchdog = Watchdog(
+            robot,
+            timeout_s=safety.watchdog_timeout_s,
+            deceleration_rad_s2=safety.stop_deceleration_rad_s2,
+            now=clock.now,
+        )
+        self.guard = ContactGuard(robot, safety)
+        self.infeasible = InfeasibilityMonitor(
+            policy=limits.on_infeasible,  # type: ignore[arg-type]
+            persist_s=limits.infeasible_persist_s,
+        )
+        self.blind_holds: list[dict] = []  # the arm stopped for lost/stale views
+        self._blind: dict | None = None
         self.progress = progress
         self.frame_hook = frame_hook
+        self.phase_hook = phase_hook
         self.metrics = EpisodeMetrics()
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
@@ -88,6 +120,9 @@ class Episode:
         self.y_hole: dict[str, np.ndarray] = {}
         self.compiled: dict[str, Any] = {}
         self.measurement: PegMeasurement | None = None
+        self.hole_monitor: HoleMonitor | None = None
+        self.step_detector = PegStepDetector()
+        self._prev_meas: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
         self._t_wall0 = time.perf_counter()
 
     @property
@@ -148,6 +183,10 @@ class Episode:
         )
         if kind == "insertion" and self.scoring is not None:
             self.scoring.mark_insertion_started()
+        self.report.update(phases=self.phases)
+        self.report.flush()  # a killed run still shows the phases it reached
+        if self.phase_hook is not None:
+            self.phase_hook(name, t)
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -158,13 +197,18 @@ class Episode:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
-        """Run to the end (or an error); returns the report dict. The report file is
-        flushed after selection, at release and at the end, also on a crash or Ctrl-C."""
+        """Run to the end (or an error); returns the report dict. Every exit (success,
+        abort, exception, Ctrl-C, :class:`~qpservo.run.safety.Terminated`) first stops the
+        arm (deceleration-bounded) and waits for it to rest, then writes the report. The
+        report file is flushed after selection, at every phase change and at the end."""
         self.report.update(seed=self.seed)
         try:
             self._run()
         except KeyboardInterrupt:
             self._finish("interrupted", "interrupted by the user (Ctrl-C)")
+            raise
+        except Terminated as exc:
+            self._finish("terminated", str(exc))
             raise
         except EpisodeAbort as exc:
             return self._finish("failed", str(exc))
@@ -194,7 +238,9 @@ class Episode:
             self.y_hole,
             max_lost_frames=self.limits.max_lost_frames,
             occlusion_guard_px=self.limits.occlusion_guard_px,
+            max_stale_frames=self.limits.max_stale_frames,
         )
+        self.hole_monitor = HoleMonitor(self.y_hole, moved_px=self.limits.camera_moved_px)
         return images
 
     def _run(self) -> None:
@@ -211,20 +257,30 @@ class Episode:
                     f"in phase {self.machine.phase.name!r}"
                 )
             t_tick0 = time.perf_counter()
+            contact = self.guard.check(self.machine.phase.kind)
+            if contact is not None:
+                self._abort(f"{contact} at t={t:.2f}s")
             q = robot.joint_positions()
             p = self.servo.model.point(q)
             if released_at is None:
                 Ms = self.servo.models_in_use()
                 self.measurement.measure(images, p, self.machine.phase.kind, Ms)
             y_peg = self.measurement.last
+            self._check_cameras(t, p)
+            if released_at is None and self.measurement.blind:
+                self._blind_hold(t)  # the arm decelerates to a stop until the views are back
+                t = self._tick()
+                images = self.last_images = self._capture()
+                continue
+            self._blind_end(t)
             goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
             self._phase_log(t)
             if self.machine.failed:
-                raise EpisodeAbort(self.machine.failed)
+                self._abort(self.machine.failed)
             spec = self.machine.phase
             if spec.kind == "release":
+                self._command(np.zeros(robot.dof))
                 if released_at is None:
-                    robot.command_joint_velocity(np.zeros(robot.dof))
                     robot.set_gripper(False)
                     released_at = t
                     self.report.flush()
@@ -232,14 +288,23 @@ class Episode:
                     break
                 t = self._tick()
                 continue
-            qd, rec = self.servo.tick(q, y_peg, self.y_hole, goal, self.clock.control_period_s)
+            qd, rec = self.servo.tick(
+                q,
+                y_peg,
+                self.y_hole,
+                goal,
+                self.clock.control_period_s,
+                learn=self.measurement.fresh,
+            )
             if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
-                robot.command_joint_velocity(np.zeros(robot.dof))
-                raise EpisodeAbort(
+                self._abort(
                     f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
                     f"{', '.join(rec.violated) or '-'}"
                 )
-            robot.command_joint_velocity(qd)
+            stop = self.infeasible.on_tick(t, spec.name, rec)
+            if stop is not None:
+                self._abort(stop)
+            self._command(qd)
             self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
             truth = self.scoring.truth() if self.scoring is not None else None
             self.metrics.score(truth, goal, spec, self.y_hole)
@@ -252,14 +317,88 @@ class Episode:
             if self.frame_hook is not None:
                 self.frame_hook(t, images, y_peg, self.y_hole, goal)
 
+    def _command(self, qd: np.ndarray) -> None:
+        """A fresh motion command (feeds the watchdog)."""
+        self.robot.command_joint_velocity(qd)
+        self.watchdog.feed()
+
+    def _check_cameras(self, t: float, p: np.ndarray) -> None:
+        """Signs of camera motion: the hole re-measured somewhere else, or (the hole hidden)
+        a step in one view's peg point the motion does not explain. A camera that moved
+        gets the new hole point and a translated, re-opened estimate (:mod:`.hole`)."""
+        assert self.measurement is not None and self.hole_monitor is not None
+        assert self.machine is not None
+        m, phase = self.measurement, self.machine.phase.name
+        hole = m.hole_measured
+        events = self.hole_monitor.update(t, phase, hole) if hole else []
+        if events:
+            self.step_detector.reset()
+        prev, fresh = self._prev_meas, all(m.fresh.values()) and not m.dead_reckoning
+        self._prev_meas = ({s: m.last[s].copy() for s in SIDES}, p.copy()) if fresh else None
+        if fresh and prev is not None and not events:
+            Ms = self.servo.models_in_use()
+            res = {
+                s: m.last[s] - (prev[0][s] + project(Ms[s], p) - project(Ms[s], prev[1]))
+                for s in SIDES
+            }
+            for ev in self.step_detector.update(t, phase, res, set(hole)):
+                self.hole_monitor.adopt(ev)
+                events.append(ev)
+        for ev in events:
+            self._camera_moved(ev)
+
+    def _camera_moved(self, ev: CameraMotion) -> None:
+        assert self.measurement is not None and self.hole_monitor is not None
+        shift = np.array(ev.shift_px)
+        self.servo.estimators[ev.view].shift_image(shift)
+        moved = getattr(self.measurement.tracker, "camera_moved", None)
+        if callable(moved):
+            moved(ev.view, shift)
+        if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
+            self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + shift
+        self.report.update(camera_moved=[e.as_dict() for e in self.hole_monitor.events])
+        self.report.flush()
+
+    def _blind_hold(self, t: float) -> None:
+        """A view is lost (or stale too long): stop once, then hold the stop."""
+        assert self.measurement is not None
+        if self._blind is None:
+            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+            self._blind = {"start_s": t, "end_s": None, "views": list(self.measurement.blind)}
+            self.blind_holds.append(self._blind)
+        self.watchdog.feed()  # the stop is the command in force
+
+    def _blind_end(self, t: float) -> None:
+        if self._blind is not None:
+            self._blind["end_s"] = t
+            self._blind = None
+
+    def _abort(self, reason: str) -> None:
+        """Stop the arm, then end the episode as failed with ``reason``."""
+        stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+        raise EpisodeAbort(reason)
+
     def _tick(self) -> float:
         t0 = time.perf_counter()
+        self.watchdog.check()  # never a control period on a stale command
         t = self.clock.tick()
         self.log.clock_s.append(time.perf_counter() - t0)
         return t
 
     # ------------------------------------------------------------------ report
+    def _stop_on_exit(self, reason: str) -> dict[str, Any]:
+        """The exit's stop: commanded, then waited for (bounded); its record."""
+        try:
+            return stop_and_wait(self.robot, self.clock, reason, self.safety).as_dict()
+        except Exception as exc:  # a broken robot/clock must not hide the run's outcome
+            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
+            return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
+
     def _finish(self, status: str, reason: str) -> dict:
+        moved = self.hole_monitor.events if self.hole_monitor is not None else []
+        if moved and status != "ok":
+            reason = f"{reason} ({self.hole_monitor.summary()})"  # type: ignore[union-attr]
+        stop = self._stop_on_exit(reason)
         t_end = self.clock.now()
         if self.phases and self.phases[-1]["end_s"] is None:
             self.phases[-1]["end_s"] = t_end
@@ -269,6 +408,14 @@ class Episode:
             "phases": self.phases,
             **self.metrics.fields(perception_s),
             "sim_time_s": t_end,
+            "stop": stop,
+            "watchdog_trips_s": list(self.watchdog.trips),
+            "blind_holds": self.blind_holds,
+            "camera_moved": [e.as_dict() for e in moved],
+            "lost_frames": self.measurement.lost_frames if self.measurement else 0,
+            "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
+            **self.guard.fields(),
+            **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }
         if self.scoring is not None:
@@ -285,21 +432,21 @@ class Episode:
                 s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
             }
         }
-        try:
-            sr = self.scoring.success() if status == "ok" else None
+        try:  # a run that did not finish is scored as it stands (no settling physics)
+            sr = self.scoring.success(settle=status == "ok")
         except Exception as exc:  # scoring must not hide the run's own outcome
-            sr = None
             out["scoring_error"] = f"{type(exc).__name__}: {exc}"
-        if sr is not None:
-            out.update(
-                success=bool(sr.success),
-                insertion_depth_mm=1e3 * sr.depth_m,
-                collisions_before_insertion=int(bool(sr.collision_before_insertion)),
-                success_detail=sr.as_dict(),
-            )
-        else:
             tr = self.scoring.truth()
             out.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
+            return out
+        out.update(
+            success=bool(sr.success) and status == "ok",
+            insertion_depth_mm=1e3 * sr.depth_m,
+            collisions_before_insertion=int(bool(sr.collision_before_insertion)),
+            true_peak_contact_force_N=sr.max_force_N,
+            true_peak_contact_force_before_insertion_N=sr.max_force_before_insertion_N,
+            success_detail=sr.as_dict(),
+        )
         return out
 
 
