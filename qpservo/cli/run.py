@@ -72,9 +72,10 @@ def _episode_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _image_size(text: str | None) -> tuple[int, int] | None:
-    if text is None:
-        return None
+def _image_size(text: str | tuple[int, int] | None) -> tuple[int, int] | None:
+    """``WxH`` -> (width, height) [px]; an already parsed size is returned as it is."""
+    if text is None or isinstance(text, tuple):
+        return text
     try:
         w, h = (int(x) for x in text.lower().split("x"))
         if w <= 0 or h <= 0:

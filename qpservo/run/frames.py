@@ -40,7 +40,7 @@ class FrameGate:
         out = {}
         for side, img in images.items():
             a = np.ascontiguousarray(img)
-            key = (zlib.crc32(a.tobytes()), a.shape)
+            key = (zlib.crc32(a.data), a.shape)
             seen = self._seen.setdefault(side, OrderedDict())
             p_then = seen.get(key)
             out[side] = p_then is not None and float(np.linalg.norm(p - p_then)) > self.moved_m
