@@ -1,9 +1,10 @@
 """The simulated UR3e: ``speedj``-like joint servos, the gripper's weld, and MuJoCo FK/IK.
 
 Control is UR ``speedj``-like: the commanded joint velocity is approached under an
-acceleration limit, integrated into a position reference, and tracked by stiff joint servos
-(position + velocity feedback, gravity compensated), so the flange follows the reference
-kinematics closely. A protective stop (set by the contact monitor) holds the arm still.
+acceleration limit of the leading axis (the change is scaled, its direction kept),
+integrated into a position reference, and tracked by stiff joint servos (position +
+velocity feedback, gravity compensated), so the flange follows the reference kinematics
+closely. A protective stop (set by the contact monitor) holds the arm still.
 """
 
 from __future__ import annotations
@@ -160,7 +161,11 @@ class Arm:
             amax = (self.accel_limit if self.stop_decel is None else self.stop_decel) * dt
             # velocity reference over [t, t + dt], under the acceleration limit; stop at a
             # joint limit (the reference would leave the range within this step)
-            self.qd_ref += np.clip(self.qd_cmd - self.qd_ref, -amax, amax)
+            # leading-axis limit (UR speedj/stopj: "acceleration of leading axis"): the
+            # whole change is scaled, so the velocity keeps its direction while it ramps
+            dv = self.qd_cmd - self.qd_ref
+            lead = float(np.max(np.abs(dv)))
+            self.qd_ref += dv if lead <= amax else dv * (amax / lead)
             q_next = self.q_ref + self.qd_ref * dt
             clipped = (q_next < self.q_min) | (q_next > self.q_max)
             if np.any(clipped):

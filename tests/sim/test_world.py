@@ -55,10 +55,11 @@ def test_commanded_velocities_are_tracked_and_the_peg_follows_the_kinematics(wor
         world.tick()
     # after the acceleration ramp the measured velocity equals the command
     np.testing.assert_allclose(world.joint_velocities(), qd, atol=2e-4)
-    # integrated motion: command * time minus the ramp's lag (v^2 / 2a per joint), up to the
-    # discretisation of the ramp (a few physics steps' worth of motion)
+    # integrated motion: command * time minus the ramp's lag, up to the discretisation of the
+    # ramp (a few physics steps' worth of motion); the leading axis ramps at the limit and
+    # the others with it (UR speedj), so every joint's ramp lasts v_lead / a: lag v v_lead / 2a
     a = world.task.scene.accel_limit_rad_s2
-    expected = q_start + qd * ticks / 30 - qd * np.abs(qd) / (2 * a)
+    expected = q_start + qd * ticks / 30 - qd * np.abs(qd).max() / (2 * a)
     np.testing.assert_allclose(world.joint_positions(), expected, atol=3 * world.physics_dt * 0.25)
     # the peg's bottom centre is where Pinocchio says, within 0.05 mm while moving (the weld's
     # compliance), and within 0.1 mm of the commanded (integrated) motion
@@ -295,3 +296,11 @@ def test_the_watchdog_stops_the_simulated_arm_when_commands_stop(world):
         clock.tick()
     assert len(dog.trips) == 1
     assert np.abs(world.joint_velocities()).max() < 5e-3
+
+
+def test_the_acceleration_limit_is_the_leading_axis_and_keeps_the_direction(world):
+    cmd = np.array([1.0, -0.5, 0.25, 0.0, 0.1, -1.0])
+    world.command_joint_velocity(cmd)
+    world.tick()
+    a_dt = world.task.scene.accel_limit_rad_s2 * world.control_period_s
+    np.testing.assert_allclose(world.arm.qd_ref, cmd * a_dt, atol=1e-12)  # scaled, not clipped
