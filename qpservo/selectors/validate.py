@@ -24,6 +24,7 @@ from qpservo.perception.semantic import DESCRIPTIONS
 from qpservo.selectors.base import CHOSEN, MAX_FEATURES, N_CORE, ChosenPoint
 from qpservo.selectors.geometric import SUPPORT_ROLES
 from qpservo.selectors.reply import Point, ReplyError
+from qpservo.task.regions import lp_status
 
 UV = tuple[float, float]
 
@@ -157,8 +158,6 @@ def check_relation(text: str, phase: Any, obs: Observation, params: Mapping[str,
             f"relation for phase {phase.name!r} must fix the target with equalities "
             "(e.g. u_peg = u_hole and v_peg = v_hole - hover)"
         )
-    from scipy.optimize import linprog
-
     w, h = obs["left"].image_size
     bounds: list[tuple[float, float]] = []
     for col in comp.columns:
@@ -173,17 +172,8 @@ def check_relation(text: str, phase: Any, obs: Observation, params: Mapping[str,
             bounds.append((val, val))
         else:
             bounds.append((0, w if q.startswith("u") else h))
-    margin = 1.0
-    res = linprog(
-        np.zeros(len(bounds)),
-        A_ub=comp.A if comp.n_ineq else None,
-        b_ub=(comp.b - margin) if comp.n_ineq else None,
-        A_eq=comp.Aeq if comp.n_eq else None,
-        b_eq=comp.beq if comp.n_eq else None,
-        bounds=bounds,
-        method="highs",
-    )
-    if res.status != 0:
+    status = lp_status(comp, bounds, margin_px=1.0)
+    if status != 0:
         raise ReplyError(
             f"relation for phase {phase.name!r} ({text!r}) cannot hold anywhere in the "
             "images with the hole where it is; write a satisfiable relation"

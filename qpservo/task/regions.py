@@ -28,13 +28,11 @@ class EmptyRegion:
         )
 
 
-def region_is_empty(compiled, image_size: tuple[int, int], *, margin_px: float = 0.0) -> bool:
-    """True if no peg/hole points inside the image satisfy ``compiled`` (strictly by
-    ``margin_px`` for the inequalities)."""
+def lp_status(compiled, bounds, *, margin_px: float = 0.0) -> int:
+    """scipy's ``linprog`` status of finding a point of ``compiled``'s region within the
+    per-column ``bounds`` (inequalities strict by ``margin_px``): 0 found, 2 infeasible."""
     from scipy.optimize import linprog
 
-    w, h = image_size
-    bounds = [(0.0, float(w if c.split("_")[0] == "u" else h)) for c in compiled.columns]
     res = linprog(
         np.zeros(len(bounds)),
         A_ub=compiled.A if compiled.n_ineq else None,
@@ -44,7 +42,15 @@ def region_is_empty(compiled, image_size: tuple[int, int], *, margin_px: float =
         bounds=bounds,
         method="highs",
     )
-    return res.status == 2  # infeasible
+    return int(res.status)
+
+
+def region_is_empty(compiled, image_size: tuple[int, int], *, margin_px: float = 0.0) -> bool:
+    """True if no peg/hole points inside the image satisfy ``compiled`` (strictly by
+    ``margin_px`` for the inequalities)."""
+    w, h = image_size
+    bounds = [(0.0, float(w if c.split("_")[0] == "u" else h)) for c in compiled.columns]
+    return lp_status(compiled, bounds, margin_px=margin_px) == 2  # infeasible
 
 
 def empty_regions(task, image_size: tuple[int, int] | None = None) -> list[EmptyRegion]:
