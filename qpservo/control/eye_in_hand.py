@@ -29,10 +29,7 @@ import numpy as np
 
 from qpservo.features import MomentFeature, Moments, PlaneFeature, alpha_observable, plane_tilt
 from qpservo.qp import (
-    CartesianSpeed,
     InfeasibleTick,
-    JointPositionLimit,
-    JointVelocityLimit,
     Provider,
     QPProblem,
     build,
@@ -43,6 +40,7 @@ from qpservo.qp import (
 from qpservo.qp.camera_axis_hold import TWIST_NAMES, CameraAxisHold
 from qpservo.qp.camera_context import CameraTickContext
 from qpservo.qp.region_in_image import RegionInImage
+from qpservo.qp.robot_limits import robot_limits
 from qpservo.settings.eye_in_hand import EyeInHandSettings
 
 
@@ -213,14 +211,7 @@ class EyeInHandServo:
         self.settings = s = settings or EyeInHandSettings()
         self.solver = make_solver(s.solver)
         self._static: list[Provider] = [
-            JointVelocityLimit(camera.qd_max),
-            JointPositionLimit(
-                camera.q_min,
-                camera.q_max,
-                margin_rad=s.joint_position_margin_rad,
-                gain=s.joint_position_gain,
-            ),
-            CartesianSpeed(s.max_speed_m_s),
+            *robot_limits(camera, s),
             RegionInImage(margin_px=s.fov_margin_px, gamma=s.fov_gamma),
         ]
         self.last_problem: QPProblem | None = None

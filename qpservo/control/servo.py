@@ -34,11 +34,8 @@ from qpservo.model.estimator import ProjectionEstimator
 from qpservo.model.kinematics import PointKinematics
 from qpservo.model.point_mass import KinematicModel, kinematics_of
 from qpservo.qp import (
-    CartesianSpeed,
     FieldOfView,
     InfeasibleTick,
-    JointPositionLimit,
-    JointVelocityLimit,
     OrientationHold,
     Provider,
     QPProblem,
@@ -51,6 +48,7 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
+from qpservo.qp.robot_limits import robot_limits
 from qpservo.qp.types import VIEW_MAJOR
 from qpservo.settings.controller import ControllerSettings
 from relations.names import VIEWS
@@ -109,14 +107,7 @@ class StereoServo:
         self._estimator_list = [self.estimators[k] for k in SIDES]
         self.solver = make_solver(s.solver)
         self._static: list[Provider] = [
-            JointVelocityLimit(model.qd_max),
-            JointPositionLimit(
-                model.q_min,
-                model.q_max,
-                margin_rad=s.joint_position_margin_rad,
-                gain=s.joint_position_gain,
-            ),
-            CartesianSpeed(s.max_speed_m_s),
+            *robot_limits(model, s),
             FieldOfView(margin_px=s.fov_margin_px, gamma=s.barrier_gamma),
         ]
         if s.hold_orientation:
