@@ -27,7 +27,7 @@ from qpservo.phases.machine import PhaseMachine
 from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
-from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of
+from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
 from qpservo.run.report import ReportWriter
 from qpservo.run.safety import (
     ContactGuard,
@@ -419,35 +419,9 @@ class Episode:
             "wall_time_s": time.perf_counter() - self._t_wall0,
         }
         if self.scoring is not None:
-            fields.update(self._scores(status))
+            fields.update(truth_scores(self.scoring, self.servo.estimates(), status))
         self.report.update(**fields)
         return self.report.finish(status, reason)
-
-    def _scores(self, status: str) -> dict[str, Any]:
-        """Ground-truth figures of the finished run (a simulated world only)."""
-        assert self.scoring is not None
-        est = self.servo.estimates()
-        out: dict[str, Any] = {
-            "estimate_error": {
-                s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
-            }
-        }
-        try:  # a run that did not finish is scored as it stands (no settling physics)
-            sr = self.scoring.success(settle=status == "ok")
-        except Exception as exc:  # scoring must not hide the run's own outcome
-            out["scoring_error"] = f"{type(exc).__name__}: {exc}"
-            tr = self.scoring.truth()
-            out.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
-            return out
-        out.update(
-            success=bool(sr.success) and status == "ok",
-            insertion_depth_mm=1e3 * sr.depth_m,
-            collisions_before_insertion=int(bool(sr.collision_before_insertion)),
-            true_peak_contact_force_N=sr.max_force_N,
-            true_peak_contact_force_before_insertion_N=sr.max_force_before_insertion_N,
-            success_detail=sr.as_dict(),
-        )
-        return out
 
 
 def _progress_line(t: float, phase: str, rec: Any) -> str:

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from qpservo.control import Goal, TickRecord
-from qpservo.interfaces import Truth
-from qpservo.model.camera import SIDES
+from qpservo.interfaces import Scoring, Truth
+from qpservo.model.camera import SIDES, relative_error
 from qpservo.phases.spec import PhaseSpec
 from qpservo.phases.targets import equality_target
 from qpservo.run.report import percentiles_ms
@@ -173,3 +173,31 @@ class EpisodeMetrics:
             "ticks": len(log.t),
             "infeasible_ticks": sum(s != "optimal" for s in log.status),
         }
+
+
+def truth_scores(
+    scoring: Scoring, estimates: Mapping[str, np.ndarray], status: str
+) -> dict[str, Any]:
+    """Ground-truth figures of a finished run (a simulated world only): estimate error,
+    success (only for a run that finished, ``status == "ok"``), depth, contacts and forces."""
+    out: dict[str, Any] = {
+        "estimate_error": {
+            s: relative_error(estimates[s], scoring.true_projection(s)) for s in SIDES
+        }
+    }
+    try:  # a run that did not finish is scored as it stands (no settling physics)
+        sr = scoring.success(settle=status == "ok")
+    except Exception as exc:  # scoring must not hide the run's own outcome
+        out["scoring_error"] = f"{type(exc).__name__}: {exc}"
+        tr = scoring.truth()
+        out.update(success=False, insertion_depth_mm=1e3 * tr.insertion_depth_m)
+        return out
+    out.update(
+        success=bool(sr.success) and status == "ok",
+        insertion_depth_mm=1e3 * sr.depth_m,
+        collisions_before_insertion=int(bool(sr.collision_before_insertion)),
+        true_peak_contact_force_N=sr.max_force_N,
+        true_peak_contact_force_before_insertion_N=sr.max_force_before_insertion_N,
+        success_detail=sr.as_dict(),
+    )
+    return out
