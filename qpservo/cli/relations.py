@@ -158,72 +158,64 @@ def _error_json(exc: relations.RelationError) -> dict[str, Any]:
 
 
 def _task_check(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
-    from qpservo.task.eye_in_hand import EyeInHandTask, task_mode
-
     out = out or sys.stdout
-    status = EXIT_OK
-    report: list[dict[str, Any]] = []
-    for path in args.files:
-        try:
-            if task_mode(path) == "eye_in_hand":
-                t = EyeInHandTask.from_yaml(path)
-                report.append({"file": path, "ok": True, "task": t.name, "mode": t.mode})
-                if not args.json:
-                    keyed = "keyed" if t.port.keyed else "keyless"
-                    print(f"ok   {path}: eye-in-hand task {t.name!r} ({keyed} port)", file=out)
-                continue
-            task = Task.from_yaml(path)
-        except TaskError as exc:
-            status = EXIT_BAD
-            print(f"FAIL {exc}", file=sys.stderr)
-            report.append(
-                {
-                    "file": path,
-                    "ok": False,
-                    "problems": [
-                        {"path": p.path, "line": p.line, "message": p.message} for p in exc.problems
-                    ],
-                }
-            )
-            continue
-        empty = empty_regions(task)
-        if empty:
-            status = EXIT_BAD
-            size = (task.scene.camera.width, task.scene.camera.height)
-            msgs = [e.message(size) for e in empty]
-            print(f"FAIL {path}: " + "; ".join(msgs), file=sys.stderr)
-            report.append({"file": path, "ok": False, "problems": [{"message": m} for m in msgs]})
-            continue
-        phases = []
-        lines = [f"ok   {path}: task {task.name!r}, {len(task.phases)} phases"]
-        for ph in task.phases:
-            compiled = task.compile_phase(ph.name) if ph.relation is not None else None
-            template = task.compile_template(ph.name)
-            c = compiled or template
-            what = {"literal": "relation", "selector": "from selector", "none": "no relation"}[
-                ph.source
-            ]
-            rows = f", {c.n_ineq} ineq + {c.n_eq} eq rows" if c is not None else ""
-            shown = ph.relation or ph.template
-            src = f": {' '.join(shown.split())}" if shown else ""
-            if ph.source == "selector":
-                what += " (template)" if template is not None else " (no template)"
-            lines.append(f"       {ph.name} [{ph.kind}] {what}{rows}{src}")
-            if args.show and c is not None:
-                lines.append(format_rows(c, indent="         "))
-            phases.append(
-                {
-                    "name": ph.name,
-                    "kind": ph.kind,
-                    "source": ph.source,
-                    "relation": ph.relation,
-                    "template": ph.template,
-                    "compiled": c.to_dict() if c is not None else None,
-                }
-            )
-        report.append({"file": path, "ok": True, "task": task.name, "phases": phases})
-        if not args.json:
-            print("\n".join(lines), file=out)
+    report = [_check_file(path, args, out) for path in args.files]
     if args.json:
         print(json.dumps(report, indent=2), file=out)
-    return status
+    return EXIT_OK if all(r["ok"] for r in report) else EXIT_BAD
+
+
+def _check_file(path: str, args: argparse.Namespace, out: TextIO) -> dict[str, Any]:
+    """One task file: its JSON entry; a line (or the rows) on ``out``, problems on stderr."""
+    from qpservo.task.eye_in_hand import EyeInHandTask, task_mode
+
+    try:
+        if task_mode(path) == "eye_in_hand":
+            t = EyeInHandTask.from_yaml(path)
+            if not args.json:
+                keyed = "keyed" if t.port.keyed else "keyless"
+                print(f"ok   {path}: eye-in-hand task {t.name!r} ({keyed} port)", file=out)
+            return {"file": path, "ok": True, "task": t.name, "mode": t.mode}
+        task = Task.from_yaml(path)
+    except TaskError as exc:
+        print(f"FAIL {exc}", file=sys.stderr)
+        problems = [{"path": p.path, "line": p.line, "message": p.message} for p in exc.problems]
+        return {"file": path, "ok": False, "problems": problems}
+    empty = empty_regions(task)
+    if empty:
+        size = (task.scene.camera.width, task.scene.camera.height)
+        msgs = [e.message(size) for e in empty]
+        print(f"FAIL {path}: " + "; ".join(msgs), file=sys.stderr)
+        return {"file": path, "ok": False, "problems": [{"message": m} for m in msgs]}
+    lines = [f"ok   {path}: task {task.name!r}, {len(task.phases)} phases"]
+    phases = [_describe_phase(task, ph, lines, show=args.show) for ph in task.phases]
+    if not args.json:
+        print("\n".join(lines), file=out)
+    return {"file": path, "ok": True, "task": task.name, "phases": phases}
+
+
+_SOURCES = {"literal": "relation", "selector": "from selector", "none": "no relation"}
+
+
+def _describe_phase(task: Task, ph: Any, lines: list[str], *, show: bool) -> dict[str, Any]:
+    """A phase's line(s) appended to ``lines``; returns its JSON entry."""
+    compiled = task.compile_phase(ph.name) if ph.relation is not None else None
+    template = task.compile_template(ph.name)
+    c = compiled or template
+    what = _SOURCES[ph.source]
+    rows = f", {c.n_ineq} ineq + {c.n_eq} eq rows" if c is not None else ""
+    shown = ph.relation or ph.template
+    src = f": {' '.join(shown.split())}" if shown else ""
+    if ph.source == "selector":
+        what += " (template)" if template is not None else " (no template)"
+    lines.append(f"       {ph.name} [{ph.kind}] {what}{rows}{src}")
+    if show and c is not None:
+        lines.append(format_rows(c, indent="         "))
+    return {
+        "name": ph.name,
+        "kind": ph.kind,
+        "source": ph.source,
+        "relation": ph.relation,
+        "template": ph.template,
+        "compiled": c.to_dict() if c is not None else None,
+    }
