@@ -6,15 +6,9 @@ import pytest
 
 from qpservo.run.report import REPRODUCIBLE_FIELDS
 from qpservo.run.runner import EpisodeOptions, run_episode_file
-from qpservo.task.spec import Task
+from qpservo.testing.tasks import small_task
 
 SMALL = EpisodeOptions(image_size=(320, 240), progress=False, video=True, seed=0)
-
-
-def small_task() -> Task:
-    """The cylinder task at half resolution: its pixel parameters halve too."""
-    t = Task.from_yaml("tasks/cylinder.yaml")
-    return t.model_copy(update={"params": {k: v / 2 for k, v in t.params.items()}})
 
 
 @pytest.fixture(scope="module")

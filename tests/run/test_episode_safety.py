@@ -18,16 +18,10 @@ import qpservo.run.runner as runner
 from qpservo.control.servo import StereoServo
 from qpservo.run.report import ReportWriter
 from qpservo.run.runner import EpisodeOptions
-from qpservo.task.spec import Task
+from qpservo.testing.tasks import small_task
 
 OPTS = EpisodeOptions(image_size=(320, 240), progress=False, video=False, plots=False, seed=0)
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def small_task() -> Task:
-    """The cylinder task at half resolution: its pixel parameters halve too."""
-    t = Task.from_yaml("tasks/cylinder.yaml")
-    return t.model_copy(update={"params": {k: v / 2 for k, v in t.params.items()}})
 
 
 def run_in_world(out, opts=OPTS):
