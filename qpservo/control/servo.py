@@ -147,12 +147,16 @@ class StereoServo:
         dt: float,
         *,
         learn: Mapping[str, bool] | None = None,
+        qd_now: np.ndarray | None = None,
     ) -> tuple[np.ndarray, TickRecord]:
         """One control tick. ``q`` (dof,) [rad]; ``y_peg``/``y_hole`` ``{side: (2,)}`` [px];
         ``dt`` control period [s]; ``learn``: per view, whether ``y_peg`` is a fresh
         measurement the estimator may learn from (default: all; a held, stale or lost
-        view's point must not be). Returns the joint velocity command (dof,) and the
-        record."""
+        view's point must not be); ``qd_now`` (dof,) [rad/s] the velocity the robot
+        moves at when the command arrives (its speedj reference: the last command, or the
+        measured velocity after a stop); with ``settings.joint_acceleration_rad_s2`` set,
+        the command stays within one tick's reach of it. Returns the joint velocity
+        command (dof,) and the record."""
         t0 = time.perf_counter()
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
@@ -172,7 +176,8 @@ class StereoServo:
         dY = self._errors(Y, goal)
         qd_nom = self._nominal(cams, kin, views, dY, goal)
         t1 = time.perf_counter()
-        ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size)
+        qd_meas = None if qd_now is None else np.asarray(qd_now, float)
+        ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size, qd_meas)
         barrier, providers = self._providers_for(goal)
         problem = self._build(ctx, qd_nom, providers)
         t2 = time.perf_counter()

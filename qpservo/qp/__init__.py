@@ -3,6 +3,7 @@
 
 from qpservo.qp.cartesian_speed import CartesianSpeed
 from qpservo.qp.field_of_view import FieldOfView
+from qpservo.qp.joint_acceleration_limit import JointAccelerationLimit
 from qpservo.qp.joint_position_limit import JointPositionLimit
 from qpservo.qp.joint_velocity_limit import JointVelocityLimit
 from qpservo.qp.objective import velocity_tracking
@@ -29,6 +30,7 @@ __all__ = [
     "Equality",
     "FieldOfView",
     "InfeasibleTick",
+    "JointAccelerationLimit",
     "JointPositionLimit",
     "JointVelocityLimit",
     "Objective",

@@ -157,6 +157,7 @@ class TickContext:
     dt: float  # control period [s]
     views: ViewStack = field(default_factory=dict)  # type: ignore[assignment]
     image_size: tuple[int, int] = (640, 480)
+    qd_now: np.ndarray | None = None  # (n,) the robot's velocity reference now [rad/s]
     n: int = field(init=False, repr=False, compare=False)
     peg_jacobian: np.ndarray = field(init=False, repr=False, compare=False)
     peg_points: np.ndarray = field(init=False, repr=False, compare=False)

@@ -24,7 +24,9 @@ from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
 from qpservo.model.camera import SIDES, project, relative_error
 from qpservo.phases.machine import PhaseMachine
+from qpservo.phases.spec import PhaseSpec
 from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
+from qpservo.run.identification import IdentificationMotion
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
@@ -37,6 +39,9 @@ from qpservo.run.safety import (
     stop_and_wait,
     stop_robot,
 )
+
+#: the identification motion's ticks, as the metrics and the infeasibility monitor see them
+IDENTIFICATION = PhaseSpec("identification", "identification")
 
 __all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
 
@@ -123,6 +128,11 @@ class Episode:
         self.hole_monitor: HoleMonitor | None = None
         self.step_detector = PegStepDetector()
         self._prev_meas: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
+        ident = servo.settings.identification
+        self.identification = IdentificationMotion(ident) if ident.duration_s > 0 else None
+        self._ident_t0: float | None = None
+        self._ident_done = False
+        self._qd_sent: np.ndarray | None = None  # the command sent at the last tick
         self._t_wall0 = time.perf_counter()
 
     @property
@@ -174,9 +184,8 @@ class Episode:
         name = self.machine.phase.name
         if self.phases and self.phases[-1]["name"] == name:
             return
-        if self.phases:
-            self.phases[-1]["end_s"] = t
-            self.phases[-1]["reason"] = self._last_event()
+        if self.phases and self.phases[-1]["end_s"] is None:
+            self._end_phase_entry(t, self._last_event())
         kind = self.machine.phase.kind
         self.phases.append(
             {"name": name, "kind": kind, "start_s": t, "end_s": None, "reason": None}
@@ -187,6 +196,37 @@ class Episode:
         self.report.flush()  # a killed run still shows the phases it reached
         if self.phase_hook is not None:
             self.phase_hook(name, t)
+
+    def _end_phase_entry(self, t: float, reason: str | None) -> None:
+        """Close the last ``phases`` entry; a scored run records the camera estimates'
+        relative error at its end."""
+        entry = self.phases[-1]
+        entry["end_s"], entry["reason"] = t, reason
+        if self.scoring is not None:
+            est = self.servo.estimates()
+            entry["estimate_error"] = {
+                s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
+            }
+
+    def _identifying(self, t: float) -> bool:
+        """Whether this tick belongs to the identification motion (task setting
+        ``controller.identification``); logs it as the first ``phases`` entry."""
+        ident = self.identification
+        if ident is None or self._ident_done:
+            return False
+        if self._ident_t0 is None:
+            self._ident_t0 = t
+            self.phases.append(
+                {"name": "identification", "kind": "identification", "start_s": t}
+                | {"end_s": None, "reason": None}
+            )
+            self.report.update(phases=self.phases)
+            self.report.flush()
+        if t - self._ident_t0 < ident.duration_s:
+            return True
+        self._ident_done = True
+        self._end_phase_entry(t, f"{ident.duration_s:g} s identification motion done")
+        return False
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -261,6 +301,11 @@ class Episode:
             if contact is not None:
                 self._abort(f"{contact} at t={t:.2f}s")
             q = robot.joint_positions()
+            # the velocity the robot's speedj reference holds now: the last tick's command
+            # (UR's reference ramps from it, not from the measured speed, which contacts
+            # disturb), the measured velocity after a stop or a tick without a command
+            qd_ref = self._qd_sent if self._qd_sent is not None else robot.joint_velocities()
+            self._qd_sent = None
             p = self.servo.model.point(q)
             if released_at is None:
                 Ms = self.servo.models_in_use()
@@ -273,11 +318,16 @@ class Episode:
                 images = self.last_images = self._capture()
                 continue
             self._blind_end(t)
-            goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
-            self._phase_log(t)
-            if self.machine.failed:
-                self._abort(self.machine.failed)
-            spec = self.machine.phase
+            if self._identifying(t):
+                assert self.identification is not None and self._ident_t0 is not None
+                goal = self.identification.goal(t - self._ident_t0, y_peg)
+                spec = IDENTIFICATION
+            else:
+                goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
+                self._phase_log(t)
+                if self.machine.failed:
+                    self._abort(self.machine.failed)
+                spec = self.machine.phase
             if spec.kind == "release":
                 self._command(np.zeros(robot.dof))
                 if released_at is None:
@@ -295,6 +345,7 @@ class Episode:
                 goal,
                 self.clock.control_period_s,
                 learn=self.measurement.fresh,
+                qd_now=qd_ref,
             )
             if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
                 self._abort(
@@ -320,6 +371,7 @@ class Episode:
     def _command(self, qd: np.ndarray) -> None:
         """A fresh motion command (feeds the watchdog)."""
         self.robot.command_joint_velocity(qd)
+        self._qd_sent = np.array(qd, dtype=float)
         self.watchdog.feed()
 
     def _check_cameras(self, t: float, p: np.ndarray) -> None:

@@ -10,7 +10,7 @@ loop stops the arm while it is not empty and resumes when the views are back. Mo
 ``max_lost_frames`` in a row abort the episode. Once the peg's bottom is about to disappear
 into the opening (insertion, within ``occlusion_guard_px`` of the hole point), the point is
 dead-reckoned from the cameras in use and the robot's kinematics, anchored at the last
-measurement.
+measurement; the estimator does not learn from these (its own prediction).
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ class PegMeasurement:
         self.hole_measured = {}
         if self.anchor is not None:
             out = {s: project(Ms[s], p) + self.anchor[s] for s in SIDES}
-            self.fresh, self.blind = {s: True for s in SIDES}, ()
+            # the estimate's own prediction, not a measurement: nothing to learn from
+            self.fresh, self.blind = {s: False for s in SIDES}, ()
         else:
             stale = self.gate.stale(images, p)
             out = self._held(stale) if any(stale.values()) else self._track(images)

@@ -184,6 +184,9 @@ run_episode_file = run_episode
 def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: EpisodeOptions) -> dict:
     """Build the controller and the loop in an open world, run, write the pictures."""
     settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
+    if settings.joint_acceleration_rad_s2 is None:  # the robot's speedj acceleration
+        a_max = task.scene.accel_limit_rad_s2
+        settings = settings.model_copy(update={"joint_acceleration_rad_s2": a_max})
     model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
     frames: list[np.ndarray] = []
 

@@ -53,6 +53,21 @@ class EstimatorSettings(Section):
     )
 
 
+class IdentificationSettings(Section):
+    """An optional identification motion before approach (qpservo.run.identification): a
+    closed 3-D Lissajous curve of the peg point, rising from the start and back."""
+
+    duration_s: float = Field(
+        default=0.0, ge=0, le=30, description="length of the motion [s]; 0: no motion"
+    )
+    amplitude_m: float = Field(
+        default=0.01,
+        gt=0,
+        le=0.05,
+        description="A: each axis spans 2 A above the start point [m]",
+    )
+
+
 class ControllerSettings(Section):
     law: Literal["adaptive", "calibrated"] = "adaptive"
     gain: float = Field(default=1.0, gt=0, description="K of the nominal law [1/s] (normalised)")
@@ -75,6 +90,13 @@ class ControllerSettings(Section):
     )
     max_speed_m_s: float = Field(
         default=0.10, gt=0, description="Cartesian speed bound of the peg point [m/s]"
+    )
+    joint_acceleration_rad_s2: float | None = Field(
+        default=None,
+        gt=0,
+        description="the robot's speedj acceleration [rad/s^2]: each tick's command is kept "
+        "within one tick's reach of the measured joint velocity (None: the scene's, "
+        "scene.accel_limit_rad_s2, filled in by the runner)",
     )
     barrier_gamma: float = Field(default=2.0, gt=0, description="CBF rate gamma [1/s]")
     fov_margin_px: float = Field(default=20.0, ge=0, description="field-of-view margin [px]")
@@ -110,6 +132,7 @@ class ControllerSettings(Section):
         description="error of the controller's guess of the peg point offset [m]",
     )
     estimator: EstimatorSettings = EstimatorSettings()
+    identification: IdentificationSettings = IdentificationSettings()
     # phases
     target_margin_px: float = Field(
         default=10.0,

@@ -73,6 +73,20 @@ def test_a_lost_view_is_blind_held_and_aborts_after_the_bound():
         m.measure({s: img(9) for s in SIDES}, np.zeros(3), "approach", {})
 
 
+def test_dead_reckoned_points_are_the_estimate_s_prediction_and_not_fresh():
+    M = np.hstack([np.eye(3) * [500.0, 500.0, 1.0], [[320.0], [240.0], [1.0]]])
+    pt = {s: np.array([110.0, 95.0]) for s in SIDES}  # 5 px above the hole point: occluded
+    Ms = {s: M for s in SIDES}
+    m = measurement([pt])
+    m.measure({s: img(1) for s in SIDES}, np.zeros(3), "alignment", {})
+    assert m.fresh == {"left": True, "right": True}
+    m.measure({s: img(2) for s in SIDES}, np.zeros(3), "insertion", Ms)  # anchored here
+    y = m.measure({s: img(3) for s in SIDES}, np.array([0.01, 0, 0]), "insertion", Ms)
+    assert m.dead_reckoning and m.tracker.calls == 1  # the tracker is no longer asked
+    assert m.fresh == {"left": False, "right": False}
+    np.testing.assert_allclose(y["left"], [110.0 + 500 * 0.01, 95.0])  # moved with the model
+
+
 def test_the_servo_does_not_learn_from_a_view_marked_not_fresh():
     sc = make_scene(3)
     servo = StereoServo(PointMassModel(), sc.nominal["left"].M, sc.nominal["right"].M)
