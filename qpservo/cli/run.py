@@ -6,8 +6,7 @@ import argparse
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
@@ -214,7 +213,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    results = _run_jobs(jobs, args, out)
+    from qpservo.run.safety import Terminated, terminate_on_signals
+
+    try:
+        with terminate_on_signals():
+            results = _run_jobs(jobs, args, out)
+    except (KeyboardInterrupt, Terminated) as exc:
+        stopped = "interrupted" if isinstance(exc, KeyboardInterrupt) else str(exc)
+        print(f"\nbench {stopped}; the episodes finished so far are in {out}", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else exc.exit_code
     wall = time.perf_counter() - t0
     print(markdown_tables(aggregate(results)))
     print(
@@ -258,14 +265,13 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from qpservo.run.bench import job_dict
+    from qpservo.run.pool import episode_pool
 
     results: list[tuple[Any, dict]] = []
     columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn())
     with (
         Progress(*columns, TimeElapsedColumn()) as bar,
-        ProcessPoolExecutor(
-            max_workers=max(1, args.workers), mp_context=get_context("spawn")
-        ) as pool,
+        episode_pool(args.workers) as pool,
     ):
         task_id = bar.add_task("episodes", total=len(jobs))
         futures = {}
