@@ -2,7 +2,7 @@
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/fault_bench.py [--tasks cylinder,hexagon]
         [--seeds 2000,2001,2002] [--trial 1] [--image-size 320x240] [--faults a,b,...]
-        [--json PATH] [--list]
+        [--workers N] [--json PATH] [--list]
 
 Every episode runs through :class:`qpservo.testing.faults.FaultyWorld` around the simulated
 world, one after the other in this process. An outcome is *unsafe* if the peg-fixture force
@@ -17,7 +17,6 @@ per-episode figures with ``--json``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -171,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--image-size", default="320x240")
     ap.add_argument("--faults", default=None, help="comma-separated names (default: all)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
     ap.add_argument("--list", action="store_true", help="print the fault names and exit")
     args = ap.parse_args(argv)
     names = list(_faults(0))
@@ -189,25 +189,19 @@ def main(argv: list[str] | None = None) -> int:
     scale = w / Task.from_yaml(ROOT / "tasks" / f"{tasks[0]}.yaml").scene.camera.width
     results: dict[str, list[dict]] = {f: [] for f in chosen}
     t0 = time.perf_counter()
-    for fault in chosen:
-        for name in tasks:
-            for seed in seeds:
-                e = episode(
-                    _task(name, fault, scale),
-                    _faults(seed)[fault](),
-                    seed=seed,
-                    trial=args.trial,
-                    size=(w, h),
-                )
-                e["key"] = f"{name}/{seed}"
-                results[fault].append(e)
-                flag = "UNSAFE " + "; ".join(e["unsafe"]) if e["unsafe"] else ""
-                print(
-                    f"{fault:<28} {name:<9} {seed} {'ok' if e['success'] else e['status']:<7} "
-                    f"{flag} {'' if e['success'] else e['stop_reason'][:110]}",
-                    file=sys.stderr,
-                    flush=True,
-                )
+    jobs = [(f, n, s, args.trial, (w, h), scale) for f in chosen for n in tasks for s in seeds]
+    for job, e in _run(jobs, args.workers):
+        fault, name, seed = job[:3]
+        results[fault].append(e)
+        flag = "UNSAFE " + "; ".join(e["unsafe"]) if e["unsafe"] else ""
+        print(
+            f"{fault:<28} {name:<9} {seed} {'ok' if e['success'] else e['status']:<7} "
+            f"{flag} {'' if e['success'] else e['stop_reason'][:110]}",
+            file=sys.stderr,
+            flush=True,
+        )
+        if args.json:  # what has finished, rewritten as episodes finish
+            _write(args.json, results, time.perf_counter() - t0)
     clean_est = {e["key"]: e["estimate_error"] for e in results["clean"]}
     rows = [_row(f, results[f], clean_est) for f in chosen]
     _print(rows)
@@ -218,10 +212,40 @@ def main(argv: list[str] | None = None) -> int:
         f"{wall / 60:.1f} min"
     )
     if args.json:
-        Path(args.json).write_text(
-            json.dumps({"rows": rows, "episodes": results, "wall_s": wall}, indent=2)
-        )
+        _write(args.json, results, wall, rows)
     return 0
+
+
+def _job(job: tuple) -> dict:
+    """One campaign episode from its plain description (what a worker receives)."""
+    fault, name, seed, trial, size, scale = job
+    faults = _faults(seed)[fault]()
+    e = episode(_task(name, fault, scale), faults, seed=seed, trial=trial, size=size)
+    e["key"] = f"{name}/{seed}"
+    return e
+
+
+def _run(jobs: list[tuple], workers: int):
+    """Yield (job, result) as episodes finish: in this process, or in a pool of workers
+    that end with the campaign (qpservo.run.pool)."""
+    if workers <= 1:
+        for job in jobs:
+            yield job, _job(job)
+        return
+    from concurrent.futures import as_completed
+
+    from qpservo.run.pool import episode_pool
+
+    with episode_pool(workers) as pool:
+        futs = {pool.submit(_job, j): j for j in jobs}
+        for f in as_completed(futs):
+            yield futs[f], f.result()
+
+
+def _write(path: str, results: dict, wall: float, rows: list[dict] | None = None) -> None:
+    from qpservo.run.report import write_json_atomic
+
+    write_json_atomic(Path(path), {"rows": rows, "episodes": results, "wall_s": wall})
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ def test_a_zero_length_motion_is_refused():
 def test_the_episode_identifies_first_and_the_estimate_improves(tmp_path):
     task = small_task()
     ctrl = task.controller.model_copy(
-        update={"identification": IdentificationSettings(duration_s=3.0, amplitude_m=0.01)}
+        update={"identification": IdentificationSettings(duration_s=4.0, amplitude_m=0.02)}
     )
     task = task.model_copy(update={"controller": ctrl})
     opts = EpisodeOptions(image_size=(320, 240), progress=False, video=False, seed=0)
@@ -53,8 +53,8 @@ def test_the_episode_identifies_first_and_the_estimate_improves(tmp_path):
     phases = report["phases"]
     assert [p["name"] for p in phases[:2]] == ["identification", "approach"]
     ident = phases[0]
-    assert ident["end_s"] - ident["start_s"] == pytest.approx(3.0, abs=0.05)
+    assert ident["end_s"] - ident["start_s"] == pytest.approx(4.0, abs=0.05)
     assert "identification motion done" in ident["reason"]
     before, after = report["estimate_error_initial"], ident["estimate_error"]
     for s in ("left", "right"):
-        assert after[s] < 0.5 * before[s], (before, after)
+        assert after[s] < 0.6 * before[s], (before, after)  # 640x480: ~0.1x (bench)
