@@ -40,7 +40,9 @@ def test_an_exception_in_the_block_ends_the_running_workers():
             raise KeyboardInterrupt
     assert pids and not _wait_dead(pids, 5.0)
     assert time.monotonic() - t0 < 60  # not the 2 x 120 s the sleeps would take
-    assert sum(f.cancelled() for f in futs) >= 2  # the ones not started never ran
+    # the pool hands one job beyond its workers to its call queue early (marked running);
+    # the rest were never started and are cancelled
+    assert sum(f.cancelled() for f in futs) >= 1
 
 
 SCRIPT = """
