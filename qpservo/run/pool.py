@@ -9,8 +9,8 @@ parent, and the orphaned workers keep the cores busy for their whole episodes. H
   sends each running worker SIGTERM -- its episode ends through its own exit path (the
   arm stopped, ``report.json`` written with status ``terminated``) -- then kills what is
   left after ``grace_s``;
-* each worker watches its parent and terminates itself when the parent is gone (the
-  parent was killed with SIGKILL and could not clean up).
+* each worker watches its parent and, when the parent is gone (killed with SIGKILL, it
+  could not clean up), sends itself SIGTERM and exits after ``grace_s`` at the latest.
 
 Workers are spawned (never forked: MuJoCo's EGL contexts do not survive a fork).
 """
@@ -29,7 +29,7 @@ from multiprocessing import get_context
 from qpservo.run.safety import Terminated
 
 
-def _watch_parent(parent_pid: int, every_s: float) -> None:
+def _watch_parent(parent_pid: int, every_s: float, grace_s: float) -> None:
     """Worker initializer: a daemon thread that terminates this worker when its parent is
     gone (re-parented), and SIGTERM raising :class:`Terminated` so an episode ends cleanly."""
 
@@ -41,7 +41,11 @@ def _watch_parent(parent_pid: int, every_s: float) -> None:
     def watch() -> None:
         while os.getppid() == parent_pid:
             time.sleep(every_s)
-        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)  # the episode ends through its exit path
+        # ... but the worker's own loop would then wait for its next job forever (it holds
+        # both ends of the call queue): leave after a grace period whatever happens
+        time.sleep(grace_s)
+        os._exit(128 + signal.SIGTERM)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
@@ -56,7 +60,7 @@ def episode_pool(
         max_workers=max(1, int(workers)),
         mp_context=get_context("spawn"),
         initializer=_watch_parent,
-        initargs=(os.getpid(), parent_check_s),
+        initargs=(os.getpid(), parent_check_s, grace_s),
     )
     try:
         yield pool

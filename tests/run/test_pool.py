@@ -48,7 +48,7 @@ def test_an_exception_in_the_block_ends_the_running_workers():
 SCRIPT = """
 import sys, time
 from qpservo.run.pool import episode_pool
-with episode_pool(2, parent_check_s=0.2) as pool:
+with episode_pool(2, parent_check_s=0.2, grace_s=2.0) as pool:
     futs = [pool.submit(time.sleep, 120) for _ in range(2)]
     while not all(f.running() for f in futs):
         time.sleep(0.05)
