@@ -20,6 +20,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--out", default=None, help="output folder (default runs/<task>-<seed>)")
     run.add_argument("--no-video", action="store_true", help="skip the episode animation")
     run.add_argument("--quiet", action="store_true", help="no live progress line")
+    run.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="connect to nothing; print the plan of what the world would command "
+        "(hardware worlds, e.g. --world ur_rtde)",
+    )
     run.set_defaults(func=_cmd_run)
 
     bench = sub.add_parser("bench", help="every pair x trial x rep, adaptive and calibrated")
@@ -137,6 +143,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         record=args.record,
     )
+    if args.dry_run:
+        return _dry_run(args)
     try:
         _check_task(args.task, args.image_size)
         check_writable(out)
@@ -159,6 +167,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     print_summary(report, out, video=not args.no_video)
     return 0 if report.get("success") else 1
+
+
+def _dry_run(args: argparse.Namespace) -> int:
+    """``qpservo run TASK --world W --dry-run``: the world's plan, nothing connected."""
+    from qpservo.run.runner import world_plan
+    from qpservo.task.spec import Task
+
+    try:
+        _check_task(args.task, args.image_size)
+        print(world_plan(args.world, Task.from_yaml(args.task), image_size=args.image_size))
+    except (OSError, ValueError) as exc:
+        print(f"qpservo run: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _run_job(job_dict: dict) -> dict:

@@ -25,7 +25,7 @@ import numpy as np
 
 from qpservo import __version__
 from qpservo.control.servo import StereoServo
-from qpservo.interfaces import CameraGuess
+from qpservo.interfaces import CameraGuess, Scoring
 from qpservo.model.camera import SIDES
 from qpservo.model.kinematics import RobotModel
 from qpservo.run.episode import Episode, LoopLimits
@@ -92,21 +92,52 @@ def make_tracker(task: Any, selection: Any, images: Any) -> _PegTracker:
     return _PegTracker(task, selection, images)
 
 
-def open_world(name: str, task: Task, **kw: Any) -> Any:
-    """Open the world backend registered as ``qpservo.worlds:<name>``."""
+#: backends that live in qpservo itself, found even when the installed package metadata
+#: predates their entry point (an editable install made before they were added)
+_BUILTIN_WORLDS = {"ur_rtde": "qpservo.worlds.ur_rtde:open_world"}
+
+
+def _world_entry(name: str) -> Callable[..., Any]:
     eps = {ep.name: ep for ep in entry_points(group="qpservo.worlds")}
+    if name not in eps and name in _BUILTIN_WORLDS:
+        import importlib
+
+        module, attr = _BUILTIN_WORLDS[name].split(":")
+        return getattr(importlib.import_module(module), attr)
     if name not in eps:
         raise ValueError(
             f"no world backend {name!r}; installed: {sorted(eps) or 'none'} "
             "(reinstall the package with `pip install -e .` to register the simulator)"
         )
-    return eps[name].load()(task, **kw)
+    return eps[name].load()
+
+
+def open_world(name: str, task: Task, **kw: Any) -> Any:
+    """Open the world backend registered as ``qpservo.worlds:<name>``."""
+    return _world_entry(name)(task, **kw)
+
+
+def world_plan(name: str, task: Task, *, image_size: tuple[int, int] | None = None) -> str:
+    """What a run in world ``name`` would command, connecting to nothing: the backend's
+    ``open_world(..., dry_run=True).plan()`` (ValueError for a world without a dry run)."""
+    import inspect
+
+    fn = _world_entry(name)
+    if "dry_run" not in inspect.signature(fn).parameters:
+        raise ValueError(f"world {name!r} has no dry run (a simulated world: just run it)")
+    world = fn(task, image_size=image_size, dry_run=True)
+    try:
+        return world.plan()
+    finally:
+        world.close()
 
 
 def _servo(world: Any, model: RobotModel, settings: Any, options: EpisodeOptions) -> StereoServo:
     """The controller: the adaptive one starts from the world's rough camera guess, the
     calibrated baseline is given the true matrices (a simulated world's scoring only)."""
     if options.controller == "calibrated":
+        if not isinstance(world, Scoring):
+            raise ValueError("the calibrated baseline needs a simulated world's true cameras")
         true_M = {s: world.true_projection(s) for s in SIDES}
         return StereoServo(model, true_M["left"], true_M["right"], settings, M_true=true_M)
     guess = CameraGuess(
@@ -203,7 +234,7 @@ def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: Epis
         servo=_servo(world, model, settings, options),
         selector=_selector(task, out_dir, options),
         tracker_factory=make_tracker,
-        scoring=world,
+        scoring=world if isinstance(world, Scoring) else None,  # a real cell has no truth
         report=report,
         seed=options.seed,
         limits=LoopLimits(max_time_s=options.max_time_s),

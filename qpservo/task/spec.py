@@ -45,6 +45,7 @@ from pydantic import Field, ValidationError, model_validator
 import relations
 from qpservo.settings import ControllerSettings, PerceptionSettings, SceneSettings, SelectorSettings
 from qpservo.settings.base import Section
+from qpservo.settings.hardware import HardwareSettings
 from qpservo.task.loading import (
     Problem,
     RelationProblems,
@@ -172,6 +173,7 @@ class Task(Section):
     selector: SelectorSettings = SelectorSettings()
     controller: ControllerSettings = ControllerSettings()
     scene: SceneSettings = SceneSettings()
+    hardware: HardwareSettings = HardwareSettings()  # read only by a hardware backend
 
     def __init__(self, **data: Any) -> None:
         try:
