@@ -21,6 +21,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--no-video", action="store_true", help="skip the episode animation")
     run.add_argument("--quiet", action="store_true", help="no live progress line")
     run.add_argument(
+        "--viewer",
+        default=None,
+        metavar="rerun[:FILE.rrd]",
+        help="watch the run in Rerun (live), or record it to FILE.rrd (open it with "
+        "`rerun FILE.rrd`); needs pip install 'qpservo[viewer]'",
+    )
+    run.add_argument(
         "--dry-run",
         action="store_true",
         help="connect to nothing; print the plan of what the world would command "
@@ -142,13 +149,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         video=not args.no_video,
         progress=not args.quiet,
         record=args.record,
+        viewer=args.viewer,
     )
     if args.dry_run:
         return _dry_run(args)
     try:
         _check_task(args.task, args.image_size)
         check_writable(out)
-    except (OSError, ValueError) as exc:
+        _check_viewer(args.viewer)
+    except (OSError, ValueError, RuntimeError) as exc:
         print(f"qpservo run: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     try:
@@ -167,6 +176,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     print_summary(report, out, video=not args.no_video)
     return 0 if report.get("success") else 1
+
+
+def _check_viewer(text: str | None) -> None:
+    """A ``--viewer`` that cannot open fails before the world opens (ValueError for the
+    syntax, ViewerUnavailable naming the extra when rerun-sdk is missing)."""
+    if text:
+        from qpservo.run.viewer import ViewerSpec, require_rerun
+
+        ViewerSpec.parse(text)
+        require_rerun()
 
 
 def _dry_run(args: argparse.Namespace) -> int:

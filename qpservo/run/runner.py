@@ -51,6 +51,7 @@ class EpisodeOptions:
     guess_rotation_deg: float = 15.0
     guess_translation_m: float = 0.10
     max_time_s: float = 90.0
+    viewer: str | None = None  # "rerun" (live) or "rerun:FILE.rrd" (qpservo.run.viewer)
 
 
 class _PegTracker:
@@ -220,11 +221,16 @@ def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: Epis
         settings = settings.model_copy(update={"joint_acceleration_rad_s2": a_max})
     model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
     frames: list[np.ndarray] = []
+    from qpservo.run.viewer import open_viewer
+
+    viewer = open_viewer(options.viewer, name=f"{task.name}-seed{options.seed}")
 
     def frame_hook(t, images, y_peg, y_hole, goal) -> None:
         every_third = int(round(t / world.control_period_s)) % 3 == 0
         if options.video and len(frames) < 600 and every_third:
             frames.append(annotated_pair(images, y_peg, y_hole, goal))
+        if viewer is not None:
+            viewer.on_frame(ep, t, images, y_peg, y_hole, goal)
 
     ep = Episode(
         task,
@@ -250,6 +256,8 @@ def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: Epis
             report.flush()
             result.update(fields)
     finally:
+        if viewer is not None:
+            viewer.close()
         if options.progress:
             sys.stderr.write("\n")
         if out_dir is not None and options.plots and ep.log.t:
