@@ -47,6 +47,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--reps", type=int, default=10)
     bench.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     bench.add_argument(
+        "--executor",
+        choices=("pool", "ray"),
+        default="pool",
+        help="pool: local processes (default); ray: one Ray task per episode "
+        "(pip install 'qpservo[cluster]', docs/cluster.md)",
+    )
+    bench.add_argument(
+        "--address",
+        default=None,
+        help="--executor ray: a running cluster (auto or HOST:PORT); default: a local Ray "
+        "with --workers CPUs",
+    )
+    bench.add_argument(
         "--controllers",
         default="adaptive,calibrated",
         help="comma-separated list (adaptive, calibrated)",
@@ -266,7 +279,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     print(markdown_tables(aggregate(results)))
     print(
-        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers; "
+        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers "
+        f"({args.executor}); "
         f"written {out}/bench.json, bench.md, episodes.json"
     )
     return 0
@@ -306,13 +320,13 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from qpservo.run.bench import job_dict
-    from qpservo.run.pool import episode_pool
+    from qpservo.run.ray_pool import outcome
 
     results: list[tuple[Any, dict]] = []
     columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn())
     with (
         Progress(*columns, TimeElapsedColumn()) as bar,
-        episode_pool(args.workers) as pool,
+        _executor(args) as pool,
     ):
         task_id = bar.add_task("episodes", total=len(jobs))
         futures = {}
@@ -322,8 +336,19 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
             futures[pool.submit(_run_job, d)] = job
         for fut in as_completed(futures):
             job = futures[fut]
-            results.append((job, fut.result()))
+            results.append((job, outcome(fut)))
             ok = sum(bool(r.get("success")) for _, r in results)
             bar.update(task_id, advance=1, description=f"episodes ({ok} ok)")
             _save_bench(out, results)
     return results
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    """The bench's executor: the local process pool, or Ray (``--executor ray``)."""
+    if getattr(args, "executor", "pool") == "ray":
+        from qpservo.run.ray_pool import ray_episode_pool
+
+        return ray_episode_pool(address=args.address, num_cpus=args.workers)
+    from qpservo.run.pool import episode_pool
+
+    return episode_pool(args.workers)
