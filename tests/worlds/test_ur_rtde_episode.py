@@ -86,11 +86,11 @@ def test_success_path_ends_in_speedstop_then_stopscript(monkeypatch, tmp_path, v
 @pytest.mark.parametrize(
     ("name", "script", "status", "escapes", "reason"),
     [
-        ("exception", Script(at={"getActualQ": (8, RuntimeError("RTDE lost"))}), "crashed",
+        ("exception", Script(at={"getActualQ": (3, RuntimeError("RTDE lost"))}), "crashed",
          RuntimeError, "RTDE lost"),
-        ("ctrl-c", Script(at={"getActualQ": (8, KeyboardInterrupt())}), "interrupted",
+        ("ctrl-c", Script(at={"getActualQ": (3, KeyboardInterrupt())}), "interrupted",
          KeyboardInterrupt, "Ctrl-C"),
-        ("protective stop", Script(protective_after=8), "failed", None, "protective stop"),
+        ("protective stop", Script(protective_after=3), "failed", None, "protective stop"),
     ],
 )  # fmt: skip
 def test_exit_paths_end_in_speedstop(monkeypatch, tmp_path, views, name, script, status, escapes,
@@ -108,7 +108,7 @@ def test_exit_paths_end_in_speedstop(monkeypatch, tmp_path, views, name, script,
 
 
 def test_sigterm_ends_in_speedstop(monkeypatch, tmp_path, views):
-    script = Script(at={"getActualQ": (8, lambda: os.kill(os.getpid(), signal.SIGTERM))})
+    script = Script(at={"getActualQ": (3, lambda: os.kill(os.getpid(), signal.SIGTERM))})
     with terminate_on_signals():
         double, caps, report, error = _run(monkeypatch, tmp_path, views, script)
     assert isinstance(error, Terminated) and error.exit_code == 143
@@ -118,7 +118,7 @@ def test_sigterm_ends_in_speedstop(monkeypatch, tmp_path, views):
 
 
 def test_lost_camera_ends_in_speedstop(monkeypatch, tmp_path, views):
-    double, caps, report, error = _run(monkeypatch, tmp_path, views, Script(), fail_grab_at=6)
+    double, caps, report, error = _run(monkeypatch, tmp_path, views, Script(), fail_grab_at=3)
     assert error is None, error
     assert report["status"] == "failed"
     assert "camera 'left': grab failed" in report["stop_reason"]
