@@ -59,9 +59,12 @@ def picture(rows: dict[str, list[dict]], png: str, *, at_fraction: float = 0.25)
     t = frame["time"]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), gridspec_kw={"width_ratios": [1, 1, 1.2]})
     for ax, side in zip(axes[:2], ("left", "right"), strict=True):
-        img_row = _latest(rows[f"/{side}/image"], t)
+        img_row = _latest(rows[f"/{side}/image"], t) or frame
         blob = np.asarray(img_row["EncodedImage:blob"][0], np.uint8)
-        ax.imshow(cv2.cvtColor(cv2.imdecode(blob, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+        bgr = cv2.imdecode(blob, cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"{side}/image at t={t} ns is not a decodable image")
+        ax.imshow(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
         region = _latest(rows.get(f"/{side}/image/region", []), t)
         if region and region.get("LineStrips2D:strips"):
             strip = np.asarray(region["LineStrips2D:strips"][0])
@@ -101,12 +104,10 @@ def main() -> None:
     ap.add_argument("--at", type=float, default=0.1, help="instant, as a fraction of the run")
     args = ap.parse_args()
     rows = read(args.rrd)
-    figures = {
-        "file_MB": Path(args.rrd).stat().st_size / 1e6,
-        "entities": {k: len(v) for k, v in sorted(rows.items())},
-    }
+    entities = {k: len(v) for k, v in sorted(rows.items())}
+    figures = {"file_MB": Path(args.rrd).stat().st_size / 1e6, "entities": entities}
     print(f"{args.rrd}: {figures['file_MB']:.2f} MB")
-    for k, n in figures["entities"].items():
+    for k, n in entities.items():
         print(f"  {k:<24} {n:5d} rows")
     if args.png:
         t = picture(rows, args.png, at_fraction=args.at)
