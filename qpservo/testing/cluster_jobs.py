@@ -31,3 +31,11 @@ def die_once(job: dict) -> dict:
 def always_die(job: dict) -> dict:
     """Kill its own worker process every time."""
     os._exit(1)
+
+
+def sleep_job(seconds: float) -> float:
+    """Sleep ``seconds`` [s] (a long episode stand-in)."""
+    import time
+
+    time.sleep(seconds)
+    return seconds

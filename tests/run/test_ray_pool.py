@@ -35,3 +35,37 @@ def test_ray_matches_the_pool_retries_a_lost_worker_and_reports_a_lost_episode(t
     assert again == seeded_job({"seed": 3, "marker": str(tmp_path / "died")})  # ... and ran again
     assert gone["status"] == "lost" and not gone["success"]
     assert "worker was lost" in gone["stop_reason"]
+
+
+def _processes_titled(title: str) -> list[int]:
+    from pathlib import Path
+
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and title in (proc / "cmdline").read_text(errors="replace"):
+                pids.append(int(proc.name))
+        except OSError:
+            continue
+    return pids
+
+
+def test_an_exception_in_the_block_cancels_the_tasks_and_stops_ray():
+    ray = pytest.importorskip("ray")
+    import time
+
+    from qpservo.testing.cluster_jobs import sleep_job
+
+    with pytest.raises(KeyboardInterrupt):
+        with ray_episode_pool(num_cpus=2) as pool:
+            pool.submit(sleep_job, 120.0)
+            deadline = time.monotonic() + 60
+            while not _processes_titled("ray::sleep_job") and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert _processes_titled("ray::sleep_job"), "the task never started"
+            raise KeyboardInterrupt
+    assert not ray.is_initialized()
+    deadline = time.monotonic() + 15
+    while _processes_titled("ray::sleep_job") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _processes_titled("ray::sleep_job")  # its worker was ended, not left running

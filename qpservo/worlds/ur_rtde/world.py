@@ -6,9 +6,9 @@ scores nothing). The safety layer is the loop's own (every exit stops the arm th
 ``stop()`` = ``speedStop``, the per-tick watchdog, the contact guard on
 ``contact_force_N``); on top of it, for hardware whose clock runs on its own:
 
-* a wall-clock :class:`~qpservo.run.safety.Watchdog` thread: no command (``speedJ`` or a
-  stop) for ``watchdog_timeout_s`` of wall time -> ``speedStop`` from the thread, even
-  when the loop hangs inside perception;
+* a wall-clock :class:`~qpservo.run.safety.Watchdog` thread, from the first ``speedJ`` on:
+  no command (``speedJ`` or a stop) for ``watchdog_timeout_s`` of wall time ->
+  ``speedStop`` from the thread, even when the loop hangs inside perception;
 * the controller's own watchdog (``setWatchdog``, kicked every tick): a killed process
   (SIGKILL) or a lost network stops the arm on the control box;
 * a protective or emergency stop read every tick ends the run (``ProtectiveStop``).
@@ -102,7 +102,7 @@ class URWorld:
             deceleration_rad_s2=self.safety.stop_deceleration_rad_s2,
             now=now,
         )
-        self.watchdog.start_thread(self.safety.watchdog_timeout_s / 4)
+        self._watching = False  # the thread starts with the first command stream
 
     # ---------------------------------------------------------------- WorldBackend
     @property
@@ -135,6 +135,9 @@ class URWorld:
     def command_joint_velocity(self, qd: np.ndarray) -> None:
         self.robot.command_joint_velocity(qd)
         self.watchdog.feed()
+        if not self._watching:  # guard the command stream from its first command on
+            self._watching = True
+            self.watchdog.start_thread(self.safety.watchdog_timeout_s / 4)
 
     def stop(self, deceleration_rad_s2: float) -> None:
         self.robot.stop(deceleration_rad_s2)
