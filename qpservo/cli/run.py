@@ -146,6 +146,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if task_mode(args.task) == "eye_in_hand":
         from qpservo.cli.port import cmd_run_port
 
+        if args.dry_run or args.viewer:  # never run an episode the user did not ask for
+            flag = "--dry-run" if args.dry_run else "--viewer"
+            print(
+                f"qpservo run: {flag} is for stereo tasks (not mode: eye_in_hand)", file=sys.stderr
+            )
+            return 2
+
         return cmd_run_port(args)
     from qpservo.run.runner import EpisodeOptions, run_episode_file
     from qpservo.run.safety import Terminated, terminate_on_signals

@@ -44,3 +44,8 @@ def test_bad_viewer_is_refused_before_the_world_opens(tmp_path, capsys, monkeypa
     monkeypatch.setitem(sys.modules, "rerun", None)
     assert main([*argv[:-1], "rerun"]) == 2
     assert "qpservo[viewer]" in capsys.readouterr().err
+
+
+def test_dry_run_of_an_eye_in_hand_task_runs_nothing(capsys):
+    assert main(["run", "tasks/refuel_port.yaml", "--dry-run"]) == 2
+    assert "--dry-run is for stereo tasks" in capsys.readouterr().err
