@@ -20,6 +20,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--out", default=None, help="output folder (default runs/<task>-<seed>)")
     run.add_argument("--no-video", action="store_true", help="skip the episode animation")
     run.add_argument("--quiet", action="store_true", help="no live progress line")
+    run.add_argument(
+        "--viewer",
+        default=None,
+        metavar="rerun[:FILE.rrd]",
+        help="watch the run in Rerun (live), or record it to FILE.rrd (open it with "
+        "`rerun FILE.rrd`); needs pip install 'qpservo[viewer]'",
+    )
+    run.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="connect to nothing; print the plan of what the world would command "
+        "(hardware worlds, e.g. --world ur_rtde)",
+    )
     run.set_defaults(func=_cmd_run)
 
     bench = sub.add_parser("bench", help="every pair x trial x rep, adaptive and calibrated")
@@ -33,6 +46,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--trials", type=int, default=3)
     bench.add_argument("--reps", type=int, default=10)
     bench.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    bench.add_argument(
+        "--executor",
+        choices=("pool", "ray"),
+        default="pool",
+        help="pool: local processes (default); ray: one Ray task per episode "
+        "(pip install 'qpservo[cluster]', docs/cluster.md)",
+    )
+    bench.add_argument(
+        "--address",
+        default=None,
+        help="--executor ray: a running cluster (auto or HOST:PORT); default: a local Ray "
+        "with --workers CPUs",
+    )
     bench.add_argument(
         "--controllers",
         default="adaptive,calibrated",
@@ -120,6 +146,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if task_mode(args.task) == "eye_in_hand":
         from qpservo.cli.port import cmd_run_port
 
+        if args.dry_run or args.viewer:  # never run an episode the user did not ask for
+            flag = "--dry-run" if args.dry_run else "--viewer"
+            print(
+                f"qpservo run: {flag} is for stereo tasks (not mode: eye_in_hand)", file=sys.stderr
+            )
+            return 2
+
         return cmd_run_port(args)
     from qpservo.run.runner import EpisodeOptions, run_episode_file
     from qpservo.run.safety import Terminated, terminate_on_signals
@@ -136,11 +169,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         video=not args.no_video,
         progress=not args.quiet,
         record=args.record,
+        viewer=args.viewer,
     )
+    if args.dry_run:
+        return _dry_run(args)
     try:
         _check_task(args.task, args.image_size)
         check_writable(out)
-    except (OSError, ValueError) as exc:
+        _check_viewer(args.viewer)
+    except (OSError, ValueError, RuntimeError) as exc:
         print(f"qpservo run: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     try:
@@ -159,6 +196,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     print_summary(report, out, video=not args.no_video)
     return 0 if report.get("success") else 1
+
+
+def _check_viewer(text: str | None) -> None:
+    """A ``--viewer`` that cannot open fails before the world opens (ValueError for the
+    syntax, ViewerUnavailable naming the extra when rerun-sdk is missing)."""
+    if text:
+        from qpservo.run.viewer import ViewerSpec, require_rerun
+
+        ViewerSpec.parse(text)
+        require_rerun()
+
+
+def _dry_run(args: argparse.Namespace) -> int:
+    """``qpservo run TASK --world W --dry-run``: the world's plan, nothing connected."""
+    from qpservo.run.runner import world_plan
+    from qpservo.task.spec import Task
+
+    try:
+        _check_task(args.task, args.image_size)
+        print(world_plan(args.world, Task.from_yaml(args.task), image_size=args.image_size))
+    except (OSError, ValueError) as exc:
+        print(f"qpservo run: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _run_job(job_dict: dict) -> dict:
@@ -225,7 +286,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     print(markdown_tables(aggregate(results)))
     print(
-        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers; "
+        f"{len(jobs)} episodes in {wall / 60:.1f} min with {args.workers} workers "
+        f"({args.executor}); "
         f"written {out}/bench.json, bench.md, episodes.json"
     )
     return 0
@@ -265,13 +327,13 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from qpservo.run.bench import job_dict
-    from qpservo.run.pool import episode_pool
+    from qpservo.run.ray_pool import outcome
 
     results: list[tuple[Any, dict]] = []
     columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn())
     with (
         Progress(*columns, TimeElapsedColumn()) as bar,
-        episode_pool(args.workers) as pool,
+        _executor(args) as pool,
     ):
         task_id = bar.add_task("episodes", total=len(jobs))
         futures = {}
@@ -281,8 +343,19 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
             futures[pool.submit(_run_job, d)] = job
         for fut in as_completed(futures):
             job = futures[fut]
-            results.append((job, fut.result()))
+            results.append((job, outcome(fut)))
             ok = sum(bool(r.get("success")) for _, r in results)
             bar.update(task_id, advance=1, description=f"episodes ({ok} ok)")
             _save_bench(out, results)
     return results
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    """The bench's executor: the local process pool, or Ray (``--executor ray``)."""
+    if getattr(args, "executor", "pool") == "ray":
+        from qpservo.run.ray_pool import ray_episode_pool
+
+        return ray_episode_pool(address=args.address, num_cpus=args.workers)
+    from qpservo.run.pool import episode_pool
+
+    return episode_pool(args.workers)
