@@ -236,3 +236,28 @@ class FakeVideoCapture:
 
     def release(self) -> None:
         self.released = True
+
+
+class VirtualTime:
+    """A time source that advances only when the loop waits for its next tick."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.t += max(0.0, dt)
+
+
+def virtual_time(monkeypatch: Any) -> VirtualTime:
+    """Make every ``URWorld`` opened in this test run on a :class:`VirtualTime`, so the
+    episode's timing (the 0.5 s infeasibility stop, the time limit) does not depend on how
+    loaded the machine is."""
+    from qpservo.worlds.ur_rtde.world import URWorld
+
+    vt = VirtualTime()
+    defaults = dict(URWorld.__init__.__kwdefaults__ or {}, now=vt.now, sleep=vt.sleep)
+    monkeypatch.setattr(URWorld.__init__, "__kwdefaults__", defaults)
+    return vt

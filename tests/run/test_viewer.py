@@ -17,7 +17,7 @@ from qpservo.run.runner import EpisodeOptions, run_episode
 from qpservo.run.viewer import ViewerSpec, ViewerUnavailable, open_viewer
 from qpservo.task.spec import Task
 from qpservo.testing import synth
-from qpservo.testing.ur_rtde_double import Double, FakeVideoCapture, install
+from qpservo.testing.ur_rtde_double import Double, FakeVideoCapture, install, virtual_time
 
 Q0 = np.array([1.7868, -1.4106, 1.529, -1.6892, -1.5708, 0.216])
 
@@ -69,6 +69,7 @@ def test_recording_written_offline_and_read_back(monkeypatch, tmp_path):
         "right": synth.render(scene, synth.RIGHT, seed=2)[0],
     }
     install(monkeypatch, Double(Q0))
+    virtual_time(monkeypatch)
     monkeypatch.setattr(
         cv2, "VideoCapture", lambda src: FakeVideoCapture(views["left" if src == 0 else "right"])
     )

@@ -2,7 +2,7 @@
 
 The whole runner (``run_episode``: world, selector, tracker, controller, safety layer) runs
 against the scripted ur_rtde double and fake cameras serving rendered images
-(``qpservo.testing.synth``) in wall time at 30 Hz; nothing simulates physics.
+(``qpservo.testing.synth``) at 30 Hz on a virtual clock; nothing simulates physics.
 """
 
 from __future__ import annotations
@@ -18,7 +18,13 @@ from qpservo.run.runner import EpisodeOptions, run_episode
 from qpservo.run.safety import Terminated, terminate_on_signals
 from qpservo.task.spec import Task
 from qpservo.testing import synth
-from qpservo.testing.ur_rtde_double import Double, FakeVideoCapture, Script, install
+from qpservo.testing.ur_rtde_double import (
+    Double,
+    FakeVideoCapture,
+    Script,
+    install,
+    virtual_time,
+)
 
 Q0 = np.array([1.7868, -1.4106, 1.529, -1.6892, -1.5708, 0.216])  # trial-1 start [rad]
 
@@ -44,6 +50,7 @@ def views() -> dict[str, np.ndarray]:
 def _run(monkeypatch, tmp_path, views, script: Script, *, release_only=False, fail_grab_at=None):
     double = Double(Q0, script)
     install(monkeypatch, double)
+    virtual_time(monkeypatch)
     caps: list[FakeVideoCapture] = []
 
     def factory(source):
