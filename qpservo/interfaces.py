@@ -178,6 +178,8 @@ class SuccessReport:
     insertion_started_s: float | None
     reasons: tuple[str, ...]
     protective_stop: bool = False
+    #: peak peg-fixture force from the rim crossing to the release [N] (not the floor impact)
+    max_descent_force_N: float = 0.0
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}

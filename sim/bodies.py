@@ -19,6 +19,7 @@ from sim.scene import (
     HOLE_INNER_RGBA,
     PALM_LEN,
     PEG_TOP,
+    RIM_MARGIN_M,
     TRIPOD_RGBA,
     CameraPose,
     Layout,
@@ -96,6 +97,7 @@ def add_fixture(spec, task, scene, layout: Layout) -> dict:
         w.contype, w.conaffinity = 1, 0
         w.friction = [scene.friction, 0.005, 0.0001]
         w.solref, w.solimp = list(CONTACT_SOLREF), list(CONTACT_SOLIMP)
+        w.margin = RIM_MARGIN_M  # see sim.scene.RIM_MARGIN_M
         lin = body.add_geom()
         lin.name = f"fixture_lining_{k}"
         lin.type = mujoco.mjtGeom.mjGEOM_BOX

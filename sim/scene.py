@@ -59,6 +59,11 @@ FINGER_OPEN = 0.020  # extra opening of each finger when released
 # default 20 ms contacts are softer than the 4 ms grasp weld)
 CONTACT_SOLREF = (0.004, 1.0)
 CONTACT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+# the hole's wall boxes act 0.15 mm before touching (MuJoCo geom margin, no gap): a peg whose
+# side reaches the geometric bore must push the held peg 0.15 mm sideways to go in, which the
+# arm and grasp (~120-150 N/mm laterally) resist with >= 20 N; a peg 0.2 mm inside the bore
+# feels nothing (tests/sim/test_rim_contact.py). The bore is effectively 0.15 mm narrower.
+RIM_MARGIN_M = 0.00015
 # gains of the joint servos (our choice: stiff enough that the tool follows the reference
 # to ~0.1 mm; the UR's own servo gains are not published)
 KP = (8000.0, 8000.0, 5000.0, 1500.0, 1500.0, 1500.0)  # [N m / rad]

@@ -2,7 +2,8 @@
 
 :class:`ContactMonitor` runs after every physics step: the peg-fixture contact force, when
 insertion begins (the peg point a little below the rim and inside the clearance), the
-largest force before it, and the protective stop. :func:`peg_state`, :func:`truth` and
+largest force before it, the largest force of the descent (from the rim crossing to the
+release, :data:`RIM_BAND_M`) and the protective stop. :func:`peg_state`, :func:`truth` and
 :func:`success` read the episode's outcome; the controller never sees any of this.
 """
 
@@ -19,6 +20,10 @@ from relations.names import VIEWS
 
 if TYPE_CHECKING:
     from sim.world import World
+
+#: the descent begins when the peg point comes within this of the rim plane [m] (so a peg
+#: resting on the rim, its point a hair above the rim plane, counts as descending)
+RIM_BAND_M = 0.001
 
 
 def peg_state(world: World) -> tuple[float, float, float]:
@@ -44,6 +49,8 @@ class ContactMonitor:
         self.max_f_pre = 0.0  # largest force before insertion began [N]
         self.max_f = 0.0  # largest force [N]
         self.last_force = 0.0  # [N]
+        self.rim_t: float | None = None  # when the peg point came within RIM_BAND_M of the rim
+        self.max_f_descent = 0.0  # largest force from the rim crossing to the release [N]
 
     def _force(self) -> float:
         m, d, ids = self.world.model, self.world.data, self.world.ids
@@ -73,6 +80,11 @@ class ContactMonitor:
                 self.insertion_t = w.now()
             else:
                 self.max_f_pre = max(self.max_f_pre, f)
+        if w.arm.released_at is None:  # holding the peg: the floor impact after release is not
+            if self.rim_t is None and peg_state(w)[0] >= -RIM_BAND_M:
+                self.rim_t = w.now()
+            if self.rim_t is not None:
+                self.max_f_descent = max(self.max_f_descent, f)
         self.max_f = max(self.max_f, f)
         limit = scene.protective_stop_N
         if limit > 0 and f > limit and not w.arm.stopped:
@@ -122,6 +134,11 @@ def _reasons(world: World, depth: float, lateral: float, tilt: float, speed: flo
             f"peg-fixture contact {mon.max_f_pre:.2f} N before insertion began "
             f"(> {cfg.contact_force_N} N)"
         )
+    if mon.max_f_descent > cfg.descent_force_max_N:
+        reasons.append(
+            f"peg-fixture force {mon.max_f_descent:.1f} N during the descent "
+            f"(> {cfg.descent_force_max_N:g} N: pushed through the contact, not inserted)"
+        )
     if arm.stopped:
         reasons.append(
             f"protective stop (peg-fixture force > {world.task.scene.protective_stop_N} N)"
@@ -155,6 +172,7 @@ def success(world: World, *, settle: bool = True) -> SuccessReport:
         collision_before_insertion=bool(mon.max_f_pre > cfg.contact_force_N),
         max_force_before_insertion_N=float(mon.max_f_pre),
         max_force_N=float(mon.max_f),
+        max_descent_force_N=float(mon.max_f_descent),
         insertion_started_s=t_ins,
         reasons=tuple(reasons),
         protective_stop=arm.stopped,

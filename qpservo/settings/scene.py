@@ -83,6 +83,12 @@ class SuccessSettings(Section):
         0.002, ge=0, description="insertion begins when the peg point is this far below the rim"
     )
     settle_s: float = Field(0.5, ge=0, description="physics time simulated after release [s]")
+    descent_force_max_N: float = Field(
+        10.0,
+        gt=0,
+        description="a success needs the peak peg-fixture force from the rim crossing to the "
+        "release at most this [N] (an insertion, not a push through soft contacts)",
+    )
 
 
 class SceneSettings(Section):
@@ -120,7 +126,13 @@ class SceneSettings(Section):
     )
     fixture_wall_m: float = Field(0.03, gt=0)
     fixture_floor_m: float = Field(0.005, gt=0)
-    cylinder_segments: int = Field(24, ge=8, le=64, description="wall boxes around a round hole")
+    cylinder_segments: int = Field(
+        24,
+        ge=8,
+        le=128,
+        description="wall boxes around a round hole: its corners are r (1 / cos(pi / n) - 1) "
+        "outside the bore (24: 0.18 mm at r = 20.5 mm; 72: 0.02 mm)",
+    )
     peg_density_kg_m3: float = Field(700.0, gt=0)
     friction: float = Field(0.5, gt=0, description="peg/fixture sliding friction")
     hole_region_m: tuple[float, float] = Field(

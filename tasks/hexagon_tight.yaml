@@ -1,0 +1,58 @@
+# Tight peg-in-hole task (0.5 mm radial clearance, issue 12): hexagon peg 40 mm into a
+# 40.5774 mm hole. Vision only: no chamfer, no force control.
+name: hexagon_tight
+description: >-
+  Insert the green hexagon peg held by the gripper into the hole of the red hexagon fixture
+  on the table without touching the fixture walls before insertion.
+peg:
+  shape: hexagon
+  size_m: 0.040          # diameter (cylinder) or side length [m]
+  length_m: 0.08
+  rgba: [0.1, 0.75, 0.15, 1.0]
+hole:
+  shape: hexagon
+  size_m: 0.0405774   # hole side 40.5774 mm: inradius 35.141 mm vs the peg's 34.641 mm, 0.5 mm flat to flat
+  length_m: 0.045     # hole depth [m]
+  rgba: [0.8, 0.1, 0.1, 1.0]
+params:
+  delta: 100          # approach: peg this many px above the hole [px]
+  lateral: 50         # approach: max horizontal offset [px]
+  hover: 30           # alignment: target offset above the hole point [px]
+phases:
+  - name: approach
+    kind: approach
+    from_selector: true
+    template: "|u_peg - u_hole| < lateral and v_peg < v_hole - delta"
+    tolerance_px: 3.0   # a waypoint: close enough, then on to the alignment target
+    dwell_s: 0.1
+  - name: alignment
+    kind: alignment
+    from_selector: true
+    template: "u_peg = u_hole and v_peg = v_hole - hover"
+  - name: insertion
+    kind: insertion
+    relation: "|u_peg - u_hole| < 3"
+  - name: release
+    kind: release
+perception:
+  segmenter: hsv             # hsv (colour thresholds) | unet (the shipped learned model)
+controller:
+  gain: 2.0             # [1/s]: image error decays as exp(-2 t) (speed bounds permitting)
+  # descend 35 mm below the rim (the hole is 45 mm deep), then release: the peg never
+  # presses on the hole's floor
+  insertion_depth_m: 0.035
+  insertion_reference: rim
+  insertion_speed_m_s: 0.02
+scene:
+  # the paper's three trials: hole position on the table and the start configuration
+  # (UR joint values, as on the teach pendant) with the peg 14-15 cm away, beside/behind the hole
+  trials:
+    - name: trial-1
+      hole_xy_m: [0.10, -0.32]
+      q0_rad: [1.7868, -1.4106, 1.529, -1.6892, -1.5708, 0.216]
+    - name: trial-2
+      hole_xy_m: [0.06, -0.30]
+      q0_rad: [0.9567, -1.8125, 1.9594, -1.7178, -1.5708, -0.6141]
+    - name: trial-3
+      hole_xy_m: [0.14, -0.35]
+      q0_rad: [1.4482, -1.7875, 1.8466, -1.63, -1.5708, -0.1226]
