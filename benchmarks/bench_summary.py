@@ -4,9 +4,11 @@
 
 Per pair and controller: successes, peg-fixture contacts before insertion, the largest
 relation violation once a relation held, infeasible ticks, the tracked and the true
-(ground-truth) steady-state error, the alignment error where the peg crosses the rim
-(mean / max), the camera estimate's relative error (median, initial -> final) and the
-wall time per episode.
+(ground-truth) settled steady-state error (mean, and the true one's worst view), the true
+error at alignment's end, alignment phases that ended on their settle timeout, the
+alignment error where the peg crosses the rim (mean / max), the peak peg-fixture force of
+the descent (``max_descent_force_N``, largest), the camera estimate's relative error
+(median, initial -> final) and the wall time per episode.
 """
 
 from __future__ import annotations
@@ -31,6 +33,17 @@ def load(folder: str) -> list[dict]:
     return rows
 
 
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def _settle_timeout(report: dict) -> bool:
+    return any(
+        p.get("kind") == "alignment" and "settle timeout" in str(p.get("reason") or "")
+        for p in report.get("phases") or []
+    )
+
+
 def summarize(reports: list[dict]) -> dict:
     out: dict = {}
     groups: dict[tuple[str, str], list[dict]] = {}
@@ -52,6 +65,12 @@ def summarize(reports: list[dict]) -> dict:
             "ticks": sum(r.get("ticks") or 0 for r in done),
             "sse_px_mean": float(np.mean(views("sse_px"))),
             "true_sse_px_mean": float(np.mean(views("true_sse_px"))),
+            "true_sse_px_max": float(np.max(views("true_sse_px"))),
+            "true_alignment_end_error_px_mean": _mean(views("true_alignment_end_error_px")),
+            "settle_timeouts": sum(_settle_timeout(r) for r in done),
+            "max_descent_force_N_max": max(
+                (r.get("max_descent_force_N") or 0.0 for r in done), default=None
+            ),
             "align_error_mm_mean": float(np.mean(align)) if align else None,
             "align_error_mm_max": float(np.max(align)) if align else None,
             "estimate_error_initial_median": float(np.median(views("estimate_error_initial")))
@@ -65,6 +84,10 @@ def summarize(reports: list[dict]) -> dict:
     return out
 
 
+def _f(x: float | None, width: int = 5, nd: int = 2) -> str:
+    return f"{'-':>{width}}" if x is None else f"{x:{width}.{nd}f}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", help="a `qpservo bench --out` folder")
@@ -73,8 +96,8 @@ def main() -> int:
     summ = summarize(load(args.run))
     head = (
         f"{'pair/controller':20} {'ok':>7} {'contact':>7} {'viol px':>8} {'infeas':>11} "
-        f"{'sse px':>6} {'true':>5} {'align mm mean/max':>17} {'M err init->final':>17} "
-        f"{'wall s':>6}"
+        f"{'sse px':>6} {'true':>5} {'tmax':>5} {'t end':>5} {'s/o':>3} "
+        f"{'align mm mean/max':>17} {'F max N':>7} {'M err init->final':>17} {'wall s':>6}"
     )
     print(head)
     for k, s in summ.items():
@@ -91,9 +114,14 @@ def main() -> int:
         print(
             f"{k:20} {s['successes']:>3}/{s['episodes']:<3} {s['contacts_before_insertion']:>7} "
             f"{s['max_violation_px']:8.3f} {s['infeasible_ticks']:>5}/{s['ticks']:<5} "
-            f"{s['sse_px_mean']:6.2f} {s['true_sse_px_mean']:5.2f} {align:>17} {est:>17} "
-            f"{s['wall_s_median']:6.1f}"
+            f"{s['sse_px_mean']:6.2f} {s['true_sse_px_mean']:5.2f} {s['true_sse_px_max']:5.2f} "
+            f"{_f(s['true_alignment_end_error_px_mean'])} {s['settle_timeouts']:>3} {align:>17} "
+            f"{_f(s['max_descent_force_N_max'], 7, 1)} {est:>17} {s['wall_s_median']:6.1f}"
         )
+    print(
+        "sse/true: settled SSE (tracked / true, mean of views); tmax: worst true view; t end: "
+        "true error at alignment's end; s/o: settle timeouts; F max: largest descent force"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(summ, indent=2), encoding="utf-8")
     return 0

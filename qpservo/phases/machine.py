@@ -11,7 +11,9 @@
 * A phase ends when the median over the last ``dwell_s`` of ``max_c ||dy_c||`` is below
   ``tolerance_px`` (and its inequalities hold on most of those ticks) for half a dwell,
   so a flickering measurement neither ends a phase early nor keeps a converged one from
-  ending; ``timeout_s`` fails the machine.
+  ending; ``timeout_s`` fails the machine. A phase with a ``settling`` rule
+  (:mod:`qpservo.phases.settling`; alignment by default) then also waits until the error's
+  rate is below the rule's bound, or ends after its settle timeout, saying so.
 * **insertion** descends along ``insertion_axis`` at ``insertion_speed_m_s`` while the
   ``u`` alignment is servoed and the phase's inequality rows (the alignment rows) are kept
   by the QP; it ends after ``insertion_depth_m`` of descent (kinematic point) or when the
@@ -35,6 +37,7 @@ import numpy as np
 
 from qpservo.control.goal import Goal
 from qpservo.model.camera import SIDES, project, triangulate
+from qpservo.phases.settling import ALIGNMENT_SETTLING_RATE_PX_S, Settling, settled_reason
 from qpservo.phases.spec import PhaseSpec
 from qpservo.phases.targets import equality_target, region_target, state_vector
 from qpservo.settings.controller import ControllerSettings
@@ -51,6 +54,22 @@ class PhaseStatus:
     done: bool = False
     failed: str | None = None  # reason, e.g. "timeout"
     events: list[str] = field(default_factory=list)
+
+
+def settling_of(phase: Any) -> Settling | None:
+    """The settling rule of a task's phase (``qpservo.task.spec.Phase``): its
+    ``settle_rate_px_s`` (``None``: 0.3 px/s for an alignment phase, none for the other kinds;
+    0 switches it off), ``settle_window_s`` and ``settle_timeout_s``."""
+    rate = getattr(phase, "settle_rate_px_s", None)
+    if rate is None:
+        rate = ALIGNMENT_SETTLING_RATE_PX_S if phase.kind == "alignment" else 0.0
+    if rate <= 0.0:
+        return None
+    return Settling(
+        rate_px_s=float(rate),
+        window_s=float(getattr(phase, "settle_window_s", 0.6)),
+        timeout_s=float(getattr(phase, "settle_timeout_s", 3.0)),
+    )
 
 
 class PhaseMachine:
@@ -86,6 +105,7 @@ class PhaseMachine:
                 tolerance_px=ph.tolerance_px,
                 dwell_s=ph.dwell_s,
                 timeout_s=ph.timeout_s,
+                settling=settling_of(ph),
             )
             for ph in task.phases
         ]
@@ -193,18 +213,25 @@ class PhaseMachine:
             np.all(goal.b - goal.A @ state_vector(y_peg, y_hole) >= 0)
         )
         st.window.append((t, err, inside))
-        while st.window[0][0] < t - spec.dwell_s:
+        keep_s = max(spec.dwell_s, spec.settling.window_s if spec.settling else 0.0)
+        while st.window[0][0] < t - keep_s:
             st.window.pop(0)
-        med = float(np.median([e for _, e, _ in st.window]))
-        held = 2 * sum(i for _, _, i in st.window) > len(st.window)
+        dwell = [w for w in st.window if w[0] >= t - spec.dwell_s]
+        med = float(np.median([e for _, e, _ in dwell]))
+        held = 2 * sum(i for _, _, i in dwell) > len(dwell)
         if not (med < spec.tolerance_px and held):
             st.in_tol_since_s = None
             return None
         if st.in_tol_since_s is None:
             st.in_tol_since_s = t
-        if t - st.started_s >= spec.dwell_s and t - st.in_tol_since_s >= 0.5 * spec.dwell_s:
+        if t - st.started_s < spec.dwell_s or t - st.in_tol_since_s < 0.5 * spec.dwell_s:
+            return None
+        if spec.settling is None:
             return f"median error {med:.2f} px over {spec.dwell_s:g} s"
-        return None
+        samples = [(tw, e) for tw, e, _ in st.window]
+        return settled_reason(
+            spec.settling, samples, now_s=t, in_tol_since_s=st.in_tol_since_s, median_px=med
+        )
 
     def _goal(self, spec: PhaseSpec, p, y_peg, y_hole, estimates) -> Goal:
         tgt = self.target(self.index, y_peg, y_hole, estimates)

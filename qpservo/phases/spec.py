@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from qpservo.errors import QPServoError
+from qpservo.phases.settling import Settling
 from qpservo.qp.relation_barrier import as_inequalities
 
 
@@ -28,6 +29,8 @@ class PhaseSpec:
     tolerance_px: float = 1.0
     dwell_s: float = 0.3
     timeout_s: float = 30.0
+    #: once inside the tolerance, wait until the error has settled (None: end at once)
+    settling: Settling | None = None
 
     @classmethod
     def from_compiled(cls, name: str, kind: str, compiled: Any | None, **kw) -> PhaseSpec:

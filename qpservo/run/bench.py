@@ -75,8 +75,23 @@ def _mean(values: Iterable[Any]) -> float | None:
     return float(np.mean(a)) if a else None
 
 
+def _max(values: Iterable[Any]) -> float | None:
+    a = [float(v) for v in values if v is not None]
+    return float(np.max(a)) if a else None
+
+
+def _settle_timeouts(rep: dict) -> bool:
+    """Whether the episode's alignment phase ended on its settle timeout."""
+    return any(
+        p.get("kind") == "alignment" and "settle timeout" in str(p.get("reason") or "")
+        for p in rep.get("phases") or []
+    )
+
+
 def aggregate(results: Sequence[tuple[Job, dict]]) -> list[dict]:
-    """One row per pair x trial x controller with the keys of ``bench.json``."""
+    """One row per pair x trial x controller with the keys of ``bench.json``. ``sse_px`` /
+    ``true_sse_px``: the settled steady-state error (tracked / ground truth), mean over
+    alignment's final window; ``*_alignment_end_error_px``: the error at alignment's end."""
     groups: dict[tuple[str, int, str], list[dict]] = defaultdict(list)
     for job, rep in results:
         groups[(job.pair, job.trial, job.controller)].append(rep)
@@ -95,7 +110,19 @@ def aggregate(results: Sequence[tuple[Job, dict]]) -> list[dict]:
                 "success_rate": float(np.mean([bool(r.get("success")) for r in reps])),
                 "sse_px": {s: side_mean("sse_px", s) for s in VIEWS},
                 "true_sse_px": {s: side_mean("true_sse_px", s) for s in VIEWS},
+                "alignment_end_error_px": {
+                    s: side_mean("alignment_end_error_px", s) for s in VIEWS
+                },
+                "true_alignment_end_error_px": {
+                    s: side_mean("true_alignment_end_error_px", s) for s in VIEWS
+                },
                 "align_error_mm": _mean(r.get("align_error_mm") for r in reps),
+                "align_error_mm_max": _max(r.get("align_error_mm") for r in reps),
+                "collisions_before_insertion": sum(
+                    int(r.get("collisions_before_insertion") or 0) for r in reps
+                ),
+                "max_descent_force_N": _max(r.get("max_descent_force_N") for r in reps),
+                "settle_timeouts": sum(_settle_timeouts(r) for r in reps),
                 "max_constraint_violation_px": max(
                     (r.get("max_constraint_violation_px") or 0.0 for r in reps), default=None
                 ),
@@ -135,26 +162,41 @@ def markdown_tables(rows: Sequence[dict]) -> str:
     out.append("")
     out.append("'mixed' pools every pair of the trial.")
     for pair in pairs:
-        out += ["", f"### Steady-state error [px], {pair} — measured (paper)", ""]
-        out.append(
-            "| Trial | calibrated left | calibrated right | adaptive left | adaptive right "
-            "| calibrated success | adaptive success | align error adaptive [mm] |"
-        )
-        out.append("|---" * 8 + "|")
-        for t in trials:
-            cells = []
-            for ctrl in ("calibrated", "adaptive"):
-                r = by.get((pair, t, ctrl))
-                for k, side in enumerate(VIEWS):
-                    paper = PAPER_SSE[ctrl][t - 1][k] if t <= 3 else None
-                    cells.append(f"{_fmt(r['sse_px'][side] if r else None)} ({_fmt(paper)})")
-            for ctrl in ("calibrated", "adaptive"):
-                r = by.get((pair, t, ctrl))
-                cells.append(_fmt(r["success_rate"] if r else None, True))
-            r = by.get((pair, t, "adaptive"))
-            cells.append(_fmt(r["align_error_mm"] if r else None))
-            out.append(f"| {t} | " + " | ".join(cells) + " |")
+        out += _sse_table(pair, trials, by)
+    out += ["", "Settled SSE: mean over alignment's final window once the error has settled "]
+    out[-1] += "(tracked / ground truth); the paper's figure in parentheses."
     return "\n".join(out) + "\n"
+
+
+def _sse_table(pair: str, trials: Sequence[int], by: dict) -> list[str]:
+    """One pair's settled steady-state error, tracked / true per view, and the rim figures."""
+    out = ["", f"### Settled steady-state error [px], {pair}: tracked / true (paper)", ""]
+    out.append(
+        "| Trial | calibrated left | calibrated right | adaptive left | adaptive right "
+        "| calibrated success | adaptive success | align error adaptive mean / max [mm] "
+        "| max descent force adaptive [N] |"
+    )
+    out.append("|---" * 9 + "|")
+    for t in trials:
+        cells = []
+        for ctrl in ("calibrated", "adaptive"):
+            r = by.get((pair, t, ctrl))
+            for k, side in enumerate(VIEWS):
+                paper = PAPER_SSE[ctrl][t - 1][k] if t <= 3 else None
+                tracked = _fmt(r["sse_px"][side] if r else None)
+                true = _fmt(r["true_sse_px"][side] if r else None)
+                cells.append(f"{tracked} / {true} ({_fmt(paper)})")
+        for ctrl in ("calibrated", "adaptive"):
+            r = by.get((pair, t, ctrl))
+            cells.append(_fmt(r["success_rate"] if r else None, True))
+        r = by.get((pair, t, "adaptive"))
+        cells.append(
+            f"{_fmt(r['align_error_mm'] if r else None)} / "
+            f"{_fmt(r.get('align_error_mm_max') if r else None)}"
+        )
+        cells.append(_fmt(r.get("max_descent_force_N") if r else None))
+        out.append(f"| {t} | " + " | ".join(cells) + " |")
+    return out
 
 
 def job_dict(job: Job) -> dict:

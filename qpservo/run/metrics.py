@@ -145,13 +145,24 @@ class EpisodeMetrics:
         cols = [row[1] if k == 1 else row[2] for row in self._steady]
         return {s: float(np.mean([c[s] for c in cols])) for s in SIDES}
 
+    def _steady_end(self, k: int) -> dict[str, float] | None:
+        """Column ``k`` (1: tracked, 2: true error) per view at alignment's last tick."""
+        if not self._steady:
+            return None
+        row = self._steady[-1]
+        return dict(row[1] if k == 1 else row[2])
+
     def fields(self, perception_s: list[float]) -> dict[str, Any]:
         """The report's figures; ``perception_s``: the tracker's time per frame [s]."""
         log = self.log
         return {
-            # steady-state error: mean over the final dwell window of the alignment phase
+            # steady-state error: mean over the final dwell window of the alignment phase,
+            # which ends once the error has settled (qpservo.phases.settling)
             "sse_px": self._steady_mean(1),
             "true_sse_px": self._steady_mean(2),
+            # the error at the alignment phase's end (its last tick)
+            "alignment_end_error_px": self._steady_end(1),
+            "true_alignment_end_error_px": self._steady_end(2),
             "align_error_mm": self._ins_cross_mm,
             "align_error_hover_mm": self._ins_start_mm,
             "max_constraint_violation_px": max(
@@ -198,6 +209,7 @@ def truth_scores(
         collisions_before_insertion=int(bool(sr.collision_before_insertion)),
         true_peak_contact_force_N=sr.max_force_N,
         true_peak_contact_force_before_insertion_N=sr.max_force_before_insertion_N,
+        max_descent_force_N=sr.max_descent_force_N,
         success_detail=sr.as_dict(),
     )
     return out

@@ -36,6 +36,8 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
     tab.add_column("value", justify="right")
     sse = report.get("sse_px") or {}
     tsse = report.get("true_sse_px") or {}
+    end = report.get("alignment_end_error_px") or {}
+    tend = report.get("true_alignment_end_error_px") or {}
     rows = [
         ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
         ("selector", used),
@@ -47,9 +49,15 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
                 if p.get("end_s") is not None
             ),
         ),
-        ("steady-state error L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
+        ("settled SSE L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
         ("true SSE L / R [px]", f"{f(tsse.get('left'))} / {f(tsse.get('right'))}"),
+        (
+            "alignment end error L / R [px] (true)",
+            f"{f(end.get('left'))} / {f(end.get('right'))} "
+            f"({f(tend.get('left'))} / {f(tend.get('right'))})",
+        ),
         ("alignment error at rim [mm]", f(report.get("align_error_mm"))),
+        ("max descent force [N]", f(report.get("max_descent_force_N"), 1)),
         ("insertion depth [mm]", f(report.get("insertion_depth_mm"), 1)),
         ("max constraint violation [px]", f(report.get("max_constraint_violation_px"))),
         ("collisions before insertion", f(report.get("collisions_before_insertion"))),

@@ -99,6 +99,16 @@ class Phase(Section):
     tolerance_px: float = Field(1.0, gt=0, description="phase ends when ||dy|| < tolerance")
     dwell_s: float = Field(0.3, ge=0)
     timeout_s: float = Field(30.0, gt=0)
+    settle_rate_px_s: float | None = Field(
+        None,
+        ge=0,
+        description="inside the tolerance, also wait until |d err/dt| over settle_window_s is "
+        "below this [px/s] (None: 0.3 for alignment, off for the other kinds; 0: off)",
+    )
+    settle_window_s: float = Field(0.6, gt=0, description="window of the settling rate [s]")
+    settle_timeout_s: float = Field(
+        3.0, gt=0, description="not settled this long after entering the tolerance: end anyway"
+    )
 
     def __init__(self, **data: Any) -> None:
         try:

@@ -18,8 +18,11 @@ from qpservo.task.spec import ObjectSpec, Phase, Task, TaskError  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 # stereo task files (eye-in-hand ones, mode: eye_in_hand, have their own schema and tests)
 TASK_FILES = sorted(
-    p for p in (ROOT / "tasks").glob("*.yaml") if "\nmode: eye_in_hand" not in p.read_text()
+    p
+    for p in (ROOT / "tasks").glob("*.yaml")
+    if "\nmode: eye_in_hand" not in p.read_text() and "_tight" not in p.stem
 )
+TIGHT_FILES = sorted((ROOT / "tasks").glob("*_tight*.yaml"))
 
 
 def make_task(**changes):
@@ -72,6 +75,18 @@ def test_task_files_paper_geometry_and_phases(path):
             assert task.compile_phase(ph.name).n_ineq + task.compile_phase(ph.name).n_eq > 0
         if ph.template is not None:
             assert isinstance(task.compile_template(ph.name), relations.Compiled)
+
+
+@pytest.mark.parametrize("path", TIGHT_FILES, ids=lambda p: p.stem)
+def test_tight_task_files_have_the_stated_radial_clearance(path):
+    task = Task.from_yaml(path)
+    shape = path.stem.split("_")[0]
+    paper = Task.from_yaml(ROOT / "tasks" / f"{shape}.yaml")
+    assert task.peg.shape == task.hole.shape == shape
+    assert task.peg == paper.peg and task.phases == paper.phases
+    flat = {"cylinder": 0.5, "square": 0.5, "hexagon": 3**0.5 / 2}[shape]  # inradius / size
+    clearance = flat * (task.hole.size_m - task.peg.size_m)
+    assert clearance == pytest.approx(0.00025 if path.stem.endswith("0p25") else 0.0005, abs=1e-7)
 
 
 def test_names_other_code_reads():
