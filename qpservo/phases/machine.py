@@ -16,8 +16,11 @@
   rate is below the rule's bound, or ends after its settle timeout, saying so.
 * **insertion** descends along ``insertion_axis`` at ``insertion_speed_m_s`` while the
   ``u`` alignment is servoed and the phase's inequality rows (the alignment rows) are kept
-  by the QP; it ends after ``insertion_depth_m`` of descent (kinematic point) or when the
-  descent stalls.
+  by the QP; below the rim (the peg point's image at the hole point's ``v`` in both views)
+  the ``u`` servo stops with ``insertion_below_rim: axis`` (the default): both views' ``u``
+  stay constant only along a line 1-3 deg off the hole's axis, which would drag the peg
+  into the wall. It ends after ``insertion_depth_m`` of descent (kinematic point) or when
+  the descent stalls.
 * **release** has no motion; it ends at once (the caller opens the gripper).
 
 Example::
@@ -240,13 +243,14 @@ class PhaseMachine:
             s = self.settings
             axis = np.asarray(s.insertion_axis, float)
             axis = axis / np.linalg.norm(axis)
-            ones = np.array([1.0, 0.0])
+            below_rim = self._p_rim is not None and s.insertion_below_rim == "axis"
+            mask = np.array([0.0, 0.0]) if below_rim else np.array([1.0, 0.0])
             y_star = {k: np.array([y_hole[k][0], y_peg[k][1]]) for k in SIDES}
             return Goal(
                 y_star,
                 spec.A,
                 spec.b,
-                mask={k: ones for k in SIDES},
+                mask={k: mask for k in SIDES},
                 feedforward_m_s=s.insertion_speed_m_s * axis,
                 name=spec.name,
             )

@@ -71,7 +71,7 @@ def settled_reason(
     ``samples``: ``(t, error)`` of the recent ticks, oldest first (at least ``window_s``
     of them for a settled verdict); ``in_tol_since_s``: when the tolerance was entered."""
     recent = [s for s in samples if s[0] >= now_s - rule.window_s]
-    covered = bool(samples) and now_s - samples[0][0] >= 0.95 * rule.window_s
+    covered = bool(samples) and now_s - samples[0][0] >= 0.9 * rule.window_s  # tick jitter
     rate = error_rate_px_s(recent)
     if covered and np.isfinite(rate) and abs(rate) < rule.rate_px_s:
         return (

@@ -135,3 +135,10 @@ class ControllerSettings(Section):
         description="where insertion_depth_m is counted from: the insertion's start, or the "
         "rim (where the peg point's image first reaches the hole point's v in both views)",
     )
+    insertion_below_rim: Literal["axis", "servo_u"] = Field(
+        default="axis",
+        description="below the rim: 'axis' descends along insertion_axis alone (the arm's "
+        "kinematics keep the lateral offset of the rim crossing); 'servo_u' keeps servoing "
+        "u_peg = u_hole in both views, which drags the peg along the line where both u are "
+        "constant, 1-3 deg off the hole's axis (0.6-1.7 mm over 35 mm on the paper's trials)",
+    )

@@ -153,3 +153,19 @@ def test_rows_about_the_hole_only_are_checks():
     bad = spec("a", "approach", "v_peg < v_hole - 100 and u_hole < 10")
     with pytest.raises(PhaseError, match="only the hole"):
         region_target(bad, np.zeros(4), HOLE, margin_px=0.0)
+
+
+@pytest.mark.parametrize("below_rim", ["axis", "servo_u"])
+def test_insertion_stops_servoing_u_below_the_rim_unless_told(below_rim):
+    settings = ControllerSettings(insertion_depth_m=0.05, insertion_below_rim=below_rim)
+    m = PhaseMachine([spec("insertion", "insertion", "|u_peg - u_hole| < 3")], settings)
+    p = np.array([0.0, 0.0, 0.10])
+    above = {"left": np.array([301.0, 330.0]), "right": np.array([339.0, 325.0])}
+    below = {"left": np.array([301.0, 352.0]), "right": np.array([339.0, 346.0])}
+    g = m.step(0.0, p, above, HOLE)
+    assert g.mask["left"][0] == 1.0 and g.mask["right"][0] == 1.0  # above the rim: servo u
+    m.step(0.1, p - [0, 0, 0.001], below, HOLE)  # the peg point's image reaches the rim
+    g = m.step(0.2, p - [0, 0, 0.002], below, HOLE)
+    expected = 0.0 if below_rim == "axis" else 1.0
+    assert g.mask["left"][0] == expected and g.mask["right"][0] == expected
+    np.testing.assert_allclose(g.feedforward_m_s, [0, 0, -settings.insertion_speed_m_s])

@@ -103,3 +103,29 @@ def test_the_round_bore_is_within_0_02_mm_of_round():
         assert r.max() - bore < 2e-5  # the corners within 0.02 mm
     finally:
         w.close()
+
+
+@pytest.mark.parametrize("trial", [2, 3])
+def test_keeping_both_views_u_fixed_is_not_descending_the_hole_axis(trial):
+    """Why insertion stops servoing u below the rim: the points whose projections keep both
+    views' u lie on a line off the hole's axis (true cameras of the paper's trials 2 and 3;
+    trial 1's hole sits on the rig's plane of symmetry, where the line is the axis)."""
+    w = open_world("tasks/cylinder_tight.yaml", trial=trial, randomize=False)
+    try:
+        X = np.r_[w.truth().hole_point, 1.0]
+        rows = []
+        for s in ("left", "right"):
+            M = w.true_projection(s)
+            z = M[2] @ X
+            rows.append((M[0, :3] - (M[0] @ X / z) * M[2, :3]) / z)  # du/dX (3,) [px/m]
+        d = np.cross(rows[0], rows[1])
+        d /= np.linalg.norm(d)
+        drift_mm = 35.0 * np.hypot(d[0], d[1]) / abs(d[2])  # lateral over a 35 mm descent
+        assert drift_mm > 0.5  # more than the clearance of the tight tasks
+        # finite-difference check of du/dX
+        e = np.array([0.0, 0.0, 1e-4])
+        M = w.true_projection("right")
+        u = [(M[0] @ np.r_[X[:3] + k * e, 1]) / (M[2] @ np.r_[X[:3] + k * e, 1]) for k in (-1, 1)]
+        assert (u[1] - u[0]) / 2e-4 == pytest.approx(rows[1][2], rel=1e-4)
+    finally:
+        w.close()
