@@ -1,7 +1,10 @@
 """Simulator figures: physics rate, stereo render time, closed-loop real-time factor.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/sim_bench.py [--task tasks/cylinder.yaml]
-        [--json PATH] [--seconds 3]
+        [--json PATH] [--seconds 3] [--physics-only]
+
+``--physics-only`` skips rendering and the closed loop; the physics figures include the
+peg resting in the bore against a wall (the contacts of a tight insertion).
 
 Prints a table and writes the same figures as JSON with ``--json``. Everything is
 measured here on this machine; nothing is copied.
@@ -53,6 +56,26 @@ def _physics(task: Task, seconds: float) -> dict:
         "bodies": m.nbody,
         "geoms": m.ngeom,
     }
+
+
+def _physics_in_bore(task: Task, seconds: float) -> dict:
+    """Raw mj_step rate with the released peg in the bore, 20 mm below the rim, its side
+    0.1 mm from a wall box (inside the walls' contact margin) and resting on the floor."""
+    w = open_world(task, trial=1, randomize=False)
+    m, d = w.model, w.data
+    off = w.clearance_m - 1e-4
+    Rh = d.xmat[w.ids.fixture_body].reshape(3, 3)
+    w.place_peg(w.truth().hole_point + Rh @ np.array([off, 0.0, -0.02]))
+    mujoco.mj_step(m, d, 300)  # fall onto the floor
+    n, contacts = 0, []
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        mujoco.mj_step(m, d, 100)
+        n += 100
+        contacts.append(d.ncon)
+    rate = n / (time.perf_counter() - t0)
+    w.close()
+    return {"mj_step_per_s_peg_in_bore": rate, "contacts_peg_in_bore": float(np.mean(contacts))}
 
 
 def _with(task: Task, **scene) -> Task:
@@ -125,23 +148,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, metavar="PATH")
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of each timed loop")
     ap.add_argument("--reps", type=int, default=40, help="stereo pairs rendered per size")
+    ap.add_argument("--physics-only", action="store_true", help="no rendering, no closed loop")
     args = ap.parse_args(argv)
     task = Task.from_yaml(args.task)
     load0 = os.getloadavg()[0]  # other jobs on the machine skew every figure
 
-    phys = _physics(task, args.seconds)
+    phys = {**_physics(task, args.seconds), **_physics_in_bore(task, args.seconds)}
     default_samples = task.scene.render_samples
-    renders = [
-        _render(task, size, args.reps, shadows=False, samples=n)
-        for n in sorted({default_samples, 0}, reverse=True)
-        for size in ((640, 480), (320, 240))
-    ]
-    renders.append(_render(task, (640, 480), max(5, args.reps // 4), shadows=True, samples=4))
-    loops = [
-        _closed_loop(task, size, args.seconds, n)
-        for n in sorted({default_samples, 0}, reverse=True)
-        for size in ((640, 480), (320, 240))
-    ]
+    renders, loops = [], []
+    if not args.physics_only:
+        renders = [
+            _render(task, size, args.reps, shadows=False, samples=n)
+            for n in sorted({default_samples, 0}, reverse=True)
+            for size in ((640, 480), (320, 240))
+        ]
+        renders.append(_render(task, (640, 480), max(5, args.reps // 4), shadows=True, samples=4))
+        loops = [
+            _closed_loop(task, size, args.seconds, n)
+            for n in sorted({default_samples, 0}, reverse=True)
+            for size in ((640, 480), (320, 240))
+        ]
     result = {
         "task": task.name,
         "machine": {
@@ -174,6 +200,11 @@ def main(argv: list[str] | None = None) -> int:
         f"  {'physics: World.tick (servo + monitor)':38s} {phys['world_steps_per_s']:10.0f} steps/s"
     )
     print(f"  {'physics only, real-time factor':38s} {phys['physics_only_rtf']:10.1f} x")
+    print(
+        f"  {'physics: raw mj_step, peg in the bore':38s} "
+        f"{phys['mj_step_per_s_peg_in_bore']:10.0f} steps/s "
+        f"({phys['contacts_peg_in_bore']:.1f} contacts)"
+    )
     print(
         f"  {'render (stereo pair)':20s} {'msaa':>5s} {'shadows':>8s} {'median ms':>10s} "
         f"{'p90 ms':>8s} {'first ms':>9s} {'seg/view ms':>11s}"
