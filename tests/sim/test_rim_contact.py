@@ -9,23 +9,8 @@ import pytest
 
 from qpservo.model.kinematics import RobotModel
 from qpservo.task.spec import Task
+from qpservo.testing.scripted import goto_true_point
 from sim.world import open_world
-
-
-def _goto(w, model, target, *, tol, vmax, tmax):
-    """Resolved-rate motion of the true peg point, orientation held (true kinematics)."""
-    for _ in range(int(tmax * 30)):
-        e = target - w.truth().peg_point
-        if np.linalg.norm(e) < tol:
-            return True
-        v = 2.0 * e
-        if np.linalg.norm(v) > vmax:
-            v *= vmax / np.linalg.norm(v)
-        q = w.joint_positions()
-        A = np.vstack([model.point_jacobian(q), model.frame_jacobian(q)[3:]])
-        w.command_joint_velocity(np.linalg.solve(A, np.r_[v, 0.0, 0.0, 0.0]))
-        w.tick()
-    return False
 
 
 def _scripted_insertion(task: str, off_mm: float, direction_deg: float, *, trial: int = 1):
@@ -38,9 +23,13 @@ def _scripted_insertion(task: str, off_mm: float, direction_deg: float, *, trial
         Rh = w.data.xmat[w.ids.fixture_body].reshape(3, 3)
         a = math.radians(direction_deg)
         off = Rh @ np.array([math.cos(a), math.sin(a), 0.0]) * off_mm * 1e-3
-        assert _goto(w, model, hole + off + [0, 0, 0.01], tol=5e-5, vmax=0.05, tmax=10.0)
+        assert goto_true_point(
+            w, model, hole + off + [0, 0, 0.01], tol_m=5e-5, speed_m_s=0.05, timeout_s=10.0
+        )
         assert w.truth().contact_force_N == 0.0
-        _goto(w, model, hole + off + [0, 0, -0.035], tol=1e-4, vmax=0.02, tmax=3.0)
+        goto_true_point(
+            w, model, hole + off + [0, 0, -0.035], tol_m=1e-4, speed_m_s=0.02, timeout_s=3.0
+        )
         w.release()
         return w.success()
     finally:
