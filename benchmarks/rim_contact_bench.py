@@ -31,7 +31,9 @@ TASKS = ("tasks/cylinder_tight.yaml", "tasks/square_tight.yaml", "tasks/hexagon_
 def scripted(task: str, trial: int, direction_deg: float, off_mm: float) -> dict:
     w = open_world(task, seed=1, trial=trial, randomize=False)
     try:
-        model = RobotModel.from_urdf(w.urdf_path, point_offset=w.true_peg_point_offset)
+        model = RobotModel.from_urdf(
+            w.urdf_path, point_offset=tuple(map(float, w.true_peg_point_offset))
+        )
         hole = w.truth().hole_point
         Rh = w.data.xmat[w.ids.fixture_body].reshape(3, 3)
         a = math.radians(direction_deg)

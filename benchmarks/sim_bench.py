@@ -115,7 +115,9 @@ def _closed_loop(task: Task, size: tuple[int, int], seconds: float, samples: int
     """30 Hz loop: capture both views, a resolved-rate step on the true peg point (a stand-in
     for the controller's compute), command, tick. RTF = simulated time / wall time."""
     w = open_world(_with(task, render_samples=samples), seed=0, trial=1, image_size=size)
-    model = RobotModel.from_urdf(w.urdf_path, point_offset=w.peg_point_offset_guess)
+    model = RobotModel.from_urdf(
+        w.urdf_path, point_offset=tuple(map(float, w.peg_point_offset_guess))
+    )
     target = w.truth().hole_point + np.array([0.0, 0.0, 0.03])
     ticks = 0
     t_render = 0.0
