@@ -22,6 +22,7 @@ def _selector_row(report: dict) -> tuple[str, list[str]]:
 def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> None:
     """The end-of-run table (names the selector used and any fallback)."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     def f(x: Any, nd: int = 2) -> str:
@@ -74,7 +75,7 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
         ),
     ]
     for k, v in rows:
-        tab.add_row(k, v)
+        tab.add_row(escape(k), escape(v))  # "[px]" is not a style tag
     Console().print(tab)
     for line in why[:3]:
         print(f"selector fallback: {line}")

@@ -32,3 +32,18 @@ def test_partial_fallback_and_plain_runs(tmp_path, capsys):
     print_summary(report(selector={"backend": "geometric"}), tmp_path, video=True)
     out = capsys.readouterr().out
     assert "fell back" not in out and "episode.gif" in out
+
+
+def test_settled_sse_alignment_end_error_and_descent_force_are_printed(tmp_path, capsys):
+    r = report(
+        sse_px={"left": 0.04, "right": 0.12},
+        true_sse_px={"left": 0.16, "right": 0.27},
+        alignment_end_error_px={"left": 0.03, "right": 0.11},
+        true_alignment_end_error_px={"left": 0.15, "right": 0.26},
+        max_descent_force_N=12.34,
+    )
+    print_summary(r, tmp_path, video=False)
+    out = capsys.readouterr().out
+    assert "settled SSE L / R [px]" in out and "0.04 / 0.12" in out
+    assert "0.03 / 0.11 (0.15 / 0.26)" in out
+    assert "max descent force [N]" in out and "12.3" in out
