@@ -56,7 +56,14 @@ def test_plan_and_aggregate():
                     "success": ok,
                     "sse_px": {"left": 0.5, "right": 1.5},
                     "true_sse_px": {"left": 0.6, "right": None},
-                    "align_error_mm": 1.0,
+                    "align_error_mm": 1.0 + j.rep,
+                    "max_descent_force_N": 2.0 * j.rep,
+                    "collisions_before_insertion": int(j.rep == 2),
+                    "phases": [
+                        {"kind": "alignment", "reason": "settle timeout: not settled 3 s after"}
+                        if j.rep == 1
+                        else {"kind": "alignment", "reason": "settled: median error 0.1 px"}
+                    ],
                 },
             )
         )
@@ -66,8 +73,12 @@ def test_plan_and_aggregate():
     assert r["reps"] == 3 and r["success_rate"] == pytest.approx(2 / 3)
     assert r["sse_px"] == {"left": 0.5, "right": 1.5}
     assert r["true_sse_px"]["right"] is None
+    assert r["align_error_mm"] == pytest.approx(2.0) and r["align_error_mm_max"] == 3.0
+    assert r["max_descent_force_N"] == 4.0 and r["collisions_before_insertion"] == 1
+    assert r["settle_timeouts"] == 1
     md = markdown_tables(rows)
-    assert "67% (100%)" in md and "0.50 (2.50)" in md
+    assert "67% (100%)" in md and "0.50 / 0.60 (2.50)" in md  # settled SSE tracked / true
+    assert "| 2.00 / 3.00 | 4.00 |" in md  # rim error mean / max, descent force
 
 
 def test_feasible_polygon_half_plane_and_box():
