@@ -156,7 +156,8 @@ def markdown_tables(rows: Sequence[dict]) -> str:
             if r:
                 pooled.append((r["success_rate"], r["reps"]))
         mixed = (sum(s * n for s, n in pooled) / sum(n for _, n in pooled)) if pooled else None
-        paper_mixed = PAPER_SUCCESS["mixed"][t - 1] if t <= 3 else None
+        paper_tasks = all(p in PAPER_SUCCESS for p in pairs)  # the paper's geometry only
+        paper_mixed = PAPER_SUCCESS["mixed"][t - 1] if t <= 3 and paper_tasks else None
         cells.append(f"{_fmt(mixed, True)} ({_fmt(paper_mixed, True)})")
         out.append(f"| {t} | " + " | ".join(cells) + " |")
     out.append("")
@@ -182,7 +183,7 @@ def _sse_table(pair: str, trials: Sequence[int], by: dict) -> list[str]:
         for ctrl in ("calibrated", "adaptive"):
             r = by.get((pair, t, ctrl))
             for k, side in enumerate(VIEWS):
-                paper = PAPER_SSE[ctrl][t - 1][k] if t <= 3 else None
+                paper = PAPER_SSE[ctrl][t - 1][k] if t <= 3 and pair in PAPER_SUCCESS else None
                 tracked = _fmt(r["sse_px"][side] if r else None)
                 true = _fmt(r["true_sse_px"][side] if r else None)
                 cells.append(f"{tracked} / {true} ({_fmt(paper)})")

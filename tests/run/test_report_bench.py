@@ -118,3 +118,11 @@ def test_pictures_are_written(tmp_path):
     import imageio.v2 as imageio
 
     assert len(imageio.mimread(tmp_path / "ep.gif")) == 2
+
+
+def test_tasks_outside_the_paper_get_no_paper_figures():
+    jobs = plan_jobs([("cylinder_tight", "tasks/cylinder_tight.yaml")], trials=1, reps=1)
+    rep = {"success": True, "sse_px": {"left": 0.1, "right": 0.2}, "true_sse_px": None}
+    md = markdown_tables(aggregate([(j, rep) for j in jobs]))
+    assert "100% (–) | 100% (–)" in md and "0.10 / – (–)" in md
+    assert "(90%)" not in md and "(2.50)" not in md
