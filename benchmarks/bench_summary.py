@@ -44,7 +44,19 @@ def _settle_timeout(report: dict) -> bool:
     )
 
 
+def _max(values: list[float]) -> float | None:
+    return float(np.max(values)) if values else None
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
 def summarize(reports: list[dict]) -> dict:
+    """Per pair/controller figures. Counts, relation violations, ticks and wall time are over
+    the episodes that finished (``status == "ok"``); the errors, the rim error and the
+    descent force over every episode that measured them (an episode the safety monitor
+    stopped in insertion still has its settled SSE and its descent force)."""
     out: dict = {}
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in reports:
@@ -52,34 +64,35 @@ def summarize(reports: list[dict]) -> dict:
     for (task, ctrl), rs in sorted(groups.items()):
         done = [r for r in rs if r.get("status") == "ok"]
 
-        def views(key: str, rows: list[dict] = done) -> list[float]:
-            return [r[key][v] for r in rows for v in ("left", "right") if r.get(key)]
+        def views(key: str, rows: list[dict] = rs) -> list[float]:
+            return [
+                r[key][v] for r in rows for v in ("left", "right") if r.get(key) and r[key].get(v)
+            ]
 
-        align = [r["align_error_mm"] for r in done if r.get("align_error_mm") is not None]
+        align = [r["align_error_mm"] for r in rs if r.get("align_error_mm") is not None]
+        force = [r["max_descent_force_N"] for r in rs if r.get("max_descent_force_N") is not None]
+        adaptive = ctrl == "adaptive"
         out[f"{task}/{ctrl}"] = {
             "episodes": len(rs),
+            "finished": len(done),
             "successes": sum(bool(r.get("success")) for r in rs),
             "contacts_before_insertion": sum(r.get("collisions_before_insertion") or 0 for r in rs),
-            "max_violation_px": max(r.get("max_constraint_violation_px") or 0.0 for r in done),
+            "max_violation_px": _max([r.get("max_constraint_violation_px") or 0.0 for r in done]),
             "infeasible_ticks": sum(r.get("infeasible_ticks") or 0 for r in done),
             "ticks": sum(r.get("ticks") or 0 for r in done),
-            "sse_px_mean": float(np.mean(views("sse_px"))),
-            "true_sse_px_mean": float(np.mean(views("true_sse_px"))),
-            "true_sse_px_max": float(np.max(views("true_sse_px"))),
+            "sse_px_mean": _mean(views("sse_px")),
+            "true_sse_px_mean": _mean(views("true_sse_px")),
+            "true_sse_px_max": _max(views("true_sse_px")),
             "true_alignment_end_error_px_mean": _mean(views("true_alignment_end_error_px")),
-            "settle_timeouts": sum(_settle_timeout(r) for r in done),
-            "max_descent_force_N_max": max(
-                (r.get("max_descent_force_N") or 0.0 for r in done), default=None
-            ),
-            "align_error_mm_mean": float(np.mean(align)) if align else None,
-            "align_error_mm_max": float(np.max(align)) if align else None,
-            "estimate_error_initial_median": float(np.median(views("estimate_error_initial")))
-            if ctrl == "adaptive"
+            "settle_timeouts": sum(_settle_timeout(r) for r in rs),
+            "max_descent_force_N_max": _max(force),
+            "align_error_mm_mean": _mean(align),
+            "align_error_mm_max": _max(align),
+            "estimate_error_initial_median": _median(views("estimate_error_initial"))
+            if adaptive
             else None,
-            "estimate_error_final_median": float(np.median(views("estimate_error")))
-            if ctrl == "adaptive"
-            else None,
-            "wall_s_median": float(np.median([r["wall_time_s"] for r in done])),
+            "estimate_error_final_median": _median(views("estimate_error")) if adaptive else None,
+            "wall_s_median": _median([r["wall_time_s"] for r in done if r.get("wall_time_s")]),
         }
     return out
 
@@ -113,14 +126,15 @@ def main() -> int:
         )
         print(
             f"{k:20} {s['successes']:>3}/{s['episodes']:<3} {s['contacts_before_insertion']:>7} "
-            f"{s['max_violation_px']:8.3f} {s['infeasible_ticks']:>5}/{s['ticks']:<5} "
-            f"{s['sse_px_mean']:6.2f} {s['true_sse_px_mean']:5.2f} {s['true_sse_px_max']:5.2f} "
+            f"{_f(s['max_violation_px'], 8, 3)} {s['infeasible_ticks']:>5}/{s['ticks']:<5} "
+            f"{_f(s['sse_px_mean'], 6)} {_f(s['true_sse_px_mean'])} {_f(s['true_sse_px_max'])} "
             f"{_f(s['true_alignment_end_error_px_mean'])} {s['settle_timeouts']:>3} {align:>17} "
-            f"{_f(s['max_descent_force_N_max'], 7, 1)} {est:>17} {s['wall_s_median']:6.1f}"
+            f"{_f(s['max_descent_force_N_max'], 7, 1)} {est:>17} {_f(s['wall_s_median'], 6, 1)}"
         )
     print(
         "sse/true: settled SSE (tracked / true, mean of views); tmax: worst true view; t end: "
-        "true error at alignment's end; s/o: settle timeouts; F max: largest descent force"
+        "true error at alignment's end; s/o: settle timeouts; F max: largest descent force; "
+        "errors and forces over every episode that measured them, the rest over finished ones"
     )
     if args.json:
         Path(args.json).write_text(json.dumps(summ, indent=2), encoding="utf-8")
