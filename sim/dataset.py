@@ -18,135 +18,25 @@ desired pose, label ``port_top`` (ring + hinge). Not yet here: distractors and o
 from __future__ import annotations
 
 import json
-import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import mujoco
 import numpy as np
+
+from sim.lighting import (  # the regimes live in sim.lighting (shared with the scene presets)
+    REGIMES,
+    SceneBase,
+    draw_materials,
+    draw_params,
+    image_effects,
+    randomise_scene,
+)
 
 STEREO_CLASSES = ("background", "peg", "hole")
 PORT_CLASSES = ("background", "port_top")
-REGIMES = (
-    "nominal",
-    "bright",
-    "dark",
-    "coloured",
-    "glare",
-    "flicker",
-    "defocus",
-    "motion_blur",
-    "noise_jpeg",
-)
 TEST_SEED_BASE = 1_000_000
 SPLIT_SEED_BASE = {"train": 0, "test": TEST_SEED_BASE}
-
-
-def draw_params(regime: str, rng: np.random.Generator, n_lights: int) -> dict:
-    """The randomisation of one sample: plain floats and lists (recorded in the index)."""
-    if regime not in REGIMES:
-        raise ValueError(f"unknown lighting regime {regime!r}; one of {REGIMES}")
-    p = {
-        "light_scale": rng.uniform(0.7, 1.3, n_lights).tolist(),
-        "light_tilt_deg": rng.uniform(0.0, 15.0, n_lights).tolist(),
-        "light_colour": (1.0 + rng.uniform(-0.08, 0.08, 3)).tolist(),
-        "ambient_scale": float(rng.uniform(0.7, 1.3)),
-        "specular": float(rng.uniform(0.0, 0.3)),
-        "rgba_jitter": rng.uniform(-0.06, 0.06, (3, 3)).tolist(),  # peg, walls, arm
-        "exposure": float(rng.uniform(0.85, 1.15)),
-        "defocus_sigma_px": float(rng.uniform(0.0, 0.6)),
-        "motion_px": 0.0,
-        "motion_angle_deg": float(rng.uniform(0, 180)),
-        "noise_sigma": float(rng.uniform(0.0, 3.0)),
-        "jpeg_quality": int(rng.integers(80, 101)),
-        "near_hole": bool(rng.random() < 0.5),
-    }
-    if regime == "bright":
-        p["light_scale"] = rng.uniform(1.6, 2.6, n_lights).tolist()
-        p["exposure"] = float(rng.uniform(1.1, 1.5))
-    elif regime == "dark":
-        p["light_scale"] = rng.uniform(0.15, 0.5, n_lights).tolist()
-        p["ambient_scale"] = float(rng.uniform(0.2, 0.6))
-        p["exposure"] = float(rng.uniform(0.6, 0.9))
-    elif regime == "coloured":
-        p["light_colour"] = rng.uniform(0.55, 1.0, 3).tolist()
-    elif regime == "glare":
-        p["light_scale"][0] = float(rng.uniform(2.0, 3.0))
-        p["light_tilt_deg"][0] = float(rng.uniform(20.0, 45.0))
-        p["specular"] = float(rng.uniform(0.6, 1.0))
-    elif regime == "flicker":
-        p["light_scale"] = rng.uniform(0.3, 2.0, n_lights).tolist()
-        p["exposure"] = float(rng.uniform(0.7, 1.4))
-    elif regime == "defocus":
-        p["defocus_sigma_px"] = float(rng.uniform(1.0, 2.5))
-    elif regime == "motion_blur":
-        p["motion_px"] = float(rng.uniform(3.0, 9.0))
-    elif regime == "noise_jpeg":
-        p["noise_sigma"] = float(rng.uniform(6.0, 14.0))
-        p["jpeg_quality"] = int(rng.integers(30, 60))
-    return p
-
-
-@dataclass(frozen=True)
-class SceneBase:
-    """The model fields a sample changes, as compiled (restored before each draw)."""
-
-    ambient: np.ndarray
-    light_dir: np.ndarray
-    light_diffuse: np.ndarray
-    geom_rgba: np.ndarray
-    mat_rgba: np.ndarray
-    mat_specular: np.ndarray
-    mat_shininess: np.ndarray
-
-    @classmethod
-    def of(cls, m: mujoco.MjModel) -> SceneBase:
-        return cls(
-            m.vis.headlight.ambient.copy(),
-            m.light_dir.copy(),
-            m.light_diffuse.copy(),
-            m.geom_rgba.copy(),
-            m.mat_rgba.copy(),
-            m.mat_specular.copy(),
-            m.mat_shininess.copy(),
-        )
-
-
-def draw_materials(seed: int, regime: str) -> dict:
-    """Material draws (specular, shininess scale) from their own stream, so they do not
-    shift the other draws of the sample."""
-    rng = np.random.default_rng((seed, 1))
-    lo, hi = (1.5, 2.5) if regime == "glare" else (0.6, 1.4)
-    return {
-        "mat_specular_scale": float(rng.uniform(lo, hi)),
-        "mat_shininess_scale": float(rng.uniform(0.6, 1.4)),
-    }
-
-
-def randomise_scene(m: mujoco.MjModel, p: dict, groups: list, base: SceneBase) -> None:
-    """Apply a sample's scene draws: each light's direction (tilted from its current one),
-    intensity and colour, the ambient light, colour jitter per geom group (on the geoms'
-    rgba and on their materials'), the materials' specular and shininess."""
-    for k in range(m.nlight):
-        d = m.light_dir[k].copy()
-        tilt = math.radians(p["light_tilt_deg"][k])
-        axis = np.cross(d, [0.0, 0.0, 1.0])
-        axis /= max(np.linalg.norm(axis), 1e-9)
-        d = d * math.cos(tilt) + np.cross(axis, d) * math.sin(tilt)  # Rodrigues, axis ⟂ d
-        m.light_dir[k] = d / np.linalg.norm(d)
-        m.light_diffuse[k] = m.light_diffuse[k] * p["light_scale"][k] * np.array(p["light_colour"])
-        m.light_specular[k] = [p["specular"]] * 3
-    m.vis.headlight.ambient = base.ambient * p["ambient_scale"] * np.array(p["light_colour"])
-    m.geom_rgba[:] = base.geom_rgba
-    m.mat_rgba[:] = base.mat_rgba
-    for group, jit in zip(groups, p["rgba_jitter"], strict=True):
-        m.geom_rgba[group, :3] = np.clip(base.geom_rgba[group, :3] + jit, 0.0, 1.0)
-        mats = sorted({int(m.geom_matid[g]) for g in group} - {-1})
-        m.mat_rgba[mats, :3] = np.clip(base.mat_rgba[mats, :3] + jit, 0.0, 1.0)
-    m.mat_specular[:] = np.clip(base.mat_specular * p.get("mat_specular_scale", 1.0), 0, 1)
-    m.mat_shininess[:] = np.clip(base.mat_shininess * p.get("mat_shininess_scale", 1.0), 0, 1)
 
 
 class StereoRenderer:
@@ -235,31 +125,6 @@ def renderer_for(task, *, size: tuple[int, int]):
     if getattr(task, "mode", None) == "eye_in_hand":
         return PortRenderer(task, size=size)
     return StereoRenderer(task, size=size)
-
-
-def image_effects(img: np.ndarray, p: dict, rng: np.random.Generator) -> np.ndarray:
-    """Exposure, defocus (Gaussian), motion blur (a line kernel), noise, JPEG round trip."""
-    out = img.astype(np.float32) * p["exposure"]
-    if p["defocus_sigma_px"] > 0.05:
-        out = cv2.GaussianBlur(out, (0, 0), p["defocus_sigma_px"])
-    if p["motion_px"] >= 1.0:
-        n = int(math.ceil(p["motion_px"])) | 1
-        line = np.zeros((n, n), np.float32)
-        line[n // 2, :] = 1.0
-        rot = cv2.getRotationMatrix2D((n / 2 - 0.5, n / 2 - 0.5), p["motion_angle_deg"], 1.0)
-        k = np.asarray(cv2.warpAffine(line, rot, (n, n)), np.float32)
-        out = cv2.filter2D(out, -1, k / max(k.sum(), 1e-6))
-    out = out + rng.normal(0.0, p["noise_sigma"], out.shape).astype(np.float32)
-    out = np.clip(out, 0, 255).astype(np.uint8)
-    if p["jpeg_quality"] < 100:
-        ok, buf = cv2.imencode(
-            ".jpg", out[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, p["jpeg_quality"]]
-        )
-        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-        if decoded is None:
-            raise RuntimeError("JPEG round trip failed (cv2.imdecode returned nothing)")
-        out = decoded[..., ::-1]
-    return np.ascontiguousarray(out)
 
 
 def render_split(

@@ -21,7 +21,9 @@ import numpy as np  # noqa: E402
 
 from qpservo.task.port import desired_pose, pose_error, start_pose  # noqa: E402
 from sim import port_scene as ps  # noqa: E402
+from sim.lighting import SceneBase  # noqa: E402
 from sim.scene import JOINTS, KP, URDF_PATH  # noqa: E402
+from sim.scene_lighting import SceneLighting, add_occluder  # noqa: E402
 
 HOME_Q = np.array([math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
 
@@ -48,7 +50,10 @@ class PortWorld:
         self._size = (int(w), int(h))
         self.urdf_path = str(URDF_PATH)
         self.camera_frame = cam.frame
-        self.model = ps.build_port_spec(task, image_size=self._size).compile()
+        spec = ps.build_port_spec(task, image_size=self._size)
+        add_occluder(spec, task.scene.lighting.preset)
+        self.model = spec.compile()
+        self._scene_base = SceneBase.of(self.model)
         self.data = mujoco.MjData(self.model)
         self._ik_data = mujoco.MjData(self.model)
         m = self.model
@@ -85,6 +90,10 @@ class PortWorld:
         T_wp[:3, :3] = _rz(yaw)
         T_wp[:3, 3] = [xy[0], xy[1], pn.top_z_m + ps.RING_HEIGHT]
         self.T_wp = T_wp
+        self.lighting = SceneLighting.for_episode(
+            t.scene.lighting, seed, n_lights=self.model.nlight, height_m=0.04
+        )
+        self.lighting.apply(self.model, self._scene_base)
         d = self.data
         d.mocap_pos[self._port] = T_wp[:3, 3]
         d.mocap_quat[self._port] = [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
@@ -254,13 +263,20 @@ class PortWorld:
         return r.render()
 
     def capture_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
-        """The wrist camera's (H, W, 3) uint8 RGB image and (H, W) depth [m] along z."""
-        depth = self._render("depth").astype(np.float64)
+        """The wrist camera's (H, W, 3) uint8 RGB image and (H, W) depth [m] along z,
+        under the scene's lighting preset at this time (``sim.scene_lighting``)."""
+        t, L = self.now(), self.lighting
+        L.before_render(self.model, self.data, t, self.T_wp[:3, 3])
+        try:
+            depth = self._render("depth").astype(np.float64)
+            rgb = self._render("rgb")
+        finally:
+            L.after_render(self.model, self.data)
         noise = self.task.scene.camera.depth_noise_m
         if noise > 0:
-            rng = np.random.default_rng(int(self.now() * 1e3) + self.seed)
+            rng = np.random.default_rng(int(t * 1e3) + self.seed)
             depth = depth + rng.normal(scale=noise, size=depth.shape)
-        return self._render("rgb"), depth
+        return L.frame(rgb, t), depth
 
     def render_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sim-side (teaching): RGB and depth the camera would see at configuration q."""
@@ -273,8 +289,10 @@ class PortWorld:
         return self._render("rgb", d), self._render("depth", d).astype(np.float64)
 
     def desired_view(self) -> tuple[np.ndarray, np.ndarray]:
-        """The RGB-D frame at the desired pose (teaching, as the paper's Fig. 8)."""
-        return self.render_at(self.desired_q)
+        """The RGB-D frame at the desired pose (teaching, as the paper's Fig. 8), under
+        the scene's nominal light: the goal is taught once, in the workshop's light."""
+        with self.lighting.nominal(self.model):
+            return self.render_at(self.desired_q)
 
     def region_mask(self, q: np.ndarray | None = None) -> np.ndarray:
         """Sim-side truth: (H, W) bool mask of the port's top face (ring + hinge)."""

@@ -30,6 +30,8 @@ from sim import trial as trials
 from sim.arm import Arm, urdf_speed_limits  # noqa: E402
 from sim.cameras import Cameras  # noqa: E402
 from sim.ids import SceneIds  # noqa: E402
+from sim.lighting import SceneBase  # noqa: E402
+from sim.scene_lighting import SceneLighting, add_occluder  # noqa: E402
 from sim.scoring import ContactMonitor  # noqa: E402
 from sim.trial import HOME_Q, down_rotation  # noqa: E402
 
@@ -72,7 +74,9 @@ class World:
             )
         nominal = self._nominal_layout(trial)
         spec, self._fixture = sc.build_spec(task, nominal, image_size=self._size)
+        add_occluder(spec, scene.lighting.preset)
         self.model = spec.compile()
+        self._scene_base = SceneBase.of(self.model)
         self.data = mujoco.MjData(self.model)
         self.ids = SceneIds.of(self.model)
         dt = self.model.opt.timestep
@@ -142,6 +146,13 @@ class World:
         self.seed, self.trial = seed, trial
         tr = self._draw.draw(seed, trial, peg_length_m=self.peg.length)
         trials.apply(tr, self.model, self.ids, self.task.scene.look_at_m)
+        m = self.model
+        self.lighting = SceneLighting.for_episode(
+            self.task.scene.lighting, seed, n_lights=m.nlight, height_m=0.04
+        )
+        self.lighting.apply(
+            m, self._scene_base, light_dir=m.light_dir.copy(), light_diffuse=m.light_diffuse.copy()
+        )
         self.trial_name = tr.name
         self.hole_yaw = tr.hole_yaw
         self.hole_xy = tr.hole_xy.copy()
@@ -258,8 +269,14 @@ class World:
         return self._size
 
     def render(self, side: str) -> np.ndarray:
-        """One camera's image, (H, W, 3) uint8 RGB."""
-        return self.cameras.render(side)
+        """One camera's image, (H, W, 3) uint8 RGB, under the scene's lighting preset."""
+        t, L = self.now(), self.lighting
+        L.before_render(self.model, self.data, t, [*self.hole_xy, self._fixture["top"]])
+        try:
+            img = self.cameras.render(side)
+        finally:
+            L.after_render(self.model, self.data)
+        return L.frame(img, t, stream=SIDES.index(side))
 
     def capture(self) -> tuple[np.ndarray, np.ndarray]:
         return self.render("left"), self.render("right")

@@ -11,6 +11,7 @@ import math
 from pydantic import Field, model_validator
 
 from qpservo.settings.base import Section
+from qpservo.settings.lighting import LightingSettings
 
 Vec3 = tuple[float, float, float]
 
@@ -98,6 +99,9 @@ class SceneSettings(Section):
         ]
     )
     ambient: float = Field(0.25, ge=0, le=1, description="headlight ambient term")
+    lighting: LightingSettings = Field(
+        LightingSettings(), description="lighting preset (sim.lighting): a name or {preset, seed}"
+    )
     shadows: bool = Field(
         False, description="render shadows (3x the render time on CPU; shadow acne on the fixture)"
     )

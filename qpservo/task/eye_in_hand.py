@@ -23,6 +23,7 @@ from pydantic import Field, ValidationError
 
 from qpservo.settings.base import Section
 from qpservo.settings.eye_in_hand import EyeInHandSettings
+from qpservo.settings.lighting import LightingSettings
 from qpservo.settings.scene import LightSettings
 from qpservo.task.port import PortSpec
 from qpservo.task.spec import Problem, TaskError
@@ -66,6 +67,9 @@ class PortSceneSettings(Section):
     accel_limit_rad_s2: float = Field(8.0, gt=0)
     render_samples: int = Field(4, ge=0)
     camera: WristCameraSettings = WristCameraSettings()
+    lighting: LightingSettings = Field(
+        LightingSettings(), description="lighting preset: a name, or {preset, seed}"
+    )
 
 
 class StartSettings(Section):
