@@ -5,11 +5,14 @@ desired view comes from the world's ``desired_view()`` (on hardware: the frame c
 with the arm jogged to the desired pose; in simulation: rendered there, the paper's
 Fig. 8). Ground truth (``truth()``) is read only to score the run.
 
-Per tick: capture RGB-D -> segment (region O) -> moments, extreme points, plane from
-depth -> ``EyeInHandServo.tick`` (features, nominal twist, QP) -> command. The loop ends
-when the feature errors have stayed settled for ``success.dwell_s``, at
-``success.max_time_s``, or when the port is lost; every exit commands zero velocity
-before anything else.
+Per tick: capture RGB-D -> the perception chain (``qpservo.perception.port_chain``:
+segment, optionally match the shape template, region O) -> moments, extreme points,
+plane from depth -> ``EyeInHandServo.tick`` (features, nominal twist, QP) -> command. A
+frame without a region (port not segmented, match rejected) commands zero velocity and
+is counted; more than ``perception.max_lost_frames`` in a row end the episode (a safe
+stop, with the reason). The loop ends when the feature errors have stayed settled for
+``success.dwell_s``, at ``success.max_time_s``, or at such a safe stop; every exit
+commands zero velocity before anything else.
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from qpservo.control.eye_in_hand import EyeInHandServo, MomentGoal
+from qpservo.perception.port_chain import STATUSES, ChainFrame, PortChain
 from qpservo.perception.port_segmentation import SegmentationFailed, Segmenter
-from qpservo.perception.region_observation import observe_region
 from qpservo.run.convergence import OVERSHOOT_FLOOR, overshoot, settle_time
 from qpservo.run.report import REPORT_FIELDS, ReportWriter, percentiles_ms
 
@@ -41,16 +44,19 @@ class PortLog:
     qp_s: list[float] = field(default_factory=list)
     perception_s: list[float] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
+    perception: list[str] = field(default_factory=list)  # the chain's status per frame
+    score: list[float] = field(default_factory=list)  # the match's score (NaN: none)
 
 
-def teach(world: Any, segmenter: Segmenter, K: np.ndarray, z_star: float, alpha_tol: float):
-    """The goal from the desired view: its region's moments and the plane seen there."""
+def teach(world: Any, chain: PortChain, K: np.ndarray, z_star: float, alpha_tol: float):
+    """The goal from the desired view through the chain: its region's moments and the
+    plane seen there; returns (goal, rgb, the taught ChainFrame)."""
     rgb, depth = world.desired_view()
-    masks = segmenter.segment(rgb)
-    mask = masks["port_top"]
-    obs = observe_region(masks.get("port_top_soft", mask), depth, K)
+    frame = chain.teach(rgb, depth, K)
+    obs = frame.observation
+    assert obs is not None
     goal = MomentGoal(obs.moments, z_star, alpha_tol=alpha_tol, plane=obs.plane, name="taught")
-    return goal, rgb, mask
+    return goal, rgb, frame
 
 
 class PortEpisode:
@@ -64,13 +70,18 @@ class PortEpisode:
         clock: Any,
         *,
         servo: EyeInHandServo,
-        segmenter: Segmenter,
+        segmenter: Segmenter | None = None,
+        chain: PortChain | None = None,
         scoring: Any = None,
         report: ReportWriter | None = None,
         frame_hook: Any = None,
     ) -> None:
         self.task, self.robot, self.camera, self.clock = task, robot, camera, clock
-        self.servo, self.segmenter, self.scoring = servo, segmenter, scoring
+        if (chain is None) == (segmenter is None):
+            raise ValueError("PortEpisode: give either a segmenter (mask features) or a chain")
+        self.chain = chain or PortChain(segmenter, features="mask")  # type: ignore[arg-type]
+        self.servo, self.scoring = servo, scoring
+        self.max_lost = int(getattr(getattr(task, "perception", None), "max_lost_frames", 15))
         self.report = report or ReportWriter(None)
         self.frame_hook = frame_hook
         self.log = PortLog()
@@ -78,6 +89,7 @@ class PortEpisode:
         self.first: tuple[np.ndarray, np.ndarray] | None = None
         self.last: tuple[np.ndarray, np.ndarray] | None = None
         self.desired: tuple[np.ndarray, np.ndarray] | None = None
+        self.desired_frame: ChainFrame | None = None
 
     def run(self) -> dict:
         t_wall = time.perf_counter()
@@ -85,10 +97,11 @@ class PortEpisode:
         try:
             K = self.camera.intrinsics
             c = self.task.controller
-            goal, rgb_d, mask_d = teach(
-                self.camera, self.segmenter, K, self.task.desired_distance_m, c.alpha_tol
+            goal, rgb_d, frame_d = teach(
+                self.camera, self.chain, K, self.task.desired_distance_m, c.alpha_tol
             )
-            self.goal, self.desired = goal, (rgb_d, mask_d)
+            self.goal, self.desired_frame = goal, frame_d
+            self.desired = (rgb_d, _region(frame_d))
             self.report.update(
                 alpha_observable=goal.alpha_observable,
                 observability=(
@@ -100,7 +113,7 @@ class PortEpisode:
                 ),
             )
             reason = self._loop(K)
-        except SegmentationFailed as exc:
+        except (SegmentationFailed, PortLost) as exc:
             reason, status = f"port lost: {exc}", "failed"
         except KeyboardInterrupt:
             reason, status = "interrupted", "interrupted"
@@ -120,22 +133,36 @@ class PortEpisode:
         settled_since: float | None = None
         goal = self.goal
         assert goal is not None
+        lost_run = 0
         while True:
             t0 = time.perf_counter()
             t = self.clock.now()
             rgb, depth = self.camera.capture_rgbd()
-            masks = self.segmenter.segment(rgb)
-            mask = masks["port_top"]
-            obs = observe_region(masks.get("port_top_soft", mask), depth, K)
+            frame = self.chain.observe(rgb, depth, K)
             t1 = time.perf_counter()
-            qd, rec = self.servo.tick(self.robot.joint_positions(), obs, goal, dt)
+            if frame.observation is None:  # counted, never learned from: hold still
+                self.robot.command_joint_velocity(np.zeros(self.robot.dof))
+                self._record_lost(t, frame, t1 - t0, rgb)
+                lost_run += 1
+                settled_since = None
+                if lost_run > self.max_lost:
+                    raise PortLost(
+                        f"safe stop after {lost_run} frames in a row without the port "
+                        f"({frame.status}: {frame.reason})"
+                    )
+                if self.clock.tick() > s.max_time_s:
+                    return f"timeout ({s.max_time_s} s)"
+                continue
+            lost_run = 0
+            qd, rec = self.servo.tick(self.robot.joint_positions(), frame.observation, goal, dt)
             self.robot.command_joint_velocity(qd)
-            self._record(t, rec, t1 - t0, time.perf_counter() - t0)
+            self._record(t, rec, t1 - t0, time.perf_counter() - t0, frame)
+            region = _region(frame)
             if self.first is None:
-                self.first = (rgb, mask)
-            self.last = (rgb, mask)
+                self.first = (rgb, region)
+            self.last = (rgb, region)
             if self.frame_hook is not None:
-                self.frame_hook(t, rgb, mask, self.desired[1] if self.desired else None)
+                self.frame_hook(t, rgb, frame, self.desired[1] if self.desired else None)
             ok = all(abs(v) <= SETTLED[k] for k, v in rec.errors.items())
             settled_since = (settled_since if settled_since is not None else t) if ok else None
             if settled_since is not None and t - settled_since >= s.dwell_s:
@@ -145,8 +172,27 @@ class PortEpisode:
             if self.clock.tick() > s.max_time_s:
                 return f"timeout ({s.max_time_s} s)"
 
-    def _record(self, t: float, rec, perception_s: float, tick_s: float) -> None:
+    def _record_lost(self, t: float, frame: ChainFrame, perception_s: float, rgb) -> None:
         L = self.log
+        L.t.append(t)
+        for v in L.errors.values():
+            v.append(np.nan)
+        L.alpha_controlled.append(False)
+        L.tick_s.append(perception_s)
+        L.qp_s.append(0.0)
+        L.perception_s.append(perception_s)
+        L.status.append("no region")
+        L.perception.append(frame.status)
+        L.score.append(np.nan if frame.score is None else frame.score)
+        if self.scoring is not None:
+            L.pose.append(self.scoring.truth().error)
+        if self.frame_hook is not None:
+            self.frame_hook(t, rgb, frame, self.desired[1] if self.desired else None)
+
+    def _record(self, t: float, rec, perception_s: float, tick_s: float, frame) -> None:
+        L = self.log
+        L.perception.append(frame.status)
+        L.score.append(np.nan if frame.score is None else frame.score)
         L.t.append(t)
         for k, v in rec.errors.items():
             L.errors.setdefault(k, [np.nan] * (len(L.t) - 1)).append(v)
@@ -198,13 +244,45 @@ class PortEpisode:
             },
             alpha_controlled_ticks=int(np.sum(L.alpha_controlled)),
             ticks=len(L.t),
-            infeasible_ticks=int(sum(x != "optimal" for x in L.status)),
+            infeasible_ticks=int(sum(x not in ("optimal", "no region") for x in L.status)),
+            perception={
+                "features": self.chain.features,
+                "segmenter": type(self.chain.segmenter).__name__,
+                "frames": {k: L.perception.count(k) for k in STATUSES if k in L.perception},
+                "lost_or_rejected": sum(x in ("lost", "rejected") for x in L.perception),
+                "max_lost_run": _longest_run(L.perception),
+                "score_min": _nanmin(L.score),
+            },
             tick_ms=percentiles_ms(L.tick_s),
             qp_ms=percentiles_ms(L.qp_s),
             perception_ms=percentiles_ms(L.perception_s),
             sim_time_s=L.t[-1] if L.t else 0.0,
             wall_time_s=wall_s,
         )
+
+
+class PortLost(RuntimeError):
+    """Too many frames in a row without the port (the episode's safe stop)."""
+
+
+def _region(frame: ChainFrame) -> np.ndarray:
+    """(H, W) bool region O of a frame (the mask, or the matched region's raster)."""
+    r = frame.region if frame.region is not None else frame.mask
+    assert r is not None
+    return r
+
+
+def _longest_run(statuses: list[str]) -> int:
+    best = run = 0
+    for x in statuses:
+        run = run + 1 if x in ("lost", "rejected") else 0
+        best = max(best, run)
+    return best
+
+
+def _nanmin(x: list[float]) -> float | None:
+    a = np.asarray(x, float)
+    return float(np.nanmin(a)) if np.isfinite(a).any() else None
 
 
 def port_report(out_dir, **initial: Any) -> ReportWriter:

@@ -20,8 +20,9 @@ import numpy as np
 
 from qpservo import __version__
 from qpservo.control.eye_in_hand import ArmCamera, EyeInHandServo
-from qpservo.perception.port_segmentation import ClassicalPortSegmenter
+from qpservo.perception.port_chain import ChainFrame, PortChain
 from qpservo.run.eye_in_hand import UNITS, PortEpisode, port_report
+from qpservo.run.port_pictures import StripCollector, draw_chain_frame, plot_frame_strip
 from qpservo.task.eye_in_hand import EyeInHandTask
 
 _FALLBACK = {"sim_port": "sim.port_world:open_port_world"}
@@ -35,6 +36,23 @@ class PortEpisodeOptions:
     video: bool = True
     plots: bool = True
     progress: bool = False
+    overrides: tuple[tuple[str, Any], ...] = ()  # (dotted task key, value), e.g. lighting
+
+
+def with_overrides(task: EyeInHandTask, overrides) -> EyeInHandTask:
+    """The task with ``overrides`` ((dotted key, value) pairs, e.g.
+    ``("scene.lighting", "dark")``, ``("perception.features", "matched")``) applied and
+    validated again (a bad key or value is a TaskError naming it)."""
+    if not overrides:
+        return task
+    data = task.model_dump()
+    for key, value in overrides:
+        node = data
+        *parents, leaf = key.split(".")
+        for k in parents:
+            node = node.setdefault(k, {})
+        node[leaf] = value
+    return EyeInHandTask.from_dict(data, source=f"{task.name} with {dict(overrides)}")
 
 
 def open_port_world(name: str, task: EyeInHandTask, **kw: Any) -> Any:
@@ -60,6 +78,7 @@ def run_port_episode_file(
     """Run one eye-in-hand episode; returns the report (also ``out_dir/report.json`` with
     ``error.png``, ``snapshots.png`` and ``episode.gif``)."""
     task = task_path if isinstance(task_path, EyeInHandTask) else EyeInHandTask.from_yaml(task_path)
+    task = with_overrides(task, options.overrides)
     report = port_report(
         out_dir,
         version=__version__,
@@ -67,17 +86,24 @@ def run_port_episode_file(
         task=task.name,
         mode="eye_in_hand",
         keyed=task.port.keyed,
+        chain=f"{task.perception.segmenter}+{task.perception.features}",
     )
     world = open_port_world(options.world, task, seed=options.seed, image_size=options.image_size)
     try:
         camera = ArmCamera.from_urdf(world.urdf_path, camera_frame=world.camera_frame)
         servo = EyeInHandServo(camera, world.intrinsics, world.image_size, task.controller)
         frames: list[np.ndarray] = []
+        strip = StripCollector()
+        lighting = getattr(world, "lighting", None)
+        if lighting is not None and hasattr(lighting, "record"):
+            report.update(lighting=lighting.record())
 
-        def hook(t, rgb, mask, desired) -> None:
+        def hook(t, rgb, frame: ChainFrame, desired) -> None:
             k = int(round(t / world.control_period_s))
+            if options.plots:
+                strip(t, rgb, frame, desired)
             if options.video and len(frames) < 400 and k % 3 == 0:
-                frames.append(_overlay(rgb, mask, desired))
+                frames.append(draw_chain_frame(rgb, frame, desired))
 
         ep = PortEpisode(
             task,
@@ -85,7 +111,7 @@ def run_port_episode_file(
             world,
             world,
             servo=servo,
-            segmenter=ClassicalPortSegmenter.from_settings(task.segmentation),
+            chain=PortChain.from_task(task),
             scoring=world,
             report=report,
             frame_hook=hook,
@@ -94,33 +120,22 @@ def run_port_episode_file(
             result = ep.run()
         finally:
             if out_dir is not None and options.plots and ep.log.t:
-                _pictures(Path(out_dir), ep, frames)
+                _pictures(Path(out_dir), ep, frames, strip)
         return result
     finally:
         world.close()
 
 
-def _overlay(rgb: np.ndarray, mask: np.ndarray, desired: np.ndarray | None) -> np.ndarray:
-    import cv2
-
-    out = np.asarray(rgb, float).copy()
-    out[mask] = 0.45 * out[mask] + 0.55 * np.array([255.0, 220.0, 0.0])
-    out = np.ascontiguousarray(out.astype(np.uint8))
-    if desired is not None:
-        cs, _ = cv2.findContours(desired.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-        cv2.drawContours(out, cs, -1, (0, 255, 255), 1, cv2.LINE_AA)
-    return out
-
-
-def _pictures(out: Path, ep: PortEpisode, frames: list[np.ndarray]) -> None:
+def _pictures(out: Path, ep: PortEpisode, frames: list[np.ndarray], strip: StripCollector):
     from qpservo.run.plots import plot_feature_errors, plot_region_snapshots, write_animation
 
     out.mkdir(parents=True, exist_ok=True)
     t = np.asarray(ep.log.t)
     errs = {k: np.asarray(v) for k, v in ep.log.errors.items()}
-    plot_feature_errors(
-        out / "error.png", t, errs, units=UNITS, title=f"{ep.task.name}: feature errors s - s*"
-    )
+    if errs:  # none when the chain never saw the port
+        plot_feature_errors(
+            out / "error.png", t, errs, units=UNITS, title=f"{ep.task.name}: feature errors s - s*"
+        )
     if ep.first is not None and ep.last is not None and ep.desired is not None:
         des = ep.desired[1]
         plot_region_snapshots(
@@ -130,6 +145,16 @@ def _pictures(out: Path, ep: PortEpisode, frames: list[np.ndarray]) -> None:
                 ("first frame: region O over the desired one", ep.first[0], ep.first[1], des),
                 ("last frame", ep.last[0], ep.last[1], des),
             ],
+        )
+    panels = strip.panels()
+    if panels:
+        p = ep.task.perception
+        light = (ep.report.data.get("lighting") or {}).get("preset", "nominal")
+        plot_frame_strip(
+            out / "frames.png",
+            panels,
+            title=f"{ep.task.name}, {light} light, {p.segmenter}+{p.features}: mask (yellow), "
+            "region O (cyan), matched contour (green), taught region (magenta)",
         )
     if frames:
         write_animation(out / "episode.gif", frames, fps=10)
@@ -163,4 +188,7 @@ def print_port_summary(report: dict, out_dir: str | Path) -> None:
     ):
         tab.add_row(k, str(v))
     Console().print(tab)
-    print(f"report: {out_dir}/report.json, error.png, snapshots.png, episode.gif", file=sys.stdout)
+    print(
+        f"report: {out_dir}/report.json, error.png, snapshots.png, frames.png, episode.gif",
+        file=sys.stdout,
+    )

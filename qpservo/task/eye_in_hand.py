@@ -100,6 +100,40 @@ class SegmentationSettings(Section):
     min_area_px: int = Field(200, ge=1)
 
 
+class MatchSettings(Section):
+    """The shape template match of ``perception.features: matched``
+    (``qpservo.perception.shape_match``): a cold search over the whole image at the start
+    and whenever the track is lost, a tracking window after."""
+
+    min_score: float = Field(0.7, gt=0, le=1, description="a match below is rejected (eq. 2)")
+    reacquire_score: float = Field(
+        0.75, gt=0, le=1, description="a tracked match below: cold search this frame"
+    )
+    scale_range: tuple[float, float] = Field(
+        (0.6, 1.7), description="cold search: scale against the taught view (depth 10-25 cm)"
+    )
+    window_px: float = Field(24.0, gt=0, description="tracking: +- this around the last match")
+    polarity: Literal["same", "global", "any"] = "any"
+
+
+class PortPerceptionSettings(Section):
+    """The per-frame chain: ``segmenter`` (the classical ``threshold`` or the learned
+    ``unet``) -> region O from the mask (``features: mask``) or from the shape template
+    matched to the mask (``features: matched``) -> moment features. A frame without a
+    region (port not segmented, match rejected) is counted and not used; more than
+    ``max_lost_frames`` of them in a row end the episode in a safe stop."""
+
+    segmenter: Literal["threshold", "unet"] = "threshold"
+    unet_model: str | None = Field(
+        None, description="segmenter unet: an .onnx path instead of the shipped port model"
+    )
+    features: Literal["mask", "matched"] = "mask"
+    match: MatchSettings = MatchSettings()
+    max_lost_frames: int = Field(
+        15, ge=0, description="consecutive frames without a region before a safe stop"
+    )
+
+
 class EyeInHandTask(Section):
     mode: Literal["eye_in_hand"] = "eye_in_hand"
     name: str = Field(min_length=1)
@@ -108,6 +142,7 @@ class EyeInHandTask(Section):
     desired_distance_m: float = Field(0.15, gt=0, description="camera to port along its axis")
     start: StartSettings = StartSettings()
     segmentation: SegmentationSettings = SegmentationSettings()
+    perception: PortPerceptionSettings = PortPerceptionSettings()
     controller: EyeInHandSettings = EyeInHandSettings()
     scene: PortSceneSettings = PortSceneSettings()
     success: PortSuccessSettings = PortSuccessSettings()

@@ -61,8 +61,11 @@ class FakeWorld:
         return self.t
 
 
-def _episode(world, **success):
-    task = EyeInHandTask(name="fake", description="d", success=success or {"max_time_s": 0.2})
+def _episode(world, perception=None, **success):
+    task = EyeInHandTask(
+        name="fake", description="d", success=success or {"max_time_s": 0.2},
+        perception=perception or {},
+    )  # fmt: skip
     servo = EyeInHandServo(FreeCamera(), K, (320, 240), task.controller)
     return PortEpisode(
         task, world, world, world, servo=servo, segmenter=ClassicalPortSegmenter(),
@@ -74,7 +77,7 @@ def test_port_lost_stops_with_zero_velocity():
     paint = np.zeros((240, 320, 3), np.uint8)
     paint[:] = (140, 20, 25)
     w = FakeWorld([_ring_image(36, 23), _ring_image(36, 23), paint])
-    rep = _episode(w).run()
+    rep = _episode(w, {"max_lost_frames": 0}).run()
     assert rep["status"] == "failed" and rep["stop_reason"].startswith("port lost")
     assert np.linalg.norm(w.commands[1]) > 0  # it was moving
     np.testing.assert_array_equal(w.commands[-1], np.zeros(6))

@@ -1,0 +1,191 @@
+"""The eye-in-hand perception chain, per frame: segmentation -> (shape template match)
+-> region O -> the servo's measurement (moments, extreme points, plane from depth).
+
+``features="mask"``: region O is the segmenter's mask itself (its soft coverage when the
+segmenter gives one), as in ``qpservo.run.eye_in_hand`` before the chain existed.
+
+``features="matched"`` (the second paper's chain): a :class:`ShapeModel` is built from
+the taught view's mask; each frame it is matched to the segmenter's mask (the pixels
+the segmenter calls port; for the classical threshold, every pixel passing the
+threshold, since an occluded ring is no longer one ring-shaped component): a cold
+search over the whole image at the start, a tracking window around the last accepted
+match after, and a cold search again when the tracked score falls below
+``reacquire_score`` (the better-scoring of the two is kept: re-acquired when it is the
+cold search's). Region O is the matched contours' region, its moments exact
+(Green's theorem). The goal is taught through the same path (the template matched to
+the taught mask), so the goal and the frames share the matcher's bias.
+
+A frame whose port is not segmented, or whose best match scores below ``min_score``, has
+no observation: it is counted (``status`` ``lost`` / ``rejected``) and never learned
+from (the tracking window stays at the last accepted match).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from qpservo.control.eye_in_hand import RegionObservation, extreme_points
+from qpservo.features import Moments
+from qpservo.perception.port_segmentation import (
+    ClassicalPortSegmenter,
+    SegmentationFailed,
+    Segmenter,
+)
+from qpservo.perception.region_observation import fit_plane, normalised, observe_region
+from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
+
+STATUSES = ("mask", "cold", "tracked", "reacquired", "rejected", "lost")
+
+
+@dataclass(frozen=True)
+class ChainFrame:
+    """One frame through the chain. ``status``: mask (features from the mask), cold
+    (first match), tracked, reacquired (cold search after a weak track), rejected (no
+    match scoring ``min_score``), lost (nothing segmented). ``mask`` (H, W) bool: what
+    the segmenter called port (None when lost); ``contours``: the matched contours
+    ((K_i, 2) [px], outer first); ``score``: the match's (eq. 2); ``observation``: the
+    servo's measurement (None when rejected or lost); ``reason``: why, in words."""
+
+    status: str
+    mask: np.ndarray | None
+    observation: RegionObservation | None
+    contours: tuple[np.ndarray, ...] = ()
+    score: float | None = None
+    reason: str = ""
+    region: np.ndarray | None = field(default=None, repr=False)  # (H, W) bool region O
+
+
+def make_segmenter(task: Any) -> Segmenter:
+    """The task's ``perception.segmenter``: the classical threshold (``segmentation``'s
+    thresholds) or the U-Net (``unet_model``, else the shipped port model;
+    ``ModelFileError`` says when there is none)."""
+    p = task.perception
+    if p.segmenter == "threshold":
+        return ClassicalPortSegmenter.from_settings(task.segmentation)
+    from qpservo.perception.unet import UNetSegmenter
+
+    if p.unet_model:
+        return UNetSegmenter(p.unet_model)
+    return UNetSegmenter.for_task(task)
+
+
+def region_raster(outer, holes, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: pixels whose centre lies in the region (outer minus holes) [px]."""
+    img = np.zeros(shape, np.uint8)
+    cv2.fillPoly(img, [np.round(c * 16).astype(np.int32) for c in outer], 1, cv2.LINE_8, 4)
+    if holes:
+        cv2.fillPoly(img, [np.round(c * 16).astype(np.int32) for c in holes], 0, cv2.LINE_8, 4)
+    return img.astype(bool)
+
+
+def match_observation(m: Match, depth: np.ndarray | None, K: np.ndarray, shape):
+    """(RegionObservation, region raster) of a match: exact moments of the matched
+    region in normalised coordinates, its extreme points, the plane fitted to the depth
+    over it."""
+    outer, holes = m.region.outer, m.region.holes
+    polys = [normalised(c, K) for c in (*outer, *holes)]
+    raster = region_raster(outer, holes, shape)
+    plane = None if depth is None else fit_plane(raster, depth, K)
+    pts = normalised(extreme_points(np.vstack(outer)), K)
+    return RegionObservation(Moments.from_polygon(polys), pts, plane), raster
+
+
+class PortChain:
+    """Segmentation -> (template match) -> region O, per frame (module docstring)."""
+
+    def __init__(self, segmenter: Segmenter, *, features: str = "mask", match: Any = None):
+        if features not in ("mask", "matched"):
+            raise ValueError(f"perception.features must be 'mask' or 'matched', got {features!r}")
+        self.segmenter, self.features = segmenter, features
+        if match is None:
+            from qpservo.task.eye_in_hand import MatchSettings
+
+            match = MatchSettings()
+        self.match = match
+        self.model: ShapeModel | None = None
+        self._last: Match | None = None
+
+    @classmethod
+    def from_task(cls, task: Any) -> PortChain:
+        p = task.perception
+        return cls(make_segmenter(task), features=p.features, match=p.match)
+
+    # ---------------------------------------------------------------- segmentation
+    def _segment(self, rgb: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, str]:
+        """(hard mask, soft weights or None, reason): the segmenter's port pixels."""
+        try:
+            masks = self.segmenter.segment(rgb)
+        except SegmentationFailed as exc:
+            if self.features == "matched" and isinstance(self.segmenter, ClassicalPortSegmenter):
+                steel = self.segmenter.steel(rgb)  # the threshold's pixels, however broken
+                return (steel, None, str(exc)) if steel.any() else (None, None, str(exc))
+            return None, None, str(exc)
+        mask = np.asarray(masks["port_top"], bool)
+        if not mask.any():
+            return None, None, "the segmenter found no port pixels"
+        soft = masks.get("port_top_soft")
+        return mask, (None if soft is None else np.asarray(soft, float)), ""
+
+    # ---------------------------------------------------------------- teaching
+    def teach(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
+        """The taught view through the chain (matched: builds the template first);
+        raises ``SegmentationFailed`` when the taught view has no port."""
+        mask, soft, why = self._segment(rgb)
+        if mask is None:
+            raise SegmentationFailed(f"the taught view: {why}")
+        if self.features == "matched":
+            self.model = ShapeModel.from_mask(
+                soft if soft is not None else mask, scale_range=tuple(self.match.scale_range)
+            )
+        self._last = None
+        frame = self.observe(rgb, depth, K)
+        if frame.observation is None:
+            raise SegmentationFailed(f"the taught view: {frame.reason}")
+        self._last = None  # the episode's first frame is a cold search
+        return frame
+
+    # ---------------------------------------------------------------- each frame
+    def observe(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
+        """One frame (see :class:`ChainFrame`)."""
+        K = np.asarray(K, float)
+        mask, soft, why = self._segment(rgb)
+        if mask is None:
+            return ChainFrame("lost", None, None, reason=why)
+        if self.features == "mask":
+            try:
+                obs = observe_region(soft if soft is not None else mask, depth, K)
+            except ValueError as exc:
+                return ChainFrame("lost", mask, None, reason=str(exc))
+            return ChainFrame("mask", mask, obs, region=mask)
+        return self._matched(mask, soft, depth, K)
+
+    def _matched(self, mask, soft, depth, K) -> ChainFrame:
+        assert self.model is not None, "teach() first: the template comes from the taught view"
+        s = self.match
+        img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
+        opts = {"min_score": s.min_score, "polarity": s.polarity}
+        best, status = None, "cold"
+        try:
+            if self._last is not None:
+                found = self.model.track(img, self._last, window_px=s.window_px, **opts)
+                best, status = (found[0], "tracked") if found else (None, "reacquired")
+            if best is None or best.score < s.reacquire_score:  # weak or no track: search
+                found = self.model.find(img, **opts)
+                if found and (best is None or found[0].score > best.score):
+                    best, status = found[0], "cold" if self._last is None else "reacquired"
+        except (np.linalg.LinAlgError, ShapeMatchError) as exc:  # a degenerate refinement
+            return ChainFrame("rejected", mask, None, reason=f"the matcher failed: {exc}")
+        if best is None:
+            return ChainFrame(
+                "rejected", mask, None, reason=f"no match scoring >= {s.min_score:.2f}"
+            )
+        try:
+            obs, raster = match_observation(best, depth, K, mask.shape)
+        except ValueError as exc:
+            return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
+        self._last = best
+        return ChainFrame(status, mask, obs, best.contour, best.score, region=raster)
