@@ -48,8 +48,10 @@ def _job(job: dict) -> dict:
     from qpservo.run.port_runner import PortEpisodeOptions, run_port_episode_file
 
     try:
+        opts = dict(job["options"])
+        opts["overrides"] = tuple(tuple(x) for x in opts.get("overrides", ()))
         return run_port_episode_file(
-            job["task"], out_dir=job["out"], options=PortEpisodeOptions(**job["options"])
+            job["task"], out_dir=job["out"], options=PortEpisodeOptions(**opts)
         )
     except Exception as exc:
         return {
@@ -59,9 +61,21 @@ def _job(job: dict) -> dict:
         }
 
 
+def default_chains() -> list[str]:
+    """The threshold chains, and the unet ones when a port model is shipped."""
+    from qpservo.perception.unet import FAMILY_MODELS, MODELS_DIR
+
+    unet = (MODELS_DIR / f"{FAMILY_MODELS['port']}.onnx").is_file()
+    seg = ("threshold", "unet") if unet else ("threshold",)
+    return [f"{s}+{f}" for s in seg for f in ("mask", "matched")]
+
+
 def cmd_bench_port(args: argparse.Namespace, paths: list[str]) -> int:
     from qpservo.run.port_bench import aggregate_port, markdown_port_table
     from qpservo.run.report import write_json_atomic
+
+    if getattr(args, "lighting", None) is not None or getattr(args, "chains", None):
+        return cmd_bench_port_lighting(args, paths)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -107,4 +121,79 @@ def cmd_bench_port(args: argparse.Namespace, paths: list[str]) -> int:
     print(markdown_port_table(aggregate_port(results)))
     wall = time.perf_counter() - t0
     print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md")
+    return 0
+
+
+def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
+    """Regime x chain x seed per task: bench.md, bench.json, episodes.json, bench.png."""
+    from qpservo.run.port_lighting_bench import (
+        aggregate_lighting,
+        chain_overrides,
+        markdown_lighting_table,
+        parse_chains,
+        parse_lighting,
+        plot_lighting_bench,
+    )
+    from qpservo.run.report import write_json_atomic
+
+    try:
+        regimes = parse_lighting(args.lighting) or [None]
+        chains = parse_chains(args.chains) if args.chains else default_chains()
+    except ValueError as exc:
+        print(f"qpservo bench: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for p in paths:
+        for g in regimes:
+            for c in chains:
+                light = (("scene.lighting", g),) if g else ()
+                for s in range(args.reps):
+                    jobs.append(
+                        {
+                            "task": p,
+                            "key": (Path(p).stem, g or "task", c),
+                            "seed": s,
+                            "out": str(out / "episodes" / f"{Path(p).stem}-{g}-{c}-{s}"),
+                            "options": {
+                                "seed": s,
+                                "world": _world(args),
+                                "image_size": _size(args),
+                                "video": False,
+                                "plots": s == 0,  # one episode's pictures per cell
+                                "overrides": light + chain_overrides(c),
+                            },
+                        }
+                    )
+    results: list = []
+    t0 = time.perf_counter()
+
+    def done(job: dict, rep: dict) -> None:
+        results.append((*job["key"], job["seed"], rep))
+        ok = sum(bool(r[-1].get("success")) for r in results)
+        el = time.perf_counter() - t0
+        print(f"\r{len(results)}/{len(jobs)} episodes ({ok} ok, {el / 60:.1f} min)", end="",
+              file=sys.stderr)  # fmt: skip
+        rows = aggregate_lighting([r for r in results if r[1] != "task"] or results)
+        write_json_atomic(out / "bench.json", rows)
+        write_json_atomic(
+            out / "episodes.json",
+            [{"task": t, "regime": g, "chain": c, "seed": s, "report": r}
+             for t, g, c, s, r in results],
+        )  # fmt: skip
+        (out / "bench.md").write_text(markdown_lighting_table(rows), encoding="utf-8")
+
+    for job in jobs:  # one at a time: each episode renders and matches on the CPU
+        done(job, _job(job))
+    print(file=sys.stderr)
+    rows = aggregate_lighting(results)
+    names = ", ".join(sorted({Path(p).stem for p in paths}))
+    plot_lighting_bench(
+        out / "bench.png", rows, title=f"{names}: {args.reps} seeded episodes per regime x chain"
+    )
+    print(markdown_lighting_table(rows))
+    wall = time.perf_counter() - t0
+    print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
+          "bench.png")  # fmt: skip
     return 0

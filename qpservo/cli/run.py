@@ -39,6 +39,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default="adaptive,calibrated",
         help="comma-separated list (adaptive, calibrated)",
     )
+    bench.add_argument(
+        "--lighting",
+        default=None,
+        help="eye-in-hand tasks: lighting presets to bench ('all' or comma-separated names; "
+        "default: the task file's)",
+    )
+    bench.add_argument(
+        "--chains",
+        default=None,
+        help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
+        "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
+        "when a port model is shipped)",
+    )
     bench.add_argument("--out", default="runs/bench")
     bench.set_defaults(func=_cmd_bench)
 

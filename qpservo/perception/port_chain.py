@@ -12,8 +12,11 @@ search over the whole image at the start, a tracking window around the last acce
 match after, and a cold search again when the tracked score falls below
 ``reacquire_score`` (the better-scoring of the two is kept: re-acquired when it is the
 cold search's). Region O is the matched contours' region, its moments exact
-(Green's theorem). The goal is taught through the same path (the template matched to
-the taught mask), so the goal and the frames share the matcher's bias.
+(Green's theorem). With ``match.on: image`` the template is cut from the taught image
+(its edges, ``ShapeModel.from_image``) and matched to the camera image, the cold search
+within the mask's box (the whole image when nothing is segmented). The goal is taught
+through the same path (the template matched to the taught view), so the goal and the
+frames share the matcher's bias.
 
 A frame whose port is not segmented, or whose best match scores below ``min_score``, has
 no observation: it is counted (``status`` ``lost`` / ``rejected``) and never learned
@@ -138,8 +141,12 @@ class PortChain:
         if mask is None:
             raise SegmentationFailed(f"the taught view: {why}")
         if self.features == "matched":
-            self.model = ShapeModel.from_mask(
-                soft if soft is not None else mask, scale_range=tuple(self.match.scale_range)
+            cov = soft if soft is not None else mask
+            sr = tuple(self.match.scale_range)
+            self.model = (
+                ShapeModel.from_image(rgb, cov, scale_range=sr)
+                if self.match.on == "image"
+                else ShapeModel.from_mask(cov, scale_range=sr)
             )
         self._last = None
         frame = self.observe(rgb, depth, K)
@@ -153,6 +160,8 @@ class PortChain:
         """One frame (see :class:`ChainFrame`)."""
         K = np.asarray(K, float)
         mask, soft, why = self._segment(rgb)
+        if self.features == "matched" and self.match.on == "image":
+            return self._matched(mask, rgb, depth, K)
         if mask is None:
             return ChainFrame("lost", None, None, reason=why)
         if self.features == "mask":
@@ -161,12 +170,21 @@ class PortChain:
             except ValueError as exc:
                 return ChainFrame("lost", mask, None, reason=str(exc))
             return ChainFrame("mask", mask, obs, region=mask)
-        return self._matched(mask, soft, depth, K)
+        img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
+        return self._matched(mask, img, depth, K)
 
-    def _matched(self, mask, soft, depth, K) -> ChainFrame:
+    def _roi(self, mask: np.ndarray | None):
+        """Matching the image: the cold search's ROI from the mask's box (None: all)."""
+        if self.match.on != "image" or mask is None or self.model is None:
+            return None
+        rows, cols = np.nonzero(mask)
+        pad = self.model.r_max * self.match.scale_range[1]
+        x0, y0 = cols.min() - pad, rows.min() - pad
+        return (float(x0), float(y0), float(cols.max() + pad - x0), float(rows.max() + pad - y0))
+
+    def _matched(self, mask, img, depth, K) -> ChainFrame:
         assert self.model is not None, "teach() first: the template comes from the taught view"
         s = self.match
-        img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
         opts = {"min_score": s.min_score, "polarity": s.polarity}
         best, status = None, "cold"
         try:
@@ -174,7 +192,7 @@ class PortChain:
                 found = self.model.track(img, self._last, window_px=s.window_px, **opts)
                 best, status = (found[0], "tracked") if found else (None, "reacquired")
             if best is None or best.score < s.reacquire_score:  # weak or no track: search
-                found = self.model.find(img, **opts)
+                found = self.model.find(img, roi=self._roi(mask), **opts)
                 if found and (best is None or found[0].score > best.score):
                     best, status = found[0], "cold" if self._last is None else "reacquired"
         except (np.linalg.LinAlgError, ShapeMatchError) as exc:  # a degenerate refinement
@@ -184,7 +202,7 @@ class PortChain:
                 "rejected", mask, None, reason=f"no match scoring >= {s.min_score:.2f}"
             )
         try:
-            obs, raster = match_observation(best, depth, K, mask.shape)
+            obs, raster = match_observation(best, depth, K, img.shape[:2])
         except ValueError as exc:
             return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
         self._last = best

@@ -114,6 +114,12 @@ class MatchSettings(Section):
     )
     window_px: float = Field(24.0, gt=0, description="tracking: +- this around the last match")
     polarity: Literal["same", "global", "any"] = "any"
+    on: Literal["mask", "image"] = Field(
+        "mask",
+        description="match the template to the segmenter's mask (the paper's chain) or to "
+        "the camera image's edges within the mask's box (the whole image when nothing "
+        "is segmented)",
+    )
 
 
 class PortPerceptionSettings(Section):

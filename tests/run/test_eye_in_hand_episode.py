@@ -114,3 +114,28 @@ def test_one_short_mujoco_episode_through_the_cli(tmp_path):
     assert set(rep["final_feature_errors"]) == {"x_n", "y_n", "a_n", "alpha", "t_x", "t_y"}
     assert rep["convergence_time_s"] < 10.0 and rep["infeasible_ticks"] == 0
     assert (out / "error.png").stat().st_size > 0 and (out / "snapshots.png").stat().st_size > 0
+
+
+def test_rejected_matches_are_counted_then_a_safe_stop():
+    """features: matched; frames of all-steel clutter (no port shape): each is rejected
+    with zero velocity commanded, and the 6th in a row stops the episode."""
+    from qpservo.perception.port_chain import PortChain
+
+    clutter = np.full((240, 320, 3), 200, np.uint8)
+    w = FakeWorld([_ring_image(36, 23)] * 3 + [clutter] * 10)
+    task = EyeInHandTask(
+        name="fake", description="d", success={"max_time_s": 2.0},
+        perception={"features": "matched", "max_lost_frames": 5},
+    )  # fmt: skip
+    servo = EyeInHandServo(FreeCamera(), K, (320, 240), task.controller)
+    chain = PortChain(ClassicalPortSegmenter(), features="matched", match=task.perception.match)
+    rep = PortEpisode(
+        task, w, w, w, servo=servo, chain=chain, report=port_report(None)
+    ).run()  # fmt: skip
+    assert rep["status"] == "failed" and "safe stop after 6 frames" in rep["stop_reason"]
+    assert "rejected" in rep["stop_reason"]
+    p = rep["perception"]
+    assert p["frames"]["cold"] == 1 and p["frames"]["tracked"] == 2
+    assert p["frames"]["rejected"] == 6 and p["max_lost_run"] == 6
+    assert np.linalg.norm(w.commands[1]) > 0  # it was moving
+    assert all(not np.any(c) for c in w.commands[3:])  # zero on every rejected frame

@@ -1,0 +1,103 @@
+"""``qpservo bench <port task> --lighting ...``: the regime x chain table, its JSON and
+figure; a regime the threshold cannot see through ends every episode in a safe stop."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from qpservo.run.port_lighting_bench import (
+    aggregate_lighting,
+    chain_overrides,
+    markdown_lighting_table,
+    parse_chains,
+    parse_lighting,
+    plot_lighting_bench,
+)
+from qpservo.settings.lighting import LIGHTING_PRESETS
+
+
+def _rep(ok: bool, lat: float, *, lost: int = 0, reason: str = "converged: settled") -> dict:
+    return {
+        "success": ok,
+        "status": "ok" if ok else "failed",
+        "stop_reason": reason,
+        "final_pose_error": {"lateral_mm": lat, "depth_mm": 0.1, "yaw_deg": None},
+        "convergence_time_s": 2.5 if ok else None,
+        "perception": {"lost_or_rejected": lost},
+        "ticks": 100,
+    }
+
+
+def test_parse_options():
+    assert parse_lighting("all") == list(LIGHTING_PRESETS)
+    assert parse_lighting("dark, occluder") == ["dark", "occluder"]
+    assert parse_lighting(None) is None
+    with pytest.raises(ValueError, match="disco"):
+        parse_lighting("dark,disco")
+    with pytest.raises(ValueError, match="unknown chain"):
+        parse_chains("threshold+edges")
+    assert dict(chain_overrides("unet+matched:image")) == {
+        "perception.segmenter": "unet",
+        "perception.features": "matched",
+        "perception.match.on": "image",
+    }
+
+
+def test_aggregate_table_and_figure(tmp_path):
+    res = [
+        (
+            "p",
+            "dark",
+            "threshold+mask",
+            0,
+            _rep(False, 9.0, lost=16, reason="port lost: safe stop"),
+        ),
+        (
+            "p",
+            "dark",
+            "threshold+mask",
+            1,
+            _rep(False, 8.0, lost=16, reason="port lost: safe stop"),
+        ),
+        ("p", "nominal", "threshold+matched", 0, _rep(True, 0.1)),
+        ("p", "nominal", "threshold+mask", 0, _rep(True, 0.2)),
+        ("p", "nominal", "threshold+mask", 1, _rep(False, 0.7)),
+    ]
+    rows = aggregate_lighting(res)
+    assert [(r["regime"], r["chain"]) for r in rows] == [
+        ("nominal", "threshold+mask"),
+        ("nominal", "threshold+matched"),
+        ("dark", "threshold+mask"),
+    ]
+    nm, _, dk = rows
+    assert nm["success_rate"] == 0.5 and nm["failed_seeds"] == [1]
+    assert nm["lateral_mm"] == pytest.approx((0.45, 0.7))
+    assert dk["safe_stops"] == 2 and dk["lost_or_rejected_frames"] == 32
+    assert dk["convergence_time_s"] == (None, None)
+    md = markdown_lighting_table(rows)
+    assert "| dark | threshold+mask | 2 | 0% |" in md and "32 / 200" in md
+    plot_lighting_bench(tmp_path / "b.png", rows, title="t")
+    assert (tmp_path / "b.png").stat().st_size > 1000
+
+
+def test_bench_cli_dark_threshold_ends_in_safe_stops(tmp_path):
+    from qpservo.cli.main import main
+
+    out = tmp_path / "bench"
+    code = main(
+        ["bench", "tasks/refuel_port.yaml", "--lighting", "dark", "--chains", "threshold+mask",
+         "--reps", "1", "--image-size", "160x120", "--out", str(out)]
+    )  # fmt: skip
+    assert code == 0
+    (row,) = json.loads((out / "bench.json").read_text())
+    assert (row["regime"], row["chain"], row["episodes"]) == ("dark", "threshold+mask", 1)
+    assert row["success_rate"] == 0.0 and row["safe_stops"] == 1 and row["crashed"] == 0
+    (ep,) = json.loads((out / "episodes.json").read_text())
+    rep = ep["report"]
+    assert rep["stop_reason"].startswith("port lost: safe stop after 16 frames")
+    assert rep["lighting"]["preset"] == "dark"
+    assert (out / "bench.png").is_file() and (out / "bench.md").is_file()
+    ep_dir = next((out / "episodes").iterdir())
+    assert (ep_dir / "frames.png").is_file()
