@@ -137,7 +137,8 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     from qpservo.run.report import write_json_atomic
 
     try:
-        regimes = parse_lighting(args.lighting) or [None]
+        names = parse_lighting(args.lighting)
+        regimes: list[str | None] = list(names) if names else [None]
         chains = parse_chains(args.chains) if args.chains else default_chains()
     except ValueError as exc:
         print(f"qpservo bench: {exc}", file=sys.stderr)
@@ -188,9 +189,9 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         done(job, _job(job))
     print(file=sys.stderr)
     rows = aggregate_lighting(results)
-    names = ", ".join(sorted({Path(p).stem for p in paths}))
+    stems = ", ".join(sorted({Path(p).stem for p in paths}))
     plot_lighting_bench(
-        out / "bench.png", rows, title=f"{names}: {args.reps} seeded episodes per regime x chain"
+        out / "bench.png", rows, title=f"{stems}: {args.reps} seeded episodes per regime x chain"
     )
     print(markdown_lighting_table(rows))
     wall = time.perf_counter() - t0

@@ -215,6 +215,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from qpservo.cli.port import cmd_bench_port
 
         return cmd_bench_port(args, paths)
+    if args.lighting is not None or args.chains is not None:
+        print(
+            "qpservo bench: --lighting and --chains are for eye-in-hand tasks for now; a "
+            "peg-in-hole task takes its preset from the task file (scene.lighting: dark)",
+            file=sys.stderr,
+        )
+        return 2
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     jobs = plan_jobs(
         [(Path(p).stem, p) for p in paths],
