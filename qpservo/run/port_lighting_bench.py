@@ -145,11 +145,26 @@ def markdown_lighting_table(rows: Sequence[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def plot_lighting_bench(path: str | Path, rows: Sequence[dict], *, title: str) -> None:
+def worst_ratio(row: dict, bounds: dict[str, float]) -> float:
+    """The row's worst final error over its success bound: max over lateral, depth and
+    yaw (where reported) of worst / bound (1 = on the bound; NaN: nothing reported)."""
+    vals = [row[k][1] / b for k, b in bounds.items() if row.get(k) and row[k][1] is not None]
+    return max(vals) if vals else float("nan")
+
+
+def plot_lighting_bench(
+    path: str | Path,
+    rows: Sequence[dict],
+    *,
+    title: str,
+    bounds: dict[str, float] | None = None,
+) -> None:
     """Two panels over the regimes, one bar group per chain: success rate, and the worst
-    final lateral error [mm] (log scale; a missing bar: no episode reported one)."""
+    final error over its bound (``bounds``: {lateral_mm, depth_mm, yaw_deg} [mm, deg],
+    default 0.5 / 1.0 / 0.5; log scale, the bound at 1)."""
     from qpservo.run.plots import _pyplot
 
+    bounds = bounds or {"lateral_mm": 0.5, "depth_mm": 1.0, "yaw_deg": 0.5}
     plt = _pyplot()
     regimes = [g for g in LIGHTING_PRESETS if any(r["regime"] == g for r in rows)]
     chains = [c for c in CHAINS if any(r["chain"] == c for r in rows)]
@@ -159,18 +174,20 @@ def plot_lighting_bench(path: str | Path, rows: Sequence[dict], *, title: str) -
     for k, c in enumerate(chains):
         by = {r["regime"]: r for r in rows if r["chain"] == c}
         succ = [100 * by[g]["success_rate"] if g in by else np.nan for g in regimes]
-        lat = [
-            by[g]["lateral_mm"][1] if g in by and by[g]["lateral_mm"][1] is not None else np.nan
-            for g in regimes
-        ]
+        ratio = [worst_ratio(by[g], bounds) if g in by else np.nan for g in regimes]
         a1.bar(x + (k - (len(chains) - 1) / 2) * w, succ, w, label=c)
-        a2.bar(x + (k - (len(chains) - 1) / 2) * w, lat, w, label=c)
+        a2.bar(x + (k - (len(chains) - 1) / 2) * w, ratio, w, label=c)
     a1.set_ylabel("success [%]")
     a1.set_ylim(0, 105)
     a1.legend(fontsize=8, ncol=len(chains))
-    a2.set_ylabel("worst final lateral error [mm]")
+    b = bounds
+    a2.set_ylabel(
+        "worst final error / bound\n"
+        f"(lateral {b['lateral_mm']} mm, depth {b['depth_mm']} mm, yaw {b['yaw_deg']} deg)",
+        fontsize=8,
+    )
     a2.set_yscale("log")
-    a2.axhline(0.5, color="k", lw=0.8, ls="--")
+    a2.axhline(1.0, color="k", lw=0.8, ls="--")
     for a in (a1, a2):
         a.set_xticks(x, regimes, fontsize=8)
     a1.set_title(title, fontsize=9)

@@ -101,3 +101,10 @@ def test_bench_cli_dark_threshold_ends_in_safe_stops(tmp_path):
     assert (out / "bench.png").is_file() and (out / "bench.md").is_file()
     ep_dir = next((out / "episodes").iterdir())
     assert (ep_dir / "frames.png").is_file()
+
+
+def test_worst_ratio_takes_the_worst_bound():
+    from qpservo.run.port_lighting_bench import worst_ratio
+
+    row = {"lateral_mm": (0.1, 0.25), "depth_mm": (1.0, 3.0), "yaw_deg": (None, None)}
+    assert worst_ratio(row, {"lateral_mm": 0.5, "depth_mm": 1.0, "yaw_deg": 0.5}) == 3.0
