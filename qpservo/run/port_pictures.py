@@ -95,7 +95,8 @@ class StripCollector:
             return []
         room = max(1, n - len(self.lost))
         idx = np.unique(np.round(np.linspace(0, len(self.frames) - 1, room)).astype(int))
-        chosen = [self.frames[i] for i in idx] if self.frames else []
+        lost_t = {t for t, _, _ in self.lost}
+        chosen = [self.frames[i] for i in idx if self.frames[i][0] not in lost_t]
         return [(lab, img) for _, lab, img in sorted(chosen + self.lost, key=lambda x: x[0])]
 
 

@@ -108,3 +108,27 @@ def test_worst_ratio_takes_the_worst_bound():
 
     row = {"lateral_mm": (0.1, 0.25), "depth_mm": (1.0, 3.0), "yaw_deg": (None, None)}
     assert worst_ratio(row, {"lateral_mm": 0.5, "depth_mm": 1.0, "yaw_deg": 0.5}) == 3.0
+
+
+def test_strip_keeps_lost_frames_once_and_in_time_order(tmp_path):
+    import numpy as np
+
+    from qpservo.perception.port_chain import ChainFrame
+    from qpservo.run.port_pictures import StripCollector, plot_frame_strip
+
+    rgb = np.zeros((40, 60, 3), np.uint8)
+    mask = np.zeros((40, 60), bool)
+    mask[10:20, 10:30] = True
+    strip = StripCollector(every=1, keep=8)
+    for k in range(40):
+        lost = k in (0, 17)
+        f = ChainFrame("lost" if lost else "mask", None if lost else mask, None, region=mask)
+        strip(k / 30, rgb, f, mask)
+    panels = strip.panels(6)
+    labels = [lab for lab, _ in panels]
+    assert len(panels) <= 6 and len(set(labels)) == len(labels)
+    assert sum("lost" in lab for lab in labels) == 2
+    times = [float(lab.split()[2]) for lab in labels]
+    assert times == sorted(times) and len(strip.frames) <= 8
+    plot_frame_strip(tmp_path / "f.png", panels, title="t")
+    assert (tmp_path / "f.png").stat().st_size > 1000
