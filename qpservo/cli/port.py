@@ -143,6 +143,13 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     except ValueError as exc:
         print(f"qpservo bench: {exc}", file=sys.stderr)
         return 2
+    if any(c.startswith("unet") for c in chains) and "unet+mask" not in default_chains():
+        print(
+            "qpservo bench: the unet chains need a port model (qpservo/models/unet_port.onnx "
+            "is not shipped yet; train one with qpservo train-seg on a port dataset)",
+            file=sys.stderr,
+        )
+        return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = []

@@ -132,3 +132,16 @@ def test_strip_keeps_lost_frames_once_and_in_time_order(tmp_path):
     assert times == sorted(times) and len(strip.frames) <= 8
     plot_frame_strip(tmp_path / "f.png", panels, title="t")
     assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+def test_unet_chains_without_a_port_model_are_a_clear_error(tmp_path, capsys):
+    from qpservo.cli.main import main
+    from qpservo.cli.port import default_chains
+
+    if "unet+mask" in default_chains():
+        pytest.skip("a port model is shipped")
+    code = main(
+        ["bench", "tasks/refuel_port.yaml", "--lighting", "dark", "--chains", "unet+matched",
+         "--reps", "1", "--out", str(tmp_path)]
+    )  # fmt: skip
+    assert code == 2 and "unet_port.onnx" in capsys.readouterr().err
