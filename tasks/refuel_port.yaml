@@ -29,3 +29,8 @@ success:
   depth_mm: 1.0
   yaw_deg: 0.5
   max_time_s: 10.0
+perception:                   # the per-frame chain (docs/lighting.md)
+  segmenter: threshold        # threshold | unet (needs qpservo/models/unet_port.onnx)
+  features: mask              # mask | matched (the shape template matched to the mask)
+scene:
+  lighting: nominal           # a preset of sim/lighting.py (dark, occluder, ...), seeded by the episode
