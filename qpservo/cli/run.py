@@ -64,6 +64,19 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default="adaptive,calibrated",
         help="comma-separated list (adaptive, calibrated)",
     )
+    bench.add_argument(
+        "--lighting",
+        default=None,
+        help="eye-in-hand tasks: lighting presets to bench ('all' or comma-separated names; "
+        "default: the task file's)",
+    )
+    bench.add_argument(
+        "--chains",
+        default=None,
+        help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
+        "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
+        "when a port model is shipped)",
+    )
     bench.add_argument("--out", default="runs/bench")
     bench.set_defaults(func=_cmd_bench)
 
@@ -262,6 +275,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from qpservo.cli.port import cmd_bench_port
 
         return cmd_bench_port(args, paths)
+    if args.lighting is not None or args.chains is not None:
+        print(
+            "qpservo bench: --lighting and --chains are for eye-in-hand tasks for now; a "
+            "peg-in-hole task takes its preset from the task file (scene.lighting: dark)",
+            file=sys.stderr,
+        )
+        return 2
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     jobs = plan_jobs(
         [(Path(p).stem, p) for p in paths],
