@@ -26,6 +26,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from qpservo.learn.data import read_classes, read_split  # noqa: E402
+from qpservo.perception.port_segmentation import (  # noqa: E402
+    ClassicalPortSegmenter,
+    SegmentationFailed,
+)
 from qpservo.perception.segmentation import (  # noqa: E402
     clean_mask,
     hsv_mask,
@@ -51,14 +55,37 @@ def unet_masks(seg: UNetSegmenter, img: np.ndarray, s: PerceptionSettings) -> di
     return {n: cleaned(m.astype(np.uint8) * 255, s) for n, m in seg.segment(img).items()}
 
 
+def port_baseline(img: np.ndarray) -> dict[str, np.ndarray]:
+    """The classical port segmenter's ``port_top`` (empty where it finds no port)."""
+    try:
+        return {"port_top": ClassicalPortSegmenter().segment(img)["port_top"]}
+    except SegmentationFailed:
+        return {"port_top": np.zeros(img.shape[:2], bool)}
+
+
+def port_unet(seg: UNetSegmenter, img: np.ndarray) -> dict[str, np.ndarray]:
+    """The U-Net's ``port_top`` as the port servo takes it (no clean-up: the hinge block is
+    a component of its own)."""
+    return {"port_top": seg.segment(img)["port_top"]}
+
+
+def methods_for(names: list[str], seg: UNetSegmenter, s: PerceptionSettings):
+    """(name, masks of an image) of the U-Net and its baseline for the dataset's family."""
+    if names == ["port_top"]:
+        return (("unet", lambda img: port_unet(seg, img)), ("hsv", port_baseline))
+    return (("unet", lambda img: unet_masks(seg, img, s)), ("hsv", lambda i: hsv_masks(i, s)))
+
+
 def evaluate(data: str, seg: UNetSegmenter) -> dict:
     s = PerceptionSettings()
     names = [c for c in read_classes(data) if c != "background"]
+    methods = methods_for(names, seg, s)
     per: dict[str, dict[str, list[dict]]] = {"unet": {}, "hsv": {}}
     pooled = {m: np.zeros(4) for m in per}  # fg inter, fg union, bg inter, bg union
     for sample in read_split(data, "test"):
         img, lab = sample.load()
-        for method, masks in (("unet", unet_masks(seg, img, s)), ("hsv", hsv_masks(img, s))):
+        for method, fn in methods:
+            masks = fn(img)
             row = {n: iou(masks[n], lab == 1 + names.index(n)) for n in names}
             per[method].setdefault(sample.regime, []).append(row)
             fg_pred = np.logical_or.reduce([masks[n] for n in names])

@@ -127,8 +127,9 @@ def draw_materials(seed: int, regime: str) -> dict:
 
 def randomise_scene(m: mujoco.MjModel, p: dict, groups: list, base: SceneBase) -> None:
     """Apply a sample's scene draws: each light's direction (tilted from its current one),
-    intensity and colour, the ambient light, colour jitter per geom group (on the geoms'
-    rgba and on their materials'), the materials' specular and shininess."""
+    intensity and colour, the ambient light, colour jitter per geom group (on the rgba of
+    the geoms without a material, and on the materials'), the materials' specular and
+    shininess."""
     for k in range(m.nlight):
         d = m.light_dir[k].copy()
         tilt = math.radians(p["light_tilt_deg"][k])
@@ -142,7 +143,10 @@ def randomise_scene(m: mujoco.MjModel, p: dict, groups: list, base: SceneBase) -
     m.geom_rgba[:] = base.geom_rgba
     m.mat_rgba[:] = base.mat_rgba
     for group, jit in zip(groups, p["rgba_jitter"], strict=True):
-        m.geom_rgba[group, :3] = np.clip(base.geom_rgba[group, :3] + jit, 0.0, 1.0)
+        # a geom with a material keeps its (default) rgba: MuJoCo draws the material's
+        # colour only while the geom's rgba is the default grey
+        bare = [g for g in group if m.geom_matid[g] < 0]
+        m.geom_rgba[bare, :3] = np.clip(base.geom_rgba[bare, :3] + jit, 0.0, 1.0)
         mats = sorted({int(m.geom_matid[g]) for g in group} - {-1})
         m.mat_rgba[mats, :3] = np.clip(base.mat_rgba[mats, :3] + jit, 0.0, 1.0)
     m.mat_specular[:] = np.clip(base.mat_specular * p.get("mat_specular_scale", 1.0), 0, 1)

@@ -27,6 +27,26 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default="sqrt",
         help="cross-entropy class weights: inverse sqrt frequency, or none",
     )
+    p.add_argument(
+        "--targets",
+        choices=("soft", "hard"),
+        default="hard",
+        help="hard: nearest-resized labels; soft: class fractions per network pixel",
+    )
+    p.add_argument(
+        "--boundary-weight", type=float, default=1.0, help="weight of mixed (soft) pixels"
+    )
+    p.add_argument("--photometric", type=float, default=0.0, help="random gain/tint/gamma strength")
+    p.add_argument(
+        "--checkpoint", default=None, help="resumable state file (saved, and resumed if present)"
+    )
+    p.add_argument("--checkpoint-every", type=int, default=50, help="steps between saves")
+    p.add_argument(
+        "--init", default=None, help="start from these weights (a .pt checkpoint or an .onnx)"
+    )
+    p.add_argument(
+        "--crop", default=None, metavar="WxH", help="train on windows around the objects"
+    )
     p.set_defaults(func=_cmd_train)
 
 
@@ -44,9 +64,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         )
         return 2
     try:
-        w, h = (int(v) for v in args.size.lower().split("x"))
+        w, h = _size(args.size)
+        if args.crop is not None:
+            _size(args.crop)
     except ValueError:
-        print(f"qpservo train-seg: --size expects WxH, got {args.size!r}", file=sys.stderr)
+        print(f"qpservo train-seg: --size/--crop expect WxH, got {args.size!r}", file=sys.stderr)
         return 2
     try:
         res = train(
@@ -60,9 +82,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
             seed=args.seed,
             threads=args.threads,
             weighting=args.class_weights,
+            targets=args.targets,
+            boundary_weight=args.boundary_weight,
+            photometric_strength=args.photometric,
+            checkpoint=args.checkpoint,
+            checkpoint_every=args.checkpoint_every,
+            init=args.init,
+            crop=None if args.crop is None else _size(args.crop),
             log=lambda m: print(m, file=sys.stderr, flush=True),
         )
-    except ValueError as exc:
+    except (ValueError, RuntimeError) as exc:
         print(f"qpservo train-seg: {exc}", file=sys.stderr)
         return 2
     print(
@@ -71,3 +100,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         f"{res.losses[-1]:.3f})"
     )
     return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, h = (int(v) for v in text.lower().split("x"))
+    return w, h

@@ -17,8 +17,18 @@ import numpy as np
 import torch
 from torch import nn
 
+from qpservo.learn import checkpoint as ckpt
 from qpservo.learn.data import read_classes, read_split, to_input, to_target
 from qpservo.learn.net import UNet, n_parameters
+from qpservo.learn.objective import (
+    TARGET_SCALE,
+    crop_windows,
+    foreground_boxes,
+    photometric,
+    soft_cross_entropy,
+    soft_target,
+)
+from qpservo.learn.onnx_init import freeze_batchnorm, load_onnx_weights
 from qpservo.perception.unet import sha256_of
 
 
@@ -26,8 +36,8 @@ from qpservo.perception.unet import sha256_of
 class TrainResult:
     out: Path
     steps: int
-    losses: tuple[float, ...]  # per step, mean batch cross-entropy
-    seconds: float
+    losses: tuple[float, ...]  # per step, mean batch loss (from step 1, resumed runs too)
+    seconds: float  # this invocation's training time (a resumed run: since the resume)
     n_parameters: int
     n_samples: int
     classes: tuple[str, ...]
@@ -46,11 +56,33 @@ def load_arrays(root, split: str, size: tuple[int, int]) -> tuple[np.ndarray, np
     return np.stack(xs), np.stack(ys)
 
 
+def load_soft(root, split: str, size: tuple[int, int], n_classes: int):
+    """All of a split at the network size, compact: x (N, 3, h, w) uint8 (``to_input`` x 255),
+    t (N, C, h, w) uint8 soft targets (``objective.soft_target``)."""
+    xs, ts = [], []
+    for s in read_split(root, split):
+        img, lab = s.load()
+        xs.append(np.round(255.0 * to_input(img, size)).astype(np.uint8))
+        ts.append(soft_target(lab, size, n_classes))
+    if not xs:
+        raise ValueError(f"{root}/{split} has no samples")
+    return np.stack(xs), np.stack(ts)
+
+
 def class_weights(y: np.ndarray, n_classes: int) -> np.ndarray:
     """Inverse square root of each class's pixel frequency, normalised to mean 1."""
     freq = np.bincount(y.ravel(), minlength=n_classes).astype(float) + 1.0
     w = 1.0 / np.sqrt(freq / freq.sum())
     return (w / w.mean()).astype(np.float32)
+
+
+def _check_options(size, weighting: str, targets: str) -> None:
+    if weighting not in ("sqrt", "none"):
+        raise ValueError(f"train: weighting must be 'sqrt' or 'none', got {weighting!r}")
+    if targets not in ("soft", "hard"):
+        raise ValueError(f"train: targets must be 'soft' or 'hard', got {targets!r}")
+    if size[0] % 8 or size[1] % 8:
+        raise ValueError(f"train: size {size} must be multiples of 8 (three 2x poolings)")
 
 
 def train(
@@ -65,46 +97,106 @@ def train(
     seed: int = 0,
     threads: int = 2,
     weighting: str = "sqrt",
+    targets: str = "hard",
+    boundary_weight: float = 1.0,
+    photometric_strength: float = 0.0,
+    checkpoint: str | Path | None = None,
+    checkpoint_every: int = 50,
+    init: str | Path | None = None,
+    crop: tuple[int, int] | None = None,
     log=None,
 ) -> TrainResult:
-    """Train for ``steps`` Adam steps on random batches of ``data``'s train split, export.
-    size: (w, h), multiples of 8. weighting: ``sqrt`` weighs each class's cross-entropy by
-    the inverse square root of its pixel frequency (pushes the boundary outwards: masks
-    come out dilated); ``none``: plain cross-entropy."""
-    if weighting not in ("sqrt", "none"):
-        raise ValueError(f"train: weighting must be 'sqrt' or 'none', got {weighting!r}")
-    if size[0] % 8 or size[1] % 8:
-        raise ValueError(f"train: size {size} must be multiples of 8 (three 2x poolings)")
+    """Train for ``steps`` Adam steps (one-cycle schedule) on random batches of ``data``'s
+    train split, export. size: (w, h), multiples of 8. weighting: ``sqrt`` weighs each
+    class by the inverse square root of its pixel frequency (masks come out dilated);
+    ``none``: plain. targets: ``hard`` (nearest-resized class index) or ``soft`` (class
+    fractions per network pixel, ``objective``), boundary_weight: the weight of the soft
+    targets' mixed pixels. photometric_strength: random gain / tint / gamma (0: off).
+    checkpoint: save the training state there every ``checkpoint_every`` steps and resume
+    from it when it exists (same options required). init: start from the weights of this
+    checkpoint or ONNX model (a fine-tuning run with its own schedule; from an ONNX file the
+    BatchNorms stay frozen, ``onnx_init``). crop: train on (cw, ch) windows around the
+    objects (``objective.crop_windows``) instead of whole images: cheaper steps, the same
+    fully convolutional network."""
+    _check_options(size, weighting, targets)
+    config = {
+        "data": str(Path(data).resolve()), "size": list(size), "steps": steps, "batch": batch,
+        "lr": lr, "base": base, "seed": seed, "weighting": weighting, "targets": targets,
+        "boundary_weight": boundary_weight, "photometric": photometric_strength,
+        "init": None if init is None else str(init), "crop": None if crop is None else list(crop),
+    }  # fmt: skip
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
-    rng = np.random.default_rng(seed)
+    gen = np.random.default_rng(seed)
     classes = read_classes(data)
-    x, y = load_arrays(data, "train", size)
+    x, t = load_soft(data, "train", size, len(classes))
     model = UNet(len(classes), base=base)
-    weight = torch.from_numpy(class_weights(y, len(classes))) if weighting == "sqrt" else None
-    loss_fn = nn.CrossEntropyLoss(weight=weight)
+    frozen_bn = init is not None and str(init).endswith(".onnx")
+    if frozen_bn:
+        load_onnx_weights(model, init)
+    elif init is not None:
+        model.load_state_dict(ckpt.load(init)["model"])
+    boxes = foreground_boxes(t) if crop is not None else None
+    hard = t.argmax(axis=1)
+    weight = torch.from_numpy(class_weights(hard, len(classes))) if weighting == "sqrt" else None
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 2))
-    losses, t0 = [], time.perf_counter()
+    losses: list[float] = []
+    if checkpoint is not None and Path(checkpoint).is_file():
+        state = ckpt.load(checkpoint)
+        ckpt.check_same_run(state, config, checkpoint)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        gen.bit_generator.state = state["gen"]
+        losses = list(state["losses"])
+        if log is not None:
+            log(f"resumed from {checkpoint} at step {len(losses)}/{steps}")
+
+    def loss_of(xb: torch.Tensor, tb: torch.Tensor) -> torch.Tensor:
+        logits = model(xb)
+        if targets == "hard":
+            return nn.functional.cross_entropy(logits, tb.argmax(dim=1), weight=weight)
+        return soft_cross_entropy(logits, tb, class_weight=weight, boundary_weight=boundary_weight)
+
+    t0 = time.perf_counter()
     model.train()
-    for step in range(steps):
-        idx = rng.choice(len(x), size=min(batch, len(x)), replace=False)
-        xb, yb = torch.from_numpy(x[idx]), torch.from_numpy(y[idx])
-        if rng.random() < 0.5:  # mirror augmentation
-            xb, yb = xb.flip(-1), yb.flip(-1)
+    if frozen_bn:
+        freeze_batchnorm(model)
+    for step in range(len(losses), steps):
+        idx = gen.choice(len(x), size=min(batch, len(x)), replace=False)
+        xs, ts = x[idx], t[idx]
+        if crop is not None and boxes is not None:
+            tl = crop_windows(boxes[idx], crop, size, gen)
+            xs, ts = _cut(xs, tl, crop), _cut(ts, tl, crop)
+        xb = torch.from_numpy(xs.astype(np.float32) / 255.0)
+        tb = torch.from_numpy(ts.astype(np.float32) / TARGET_SCALE)
+        if gen.random() < 0.5:  # mirror augmentation
+            xb, tb = xb.flip(-1), tb.flip(-1)
+        xb = photometric(xb, gen, strength=photometric_strength)
         opt.zero_grad()
-        loss = loss_fn(model(xb), yb)
+        loss = loss_of(xb, tb)
         loss.backward()
         opt.step()
         sched.step()
         losses.append(loss.item())
-        if log is not None and (step % 10 == 0 or step == steps - 1):
-            log(f"step {step + 1}/{steps} loss {losses[-1]:.4f} ({time.perf_counter() - t0:.0f} s)")
+        done = step + 1
+        if checkpoint is not None and (done % checkpoint_every == 0 or done == steps):
+            ckpt.save(checkpoint, model=model, opt=opt, sched=sched, gen=gen, step=done,
+                      losses=losses, config=config)  # fmt: skip
+        if log is not None and (step % 10 == 0 or done == steps):
+            log(f"step {done}/{steps} loss {losses[-1]:.4f} ({time.perf_counter() - t0:.0f} s)")
     seconds = time.perf_counter() - t0
     export(model, out, classes=classes, size=size, seed=seed)
     return TrainResult(
         Path(out), steps, tuple(losses), seconds, n_parameters(model), len(x), classes
     )
+
+
+def _cut(a: np.ndarray, top_left: np.ndarray, crop: tuple[int, int]) -> np.ndarray:
+    """(N, C, h, w) -> (N, C, ch, cw) windows at top_left (N, 2) (u, v)."""
+    cw, ch = crop
+    return np.stack([s[:, v : v + ch, u : u + cw] for s, (u, v) in zip(a, top_left, strict=True)])
 
 
 REF_STRIDE = 4  # the stored reference logits are every 4th pixel (a small file)

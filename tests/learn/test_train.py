@@ -9,16 +9,6 @@ import pytest
 
 from qpservo.cli.main import main
 from qpservo.perception.unet import UNetSegmenter
-from qpservo.task.spec import Task
-
-
-@pytest.fixture(scope="module")
-def tiny_data(tmp_path_factory):
-    from sim.dataset import render_split
-
-    root = tmp_path_factory.mktemp("tinyseg")
-    render_split([Task.from_yaml("tasks/cylinder.yaml")], root, "train", 4, size=(64, 48))
-    return root
 
 
 def test_a_few_steps_lower_the_loss_and_export_round_trips(tiny_data, tmp_path):
