@@ -131,51 +131,32 @@ def train(
     classes = read_classes(data)
     x, t = load_soft(data, "train", size, len(classes))
     model = UNet(len(classes), base=base)
-    frozen_bn = init is not None and str(init).endswith(".onnx")
-    if frozen_bn:
-        load_onnx_weights(model, init)
-    elif init is not None:
-        model.load_state_dict(ckpt.load(init)["model"])
+    frozen_bn = _initial_weights(model, init)
     boxes = foreground_boxes(t) if crop is not None else None
-    hard = t.argmax(axis=1)
-    weight = torch.from_numpy(class_weights(hard, len(classes))) if weighting == "sqrt" else None
+    weight = None
+    if weighting == "sqrt":
+        weight = torch.from_numpy(class_weights(t.argmax(axis=1), len(classes)))
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 2))
     losses: list[float] = []
     if checkpoint is not None and Path(checkpoint).is_file():
-        state = ckpt.load(checkpoint)
-        ckpt.check_same_run(state, config, checkpoint)
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        gen.bit_generator.state = state["gen"]
-        losses = list(state["losses"])
+        losses = _resume(checkpoint, config, model=model, opt=opt, sched=sched, gen=gen)
         if log is not None:
             log(f"resumed from {checkpoint} at step {len(losses)}/{steps}")
-
-    def loss_of(xb: torch.Tensor, tb: torch.Tensor) -> torch.Tensor:
-        logits = model(xb)
-        if targets == "hard":
-            return nn.functional.cross_entropy(logits, tb.argmax(dim=1), weight=weight)
-        return soft_cross_entropy(logits, tb, class_weight=weight, boundary_weight=boundary_weight)
-
     t0 = time.perf_counter()
     model.train()
     if frozen_bn:
         freeze_batchnorm(model)
     for step in range(len(losses), steps):
-        idx = gen.choice(len(x), size=min(batch, len(x)), replace=False)
-        xs, ts = x[idx], t[idx]
-        if crop is not None and boxes is not None:
-            tl = crop_windows(boxes[idx], crop, size, gen)
-            xs, ts = _cut(xs, tl, crop), _cut(ts, tl, crop)
-        xb = torch.from_numpy(xs.astype(np.float32) / 255.0)
-        tb = torch.from_numpy(ts.astype(np.float32) / TARGET_SCALE)
-        if gen.random() < 0.5:  # mirror augmentation
-            xb, tb = xb.flip(-1), tb.flip(-1)
-        xb = photometric(xb, gen, strength=photometric_strength)
+        xb, tb = _batch(x, t, boxes, gen, batch=batch, crop=crop, photo=photometric_strength)
         opt.zero_grad()
-        loss = loss_of(xb, tb)
+        logits = model(xb)
+        if targets == "hard":
+            loss = nn.functional.cross_entropy(logits, tb.argmax(dim=1), weight=weight)
+        else:
+            loss = soft_cross_entropy(
+                logits, tb, class_weight=weight, boundary_weight=boundary_weight
+            )
         loss.backward()
         opt.step()
         sched.step()
@@ -191,6 +172,44 @@ def train(
     return TrainResult(
         Path(out), steps, tuple(losses), seconds, n_parameters(model), len(x), classes
     )
+
+
+def _initial_weights(model: nn.Module, init: str | Path | None) -> bool:
+    """Load ``init`` (a .pt checkpoint or an .onnx) into ``model``; True for an ONNX start
+    (its BatchNorms must stay frozen, ``onnx_init``)."""
+    if init is None:
+        return False
+    if str(init).endswith(".onnx"):
+        load_onnx_weights(model, init)
+        return True
+    model.load_state_dict(ckpt.load(init)["model"])
+    return False
+
+
+def _resume(path, config: dict, *, model, opt, sched, gen) -> list[float]:
+    """Restore a saved run's state in place; its losses so far."""
+    state = ckpt.load(path)
+    ckpt.check_same_run(state, config, path)
+    model.load_state_dict(state["model"])
+    opt.load_state_dict(state["opt"])
+    sched.load_state_dict(state["sched"])
+    gen.bit_generator.state = state["gen"]
+    return list(state["losses"])
+
+
+def _batch(x, t, boxes, gen: np.random.Generator, *, batch: int, crop, photo: float):
+    """One augmented batch: images (B, 3, h, w) float in [0, 1], soft targets (B, C, h, w)
+    (crops around the objects when ``crop``; mirrored with probability 1/2; photometric)."""
+    idx = gen.choice(len(x), size=min(batch, len(x)), replace=False)
+    xs, ts = x[idx], t[idx]
+    if crop is not None and boxes is not None:
+        tl = crop_windows(boxes[idx], crop, (x.shape[3], x.shape[2]), gen)
+        xs, ts = _cut(xs, tl, crop), _cut(ts, tl, crop)
+    xb = torch.from_numpy(xs.astype(np.float32) / 255.0)
+    tb = torch.from_numpy(ts.astype(np.float32) / TARGET_SCALE)
+    if gen.random() < 0.5:  # mirror augmentation
+        xb, tb = xb.flip(-1), tb.flip(-1)
+    return photometric(xb, gen, strength=photo), tb
 
 
 def _cut(a: np.ndarray, top_left: np.ndarray, crop: tuple[int, int]) -> np.ndarray:
@@ -240,3 +259,17 @@ def export(model: nn.Module, out: str | Path, *, classes, size, seed: int) -> Pa
     sidecar = {"classes": list(classes), "input_size": [w, h], "sha256": sha256_of(out)}
     out.with_suffix(".json").write_text(json.dumps(sidecar, indent=1) + "\n")
     return out
+
+
+def export_checkpoint(
+    checkpoint: str | Path, out: str | Path, *, size: tuple[int, int] | None = None
+) -> Path:
+    """Export a checkpoint's model (at its training size, or at ``size`` (w, h): the network
+    is fully convolutional, e.g. 256x256 for the issue's timing figure)."""
+    state = ckpt.load(checkpoint)
+    cfg = state["config"]
+    classes = read_classes(cfg["data"])
+    model = UNet(len(classes), base=int(cfg["base"]))
+    model.load_state_dict(state["model"])
+    use = tuple(size) if size is not None else tuple(cfg["size"])
+    return export(model, out, classes=classes, size=use, seed=int(cfg["seed"]))

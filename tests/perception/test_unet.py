@@ -13,9 +13,11 @@ from qpservo.perception.port_segmentation import Segmenter
 from qpservo.perception.segmentation import iou
 from qpservo.perception.unet import MODELS_DIR, ModelFileError, sha256_of
 from qpservo.settings import PerceptionSettings
+from qpservo.task.eye_in_hand import EyeInHandTask
 from qpservo.task.spec import Task
 
 SHIPPED = MODELS_DIR / "unet_stereo.onnx"
+PORT = MODELS_DIR / "unet_port.onnx"
 
 
 @pytest.fixture(scope="module")
@@ -34,12 +36,20 @@ def render():
     return img, lab
 
 
-def test_shipped_model_through_cv2_dnn_matches_stored_pytorch_outputs(seg):
-    ref = np.load(SHIPPED.with_name("unet_stereo_ref.npz"))
+@pytest.mark.parametrize("path", [SHIPPED, PORT], ids=lambda p: p.stem)
+def test_shipped_model_through_cv2_dnn_matches_stored_pytorch_outputs(path):
+    seg = UNetSegmenter(path)
+    ref = np.load(path.with_name(path.stem + "_ref.npz"))
     k = int(ref["stride"])
+    assert ref["images"].shape[1:3] == seg.info.input_size[::-1]
     for img, logits in zip(ref["images"], ref["logits"], strict=True):
         out = seg.logits(img)[0][:, ::k, ::k]
         np.testing.assert_allclose(out, logits, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("path", [SHIPPED, PORT], ids=lambda p: p.stem)
+def test_shipped_models_fit_the_size_budget(path):
+    assert path.stat().st_size <= 2_000_000
 
 
 def test_segmenter_interface_on_a_render(seg, render):
@@ -59,12 +69,30 @@ def test_for_task_picks_the_family_model():
     assert s.path == SHIPPED and s.names == ("peg", "hole")
 
 
-def test_for_task_without_a_shipped_model_says_so():
+@pytest.mark.parametrize("name", ["refuel_port", "refuel_port_keyless"])
+def test_for_task_picks_the_port_model_for_the_port_tasks(name):
+    s = UNetSegmenter.for_task(EyeInHandTask.from_yaml(f"tasks/{name}.yaml"))
+    assert s.path == PORT and s.names == ("port_top",)
+
+
+def test_port_model_on_a_held_out_render():
+    """A held-out-seed wrist-camera render under dim light, where the classical threshold
+    finds no port: the U-Net's port_top against the render's label."""
+    from sim.dataset import TEST_SEED_BASE, PortRenderer
+
+    r = PortRenderer(EyeInHandTask.from_yaml("tasks/refuel_port.yaml"), size=(320, 240))
+    img, lab, _ = r.render(TEST_SEED_BASE + 902, "dark")
+    r.world.close()
+    masks = UNetSegmenter(PORT).segment(img)
+    assert set(masks) == {"port_top"} and masks["port_top"].shape == img.shape[:2]
+    assert iou(masks["port_top"], lab == 1) > 0.85
+
+
+def test_for_task_without_a_shipped_model_says_so(tmp_path, monkeypatch):
     class PortTask:
         mode = "eye_in_hand"
 
-    if (MODELS_DIR / "unet_port.onnx").exists():
-        pytest.skip("a port model is shipped")
+    monkeypatch.setattr("qpservo.perception.unet.MODELS_DIR", tmp_path)
     with pytest.raises(ModelFileError, match="no shipped U-Net for the 'port'"):
         UNetSegmenter.for_task(PortTask())
 
