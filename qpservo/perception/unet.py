@@ -6,7 +6,8 @@ The network is a fixed-input-size ONNX file shipped in ``qpservo/models/`` with 
 sidecar (class names, input size, SHA-256 of the ONNX file) and a model card (``.md``).
 The image is resized to the network's input, the per-class logits are resized back to the
 full image (bilinear) and each pixel takes its arg-max class, so the masks are at full
-resolution and never overlap.
+resolution and never overlap; then (``refine``, the default) each mask's edge is placed
+by the image's colours within a band around it (``unet_refine``).
 
 Model files are read from the package only; nothing is fetched.
 """
@@ -22,6 +23,7 @@ import cv2
 import numpy as np
 
 from qpservo.errors import QPServoError
+from qpservo.perception.unet_refine import refine_masks
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
@@ -80,9 +82,13 @@ class UNetSegmenter:
 
     model_path: the .onnx file; its sidecar is ``model_path.with_suffix('.json')``.
     threads: OpenCV's thread count for inference (``None``: leave OpenCV's setting).
+    refine: place the masks' edges by the image's colours in a band around the network's
+    boundary (``unet_refine``; sub-pixel where the network is half a network pixel off).
     """
 
-    def __init__(self, model_path: str | Path, *, threads: int | None = None) -> None:
+    def __init__(
+        self, model_path: str | Path, *, threads: int | None = None, refine: bool = True
+    ) -> None:
         path = Path(model_path)
         if not path.is_file():
             raise ModelFileError(
@@ -104,6 +110,7 @@ class UNetSegmenter:
         if threads is not None:
             cv2.setNumThreads(int(threads))
         self.path = path
+        self.refine = bool(refine)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -111,7 +118,7 @@ class UNetSegmenter:
         return self.info.classes[1:]
 
     @classmethod
-    def for_task(cls, task, *, threads: int | None = None) -> UNetSegmenter:
+    def for_task(cls, task, *, threads: int | None = None, refine: bool = True) -> UNetSegmenter:
         """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``)."""
         family = task_family(task)
         path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
@@ -120,7 +127,7 @@ class UNetSegmenter:
                 f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
                 f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
             )
-        return cls(path, threads=threads)
+        return cls(path, threads=threads, refine=refine)
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
         """Raw network output (1, C, h, w) float32 at the network's input size."""
@@ -139,9 +146,17 @@ class UNetSegmenter:
         return argmax_upsampled(out, (w, h))
 
     def segment(self, image_rgb: np.ndarray) -> dict[str, np.ndarray]:
-        """{name: (H, W) bool} for every object class of the model."""
+        """{name: (H, W) bool} for every object class of the model (disjoint)."""
         lab = self.labels(image_rgb)
-        return {n: lab == k for k, n in enumerate(self.info.classes) if k > 0}
+        masks = {n: lab == k for k, n in enumerate(self.info.classes) if k > 0}
+        if not self.refine:
+            return masks
+        return refine_masks(image_rgb, masks, band_px=self.band_px(lab.shape[1]))
+
+    def band_px(self, image_width: int) -> int:
+        """Half-width [px] of the refined boundary band for an image this wide: 3/4 of a
+        network pixel, at least 2."""
+        return max(2, round(0.75 * image_width / self.info.input_size[0]))
 
 
 def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -1,0 +1,95 @@
+"""Sub-pixel boundaries for the learned masks: the network says which object a pixel
+belongs to, the image says where in the boundary band the edge lies.
+
+The U-Net runs at a fraction of the frame's resolution (160x120 for a 640x480 frame: one
+network pixel is 4x4 image pixels), so its upsampled masks are right to about half a
+network pixel. Around each mask's boundary, in a band ``band_px`` wide on either side,
+each pixel's colour ``c`` is unmixed between the local object colour ``f`` (mean of the
+mask's pixels deeper than the band, in a ``window_px`` box) and the local background
+colour ``b`` (mean of the pixels farther out than the band): the covered fraction is
+``alpha = ((c - b) . (f - b)) / |f - b|^2``, clipped to [0, 1] (a blurred or
+anti-aliased edge is a linear blend of the two). Where ``f`` and ``b`` are closer than
+``min_contrast`` grey levels, or one of them has no pixels in the box, the network's
+mask is kept. The refined mask is ``alpha >= 0.5``; a pixel claimed by two objects goes to
+the one covering more of it. The same unmixing as ``port_segmentation.coverage`` (the
+classical port segmenter's soft mask), restricted to a box around the object for speed.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+KERNEL = np.ones((3, 3), np.uint8)
+
+
+def object_coverage(
+    image_rgb: np.ndarray,
+    mask: np.ndarray,
+    *,
+    band_px: int = 2,
+    window_px: int | None = None,
+    min_contrast: float = 20.0,
+) -> tuple[np.ndarray, tuple[slice, slice]]:
+    """The covered fraction (h, w) float32 of the pixels of ``mask`` ((H, W) bool) in the
+    box around it (returned as ``(rows, cols)`` slices of the image): 1 deeper inside
+    than the band, 0 farther out, unmixed colour on the band. window_px: the local
+    means' box side (default ``2 band_px + 3``: a pixel in the band's middle sees both
+    sides)."""
+    if window_px is None:
+        window_px = 2 * band_px + 3
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return np.zeros((0, 0), np.float32), (slice(0, 0), slice(0, 0))
+    h, w = mask.shape
+    pad = band_px + window_px
+    rows = slice(max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, h))
+    cols = slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
+    m = mask[rows, cols].astype(np.uint8)
+    img = image_rgb[rows, cols].astype(np.float32)
+    inner = cv2.erode(m, KERNEL, iterations=band_px, borderValue=0).astype(np.float32)
+    outer = 1.0 - cv2.dilate(m, KERNEL, iterations=band_px).astype(np.float32)
+    cov = inner.copy()
+    band = (inner == 0) & (outer == 0)
+    if not band.any():
+        return cov, (rows, cols)
+    size = (window_px, window_px)
+    n_f = cv2.boxFilter(inner, -1, size, normalize=False)
+    n_b = cv2.boxFilter(outer, -1, size, normalize=False)
+    f = cv2.boxFilter(img * inner[..., None], -1, size, normalize=False)[band]
+    b = cv2.boxFilter(img * outer[..., None], -1, size, normalize=False)[band]
+    nf, nb = n_f[band], n_b[band]
+    f /= np.maximum(nf, 1e-6)[:, None]
+    b /= np.maximum(nb, 1e-6)[:, None]
+    d = f - b
+    dd = np.einsum("ij,ij->i", d, d)
+    alpha = np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6)
+    ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
+    cov[band] = np.where(ok, np.clip(alpha, 0.0, 1.0), m[band].astype(np.float32))
+    return cov, (rows, cols)
+
+
+def refine_masks(
+    image_rgb: np.ndarray,
+    masks: dict[str, np.ndarray],
+    *,
+    band_px: int = 2,
+    window_px: int | None = None,
+) -> dict[str, np.ndarray]:
+    """{name: (H, W) bool} -> the same masks with their edges placed by the image
+    (``object_coverage`` >= 0.5); disjoint where the input masks are."""
+    h, w = image_rgb.shape[:2]
+    best = np.zeros((h, w), np.float32)
+    owner = np.full((h, w), -1, np.int16)
+    names = list(masks)
+    for k, name in enumerate(names):
+        cov, (rows, cols) = object_coverage(
+            image_rgb, masks[name], band_px=band_px, window_px=window_px
+        )
+        if cov.size == 0:
+            continue
+        sub_best, sub_owner = best[rows, cols], owner[rows, cols]
+        take = (cov >= 0.5) & (cov > sub_best)
+        sub_best[take] = cov[take]
+        sub_owner[take] = k
+    return {name: owner == k for k, name in enumerate(names)}
