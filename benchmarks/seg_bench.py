@@ -8,8 +8,9 @@ perception path's clean-up (opening/closing, largest component: what ``segment``
 Prints per object and per regime the mean per-image foreground IoU, the binary mIoU of
 the second paper's eq. 1 (mean of the foreground and background IoU, pixels pooled over
 the set; paper 0.9719), and the time per frame on one thread through ``cv2.dnn``: the
-network alone at its input size, and the whole step (resize, infer, upsample, arg-max)
-on a 640x480 frame.
+network alone at its input size, and the whole step (resize, infer, upsample, arg-max,
+edge refinement, clean-up) on a 640x480 frame. For the port family (``port_top``) the
+baseline is the classical port segmenter and neither method gets the stereo clean-up.
 """
 
 from __future__ import annotations
@@ -76,13 +77,13 @@ def methods_for(names: list[str], seg: UNetSegmenter, s: PerceptionSettings):
     return (("unet", lambda img: unet_masks(seg, img, s)), ("hsv", lambda i: hsv_masks(i, s)))
 
 
-def evaluate(data: str, seg: UNetSegmenter) -> dict:
+def evaluate(data: str, seg: UNetSegmenter, *, every: int = 1) -> dict:
     s = PerceptionSettings()
     names = [c for c in read_classes(data) if c != "background"]
     methods = methods_for(names, seg, s)
     per: dict[str, dict[str, list[dict]]] = {"unet": {}, "hsv": {}}
     pooled = {m: np.zeros(4) for m in per}  # fg inter, fg union, bg inter, bg union
-    for sample in read_split(data, "test"):
+    for sample in read_split(data, "test")[::every]:
         img, lab = sample.load()
         for method, fn in methods:
             masks = fn(img)
@@ -116,31 +117,60 @@ def evaluate(data: str, seg: UNetSegmenter) -> dict:
     return out
 
 
-def timing(seg: UNetSegmenter, *, reps: int = 30) -> dict:
-    """Median ms on one thread: the network at its input size, and ``segment`` on 640x480."""
+def timing(seg: UNetSegmenter, data: str, *, reps: int = 30, time_model: str | None = None) -> dict:
+    """Median ms on one thread: the network at its input size, ``segment`` on 640x480
+    (with and without the edge refinement), with the clean-up, HSV. Each as wall-clock
+    time and as this process's CPU time (``time.process_time``: the machine is shared, and
+    CPU time does not count the waits for other jobs). time_model: also the network of
+    this ONNX file (e.g. the same weights exported at 256x256)."""
     cv2.setNumThreads(1)
     w, h = seg.info.input_size
     rng = np.random.default_rng(0)
     small = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
-    frame = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    frame = _test_frame(data)
     s = PerceptionSettings()
+    raw = UNetSegmenter(seg.path, refine=False)  # the same network, edges not refined
 
-    def med(fn) -> float:
+    def med(fn) -> dict:
         fn()
-        ts = []
+        wall, cpu = [], []
         for _ in range(reps):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
-            ts.append(1e3 * (time.perf_counter() - t0))
-        return float(np.median(ts))
+            wall.append(1e3 * (time.perf_counter() - t0))
+            cpu.append(1e3 * (time.process_time() - c0))
+        return {"wall_ms": float(np.median(wall)), "cpu_ms": float(np.median(cpu))}
 
-    return {
+    out = {
         "input_size": [w, h],
-        "net_ms": med(lambda: seg.logits(small)),
-        "segment_640x480_ms": med(lambda: seg.segment(frame)),
-        "segment_cleanup_640x480_ms": med(lambda: unet_masks(seg, frame, s)),
-        "hsv_640x480_ms": med(lambda: hsv_masks(frame, s)),
+        "net": med(lambda: seg.logits(small)),
+        "segment_640x480_raw": med(lambda: raw.segment(frame)),
+        "segment_640x480": med(lambda: seg.segment(frame)),
+        "segment_cleanup_640x480": med(lambda: _whole_step(seg, frame, s)),
+        "hsv_640x480": med(lambda: hsv_masks(frame, s)),
     }
+    if "port_top" in seg.names:
+        out["classical_port_640x480"] = med(lambda: port_baseline(frame))
+    if time_model:
+        other = UNetSegmenter(time_model)
+        ow, oh = other.info.input_size
+        img = rng.integers(0, 256, (oh, ow, 3), dtype=np.uint8)
+        out["time_model"] = {"path": time_model, "input_size": [ow, oh]}
+        out["time_model"] |= med(lambda: other.logits(img))
+    return out
+
+
+def _test_frame(data: str) -> np.ndarray:
+    """The first held-out image, upsampled to a 640x480 frame (objects in view, so the
+    edge refinement has edges to work on, as in a run)."""
+    img, _ = read_split(data, "test")[0].load()
+    return cv2.resize(img, (640, 480), interpolation=cv2.INTER_LINEAR)
+
+
+def _whole_step(seg: UNetSegmenter, frame: np.ndarray, s: PerceptionSettings) -> dict:
+    if "port_top" in seg.names:
+        return seg.segment(frame)
+    return unet_masks(seg, frame, s)
 
 
 def print_table(res: dict) -> None:
@@ -162,11 +192,24 @@ def print_table(res: dict) -> None:
             f"binary mIoU {r['binary_miou']:.4f} (paper 0.9719)"
         )
     t = res["timing"]
-    print(
-        f"one thread: net {t['net_ms']:.1f} ms at {t['input_size'][0]}x{t['input_size'][1]}; "
-        f"segment 640x480 {t['segment_640x480_ms']:.1f} ms (+ clean-up "
-        f"{t['segment_cleanup_640x480_ms']:.1f} ms); hsv {t['hsv_640x480_ms']:.1f} ms"
-    )
+    w, h = t["input_size"]
+    print("one thread, median ms (wall / CPU time of this process):")
+    for key, what in (
+        ("net", f"network at {w}x{h}"),
+        ("segment_640x480_raw", "segment 640x480, no edge refinement"),
+        ("segment_640x480", "segment 640x480 (resize, infer, upsample, arg-max, edges)"),
+        ("segment_cleanup_640x480", "whole step (segment + clean-up)"),
+        ("hsv_640x480", "HSV thresholds + clean-up (stereo)"),
+        ("classical_port_640x480", "classical port segmenter"),
+        ("time_model", "network of --time-model"),
+    ):
+        if key in t:
+            extra = (
+                f" at {t[key]['input_size'][0]}x{t[key]['input_size'][1]}"
+                if key == "time_model"
+                else ""
+            )
+            print(f"  {what}{extra}: {t[key]['wall_ms']:.1f} / {t[key]['cpu_ms']:.1f}")
 
 
 def main() -> int:
@@ -174,10 +217,14 @@ def main() -> int:
     ap.add_argument("--data", required=True, help="dataset folder with a test split")
     ap.add_argument("--model", default=str(MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"))
     ap.add_argument("--json", default=None, help="write the figures here")
+    ap.add_argument("--no-refine", action="store_true", help="the network's masks as they are")
+    ap.add_argument("--time-model", default=None, help="also time this ONNX's network")
+    ap.add_argument("--every", type=int, default=1, help="every k-th held-out sample")
     args = ap.parse_args()
-    seg = UNetSegmenter(args.model, threads=1)
-    res = evaluate(args.data, seg)
-    res["timing"] = timing(seg)
+    seg = UNetSegmenter(args.model, threads=1, refine=not args.no_refine)
+    res = evaluate(args.data, seg, every=args.every)
+    res["refine"] = not args.no_refine
+    res["timing"] = timing(seg, args.data, time_model=args.time_model)
     res["model"] = str(args.model)
     print_table(res)
     if args.json:

@@ -26,7 +26,7 @@ def soft_target(label: np.ndarray, size: tuple[int, int], n_classes: int) -> np.
     frac = cv2.resize(onehot, size, interpolation=cv2.INTER_AREA).reshape(
         size[1], size[0], n_classes
     )
-    frac /= np.maximum(frac.sum(axis=-1, keepdims=True), 1e-6)
+    frac = frac / np.maximum(frac.sum(axis=-1, keepdims=True), 1e-6)
     return np.round(TARGET_SCALE * frac.transpose(2, 0, 1)).astype(np.uint8)
 
 

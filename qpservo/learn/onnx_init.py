@@ -11,6 +11,7 @@ otherwise replace the identity on the first step.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,13 +24,14 @@ class OnnxInitError(RuntimeError):
     """An ONNX file does not fit the U-Net it should initialise (which file, why)."""
 
 
-def _execution_order(model: UNet) -> list[tuple[nn.Module, nn.BatchNorm2d | None]]:
-    """The model's convolutions in forward order, each with the BatchNorm after it."""
+def _execution_order(model: UNet) -> list[tuple[Any, Any]]:
+    """The model's convolutions in forward order, each with the BatchNorm after it (or
+    None)."""
 
-    def block(seq: nn.Sequential) -> list:
+    def block(seq: Any) -> list:
         return [(seq[0], seq[1]), (seq[3], seq[4])]
 
-    out: list = []
+    out: list[tuple[Any, Any]] = []
     for blk in model.down:
         out += block(blk)
     out += block(model.bottom)

@@ -174,7 +174,7 @@ def train(
     )
 
 
-def _initial_weights(model: nn.Module, init: str | Path | None) -> bool:
+def _initial_weights(model: UNet, init: str | Path | None) -> bool:
     """Load ``init`` (a .pt checkpoint or an .onnx) into ``model``; True for an ONNX start
     (its BatchNorms must stay frozen, ``onnx_init``)."""
     if init is None:
