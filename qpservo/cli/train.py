@@ -68,7 +68,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.crop is not None:
             _size(args.crop)
     except ValueError:
-        print(f"qpservo train-seg: --size/--crop expect WxH, got {args.size!r}", file=sys.stderr)
+        print(
+            f"qpservo train-seg: --size and --crop expect WxH, got {args.size!r} and {args.crop!r}",
+            file=sys.stderr,
+        )
         return 2
     try:
         res = train(

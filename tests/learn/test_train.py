@@ -44,3 +44,15 @@ def test_class_weights_and_bad_weighting(tiny_data, tmp_path):
     assert w[0] < w[1] < w[2] and np.isclose(w.mean(), 1.0)
     with pytest.raises(ValueError, match="weighting"):
         train(tiny_data, tmp_path / "m.onnx", size=(64, 48), steps=1, weighting="cubic")
+
+
+def test_train_seg_cli_rejects_a_bad_crop_and_a_mismatched_resume(tiny_data, tmp_path, capsys):
+    pytest.importorskip("torch")
+    out = str(tmp_path / "m.onnx")
+    base = ["train-seg", "--data", str(tiny_data), "--out", out, "--size", "64x48"]
+    assert main([*base, "--crop", "12"]) == 2
+    assert "WxH" in capsys.readouterr().err
+    ck = str(tmp_path / "c.pt")
+    assert main([*base, "--steps", "2", "--batch", "2", "--checkpoint", ck]) == 0
+    assert main([*base, "--steps", "3", "--batch", "2", "--checkpoint", ck]) == 2
+    assert "other settings" in capsys.readouterr().err
