@@ -141,7 +141,7 @@ def timing(seg: UNetSegmenter, data: str, *, reps: int = 30, time_model: str | N
             cpu.append(1e3 * (time.process_time() - c0))
         return {"wall_ms": float(np.median(wall)), "cpu_ms": float(np.median(cpu))}
 
-    out = {
+    out: dict = {
         "input_size": [w, h],
         "net": med(lambda: seg.logits(small)),
         "segment_640x480_raw": med(lambda: raw.segment(frame)),
@@ -155,8 +155,9 @@ def timing(seg: UNetSegmenter, data: str, *, reps: int = 30, time_model: str | N
         other = UNetSegmenter(time_model)
         ow, oh = other.info.input_size
         img = rng.integers(0, 256, (oh, ow, 3), dtype=np.uint8)
-        out["time_model"] = {"path": time_model, "input_size": [ow, oh]}
-        out["time_model"] |= med(lambda: other.logits(img))
+        out["time_model"] = {"path": time_model, "input_size": [ow, oh]} | med(
+            lambda: other.logits(img)
+        )
     return out
 
 
