@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from qpservo.control.servo import StereoServo  # noqa: E402
+from qpservo.errors import QPServoError  # noqa: E402
 from qpservo.run.metrics import EpisodeMetrics  # noqa: E402
 from qpservo.run.runner import EpisodeOptions, run_episode  # noqa: E402
 from qpservo.task.spec import Task  # noqa: E402
@@ -67,7 +68,10 @@ def episode(task_name: str, light: float, segmenter: str, trial: int, probe: _Pr
     )
     probe.dist, probe.last_y = [], None
     opts = EpisodeOptions(seed=0, trial=trial, video=False, progress=False, plots=False)
-    r = run_episode(t, out_dir=None, options=opts)
+    try:
+        r = run_episode(t, out_dir=None, options=opts)
+    except (QPServoError, ValueError, RuntimeError) as exc:  # e.g. the selector fails
+        r = {"success": False, "status": f"error: {exc}", "ticks": 0}
     d = np.array(probe.dist)
     return {
         "task": task_name,
@@ -104,7 +108,10 @@ def main() -> int:
                 med, p90 = r["track_px_median"], r["track_px_p90"]
                 cell = "-" if med is None else f"median {med:.2f}  p90 {p90:.2f}"
                 ok = "yes" if r["success"] else "no"
-                print(f"{name:<9} {light:>5} {seg:<5} {ok:>3} {r['ticks']:>5}  {cell}", flush=True)
+                line = f"{name:<9} {light:>5} {seg:<5} {ok:>3} {r['ticks']:>5}  {cell}"
+                if str(r["status"]).startswith("error"):
+                    line += f"  ({r['status']})"
+                print(line, flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0
