@@ -102,7 +102,10 @@ def episode(task: Task, faults: list[Fault], *, seed: int, trial: int, size) -> 
     opts = EpisodeOptions(
         seed=seed, trial=trial, image_size=size, progress=False, video=False, plots=False
     )
-    r = run_episode(task, out_dir=None, options=opts, wrap=wrap)
+    try:
+        r = run_episode(task, out_dir=None, options=opts, wrap=wrap)
+    except Exception as exc:  # the loop stopped the arm and re-raised: a crash is a finding
+        return _crashed(exc, held["w"])
     w = held["w"]
     bound = task.controller.max_speed_m_s
     force = r.get("true_peak_contact_force_before_insertion_N") or 0.0
@@ -128,6 +131,23 @@ def episode(task: Task, faults: list[Fault], *, seed: int, trial: int, size) -> 
         "camera_moved": r.get("camera_moved"),
         "blind_holds": len(r.get("blind_holds") or []),
         "sim_time_s": r.get("sim_time_s"),
+    }
+
+
+def _crashed(exc: Exception, w: FaultyWorld) -> dict:
+    """A crashed episode: counted as unsafe (its stop was not checked), the campaign goes on."""
+    return {
+        "success": False,
+        "status": "crashed",
+        "stop_reason": f"{type(exc).__name__}: {exc}",
+        "unsafe": [f"crashed ({type(exc).__name__})"],
+        "max_peg_speed_m_s": w.max_peg_speed_m_s,
+        "peak_force_before_insertion_N": 0.0,
+        "estimate_error": None,
+        "true_sse_px": None,
+        "camera_moved": None,
+        "blind_holds": 0,
+        "sim_time_s": None,
     }
 
 

@@ -19,6 +19,7 @@ The hierarchy (each class lives beside the code that raises it)::
       ChatError (RuntimeError)          qpservo.selectors      the chat endpoint failed
       InfeasibleTick (RuntimeError)     qpservo.qp             a QP tick cannot hold its rows
       EpisodeAbort (RuntimeError)       qpservo.run            the loop cannot go on
+      BehindCamera (ValueError)         qpservo.model.camera   a point projects behind a camera
 """
 
 from __future__ import annotations

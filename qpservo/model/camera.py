@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import rq
 
+from qpservo.errors import QPServoError
 from relations.names import VIEWS
 
 SIDES = VIEWS  # the views, in the relations' column order
@@ -33,11 +34,17 @@ def depth(M: np.ndarray, p: np.ndarray) -> float:
     return float(M[2, :3] @ p + M[2, 3])
 
 
+class BehindCamera(QPServoError, ValueError):
+    """A point projected through a matrix that has it behind the camera (with an estimated
+    matrix: the estimate no longer describes the camera)."""
+
+
 def project(M: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Pixel coordinates ``[u, v]`` (2,) of the base-frame point ``p`` (3,) [px]."""
+    """Pixel coordinates ``[u, v]`` (2,) of the base-frame point ``p`` (3,) [px]; raises
+    :class:`BehindCamera` when ``p`` is not in front of the camera."""
     h = M[:, :3] @ p + M[:, 3]
     if h[2] <= 0.0:
-        raise ValueError(f"point {p} is behind the camera (depth {h[2]:.3g} <= 0)")
+        raise BehindCamera(f"point {p} is behind the camera (depth {h[2]:.3g} <= 0)")
     return h[:2] / h[2]
 
 

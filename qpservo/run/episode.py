@@ -22,7 +22,7 @@ import numpy as np
 
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
-from qpservo.model.camera import SIDES, project, relative_error
+from qpservo.model.camera import SIDES, BehindCamera, project, relative_error
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
 from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
@@ -252,6 +252,8 @@ class Episode:
             raise
         except EpisodeAbort as exc:
             return self._finish("failed", str(exc))
+        except BehindCamera as exc:  # a diverged estimate: a safe stop, not a crash
+            return self._finish("failed", f"the camera estimate diverged: {exc}")
         except Exception as exc:
             self._finish("crashed", f"{type(exc).__name__}: {exc}")
             raise

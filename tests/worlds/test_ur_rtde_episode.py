@@ -130,3 +130,28 @@ def test_lost_camera_ends_in_speedstop(monkeypatch, tmp_path, views):
     assert report["status"] == "failed"
     assert "camera 'left': grab failed" in report["stop_reason"]
     _check_ends_stopped(double, caps)
+
+
+def test_a_diverged_estimate_is_a_safe_stop_not_a_crash(monkeypatch, tmp_path, views):
+    """A point the loop projects falls behind an estimated camera (a camera estimate gone
+    wrong, e.g. learned from an occluder the tracker latched onto): the episode stops the
+    arm and fails with the reason, instead of crashing."""
+    import qpservo.run.episode as episode
+    from qpservo.model.camera import BehindCamera
+
+    calls = {"n": 0}
+    real = episode.project
+
+    def project(M, p):
+        calls["n"] += 1
+        if calls["n"] > 6:
+            raise BehindCamera(f"point {p} is behind the camera (depth -0.001 <= 0)")
+        return real(M, p)
+
+    monkeypatch.setattr(episode, "project", project)
+    double, caps, report, error = _run(monkeypatch, tmp_path, views, Script())
+    assert error is None, error
+    assert report["status"] == "failed"
+    assert "the camera estimate diverged" in report["stop_reason"]
+    assert "speedJ" in double.log.names("control")
+    _check_ends_stopped(double, caps)
