@@ -40,9 +40,7 @@ def test_an_exception_in_the_block_ends_the_running_workers():
             raise KeyboardInterrupt
     assert pids and not _wait_dead(pids, 5.0)
     assert time.monotonic() - t0 < 60  # not the 2 x 120 s the sleeps would take
-    # the pool hands one job beyond its workers to its call queue early (marked running);
-    # the rest were never started and are cancelled
-    assert sum(f.cancelled() for f in futs) >= 1
+    assert not any(f.done() and not f.cancelled() and f.exception() is None for f in futs)
 
 
 SCRIPT = """
