@@ -27,6 +27,8 @@ class TickRecord:
     barrier_min_px: float  # smallest relation value h = b - A s (inf when none) [px]
     qd: np.ndarray  # (n,) the command [rad/s]
     qd_nom: np.ndarray  # (n,) the nominal law's joint velocity [rad/s]
+    #: the hard rows conflicted within one tick's reach; planned without the reach row
+    reach_relaxed: bool = False
 
     @property
     def active(self) -> tuple[str, ...]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -185,10 +186,23 @@ class StereoServo:
         res = solve(
             problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
+        reach_relaxed = False
+        if res.status == "failed" and qd_meas is not None:
+            # the hard rows conflict within one tick's reach (e.g. the first tick, at rest,
+            # with the peg inside the field-of-view margin): plan past it rather than stop;
+            # the speed rows still bound the velocity, the robot takes longer to reach it
+            ctx = replace(ctx, qd_now=None)
+            relaxed = self._build(ctx, qd_nom, providers)
+            res2 = solve(
+                relaxed, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
+            )
+            if res2.status != "failed":
+                problem, res, reach_relaxed = relaxed, res2, True
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
-        rec = self._record(res, problem, ctx, dY, qd_nom, (t0, t1, t2, t3), barrier)
+        times = (t0, t1, t2, t3)
+        rec = self._record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
@@ -310,6 +324,7 @@ class StereoServo:
         qd_nom: np.ndarray,
         times: tuple[float, float, float, float],
         barrier: RelationBarrier | None,
+        reach_relaxed: bool = False,
     ) -> TickRecord:
         """The tick's record; the barrier values are the ones its rows computed."""
         t0, t1, t2, t3 = times
@@ -342,4 +357,5 @@ class StereoServo:
             barrier_min_px=hmin,
             qd=res.x,
             qd_nom=qd_nom,
+            reach_relaxed=reach_relaxed,
         )

@@ -133,6 +133,7 @@ class Episode:
         self._ident_t0: float | None = None
         self._ident_done = False
         self._qd_sent: np.ndarray | None = None  # the command sent at the last tick
+        self.reach_relaxed_ticks = 0  # ticks planned past one tick's reach (hard rows conflict)
         self._t_wall0 = time.perf_counter()
 
     @property
@@ -354,6 +355,7 @@ class Episode:
                     f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
                     f"{', '.join(rec.violated) or '-'}"
                 )
+            self.reach_relaxed_ticks += rec.reach_relaxed
             stop = self.infeasible.on_tick(t, spec.name, rec)
             if stop is not None:
                 self._abort(stop)
@@ -468,6 +470,7 @@ class Episode:
             "camera_moved": [e.as_dict() for e in moved],
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
+            "reach_relaxed_ticks": self.reach_relaxed_ticks,
             **self.guard.fields(),
             **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,

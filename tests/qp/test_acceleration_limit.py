@@ -90,3 +90,31 @@ def test_commands_are_reached_within_the_tick_and_realised_speed_holds(with_row)
         assert max(speeds) <= v_max * (1 + 1e-9)
     else:  # the test can fail: without the row the robot lags its commands
         assert max(lags) > 0.05
+
+
+def test_a_tick_whose_hard_rows_conflict_within_reach_is_planned_past_it():
+    """From rest, the peg 15 px inside the 20 px field-of-view margin: the barrier asks for
+    more image speed than one tick's reach gives. The servo plans without the reach row
+    (the record says so) instead of failing the tick; with enough reach it does not."""
+    from qpservo.control import Goal, StereoServo
+    from qpservo.model.camera import project
+    from qpservo.model.point_mass import PointMassModel
+    from qpservo.settings.controller import ControllerSettings
+    from qpservo.testing.kinsim import make_scene
+
+    sc = make_scene(0)
+    M = {s: sc.cams[s].M for s in ("left", "right")}
+    p = sc.p0.copy()
+    y = {s: project(M[s], p) for s in M}
+    y["left"] = np.array([5.0, y["left"][1]])  # measured 5 px from the image's left edge
+    yh = {s: project(M[s], sc.hole) for s in M}
+    goal = Goal({s: y[s] + np.array([30.0, 0.0]) for s in M})
+
+    def tick(a_max):
+        settings = ControllerSettings(joint_acceleration_rad_s2=a_max, law="calibrated")
+        servo = StereoServo(PointMassModel(), M["left"], M["right"], settings, M_true=M)
+        return servo.tick(p, y, yh, goal, 1 / 30, qd_now=np.zeros(3))[1]
+
+    tight = tick(1e-4)  # [m/s^2]: a reach of 3 um/s
+    assert tight.status != "failed" and tight.reach_relaxed
+    assert tick(50.0).reach_relaxed is False
