@@ -183,21 +183,7 @@ class StereoServo:
         problem = self._build(ctx, qd_nom, providers)
         t2 = time.perf_counter()
         s = self.settings
-        res = solve(
-            problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
-        )
-        reach_relaxed = False
-        if res.status == "failed" and qd_meas is not None:
-            # the hard rows conflict within one tick's reach (e.g. the first tick, at rest,
-            # with the peg inside the field-of-view margin): plan past it rather than stop;
-            # the speed rows still bound the velocity, the robot takes longer to reach it
-            ctx = replace(ctx, qd_now=None)
-            relaxed = self._build(ctx, qd_nom, providers)
-            res2 = solve(
-                relaxed, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
-            )
-            if res2.status != "failed":
-                problem, res, reach_relaxed = relaxed, res2, True
+        problem, res, ctx, reach_relaxed = self._solve(problem, ctx, qd_nom, providers)
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
@@ -206,6 +192,29 @@ class StereoServo:
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
+    def _solve(
+        self, problem: QPProblem, ctx: TickContext, qd_nom: np.ndarray, providers: list
+    ) -> tuple[QPProblem, QPResult, TickContext, bool]:
+        """Solve the tick's QP. When its hard rows conflict within one tick's reach (e.g.
+        the first tick, at rest, with the peg inside the field-of-view margin), plan past the
+        reach row rather than stop: the speed rows still bound the velocity, the robot takes
+        longer to reach it. Returns the problem solved, its result, its context and whether
+        the reach row was dropped."""
+        s = self.settings
+        res = solve(
+            problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
+        )
+        if res.status != "failed" or ctx.qd_now is None:
+            return problem, res, ctx, False
+        ctx2 = replace(ctx, qd_now=None)
+        relaxed = self._build(ctx2, qd_nom, providers)
+        res2 = solve(
+            relaxed, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
+        )
+        if res2.status == "failed":
+            return problem, res, ctx, False
+        return relaxed, res2, ctx2, True
+
     def _estimate(
         self, p: np.ndarray, Y: np.ndarray, dt: float, learn: Mapping[str, bool] | None = None
     ) -> _Cameras:

@@ -198,6 +198,19 @@ class Episode:
         if self.phase_hook is not None:
             self.phase_hook(name, t)
 
+    def _goal(self, t: float, p: np.ndarray, y_peg: Mapping[str, np.ndarray]) -> tuple:
+        """This tick's (goal, phase spec): the identification motion's while it runs, then
+        the phase machine's (a failed machine stops the arm and aborts)."""
+        assert self.machine is not None
+        if self._identifying(t):
+            assert self.identification is not None and self._ident_t0 is not None
+            return self.identification.goal(t - self._ident_t0, y_peg), IDENTIFICATION
+        goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
+        self._phase_log(t)
+        if self.machine.failed:
+            self._abort(self.machine.failed)
+        return goal, self.machine.phase
+
     def _end_phase_entry(self, t: float, reason: str | None) -> None:
         """Close the last ``phases`` entry; a scored run records the camera estimates'
         relative error at its end."""
@@ -321,16 +334,7 @@ class Episode:
                 images = self.last_images = self._capture()
                 continue
             self._blind_end(t)
-            if self._identifying(t):
-                assert self.identification is not None and self._ident_t0 is not None
-                goal = self.identification.goal(t - self._ident_t0, y_peg)
-                spec = IDENTIFICATION
-            else:
-                goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
-                self._phase_log(t)
-                if self.machine.failed:
-                    self._abort(self.machine.failed)
-                spec = self.machine.phase
+            goal, spec = self._goal(t, p, y_peg)
             if spec.kind == "release":
                 self._command(np.zeros(robot.dof))
                 if released_at is None:
