@@ -26,7 +26,7 @@ from qpservo.model.camera import SIDES, BehindCamera, project, relative_error
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
 from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
-from qpservo.run.identification import IdentificationMotion
+from qpservo.run.identification import IdentificationPhase
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
@@ -129,9 +129,7 @@ class Episode:
         self.step_detector = PegStepDetector()
         self._prev_meas: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
         ident = servo.settings.identification
-        self.identification = IdentificationMotion(ident) if ident.duration_s > 0 else None
-        self._ident_t0: float | None = None
-        self._ident_done = False
+        self.identification = IdentificationPhase(ident) if ident.duration_s > 0 else None
         self._qd_sent: np.ndarray | None = None  # the command sent at the last tick
         self.reach_relaxed_ticks = 0  # ticks planned past one tick's reach (hard rows conflict)
         self._t_wall0 = time.perf_counter()
@@ -202,9 +200,9 @@ class Episode:
         """This tick's (goal, phase spec): the identification motion's while it runs, then
         the phase machine's (a failed machine stops the arm and aborts)."""
         assert self.machine is not None
-        if self._identifying(t):
-            assert self.identification is not None and self._ident_t0 is not None
-            return self.identification.goal(t - self._ident_t0, y_peg), IDENTIFICATION
+        ident = self._identification_goal(t, y_peg)
+        if ident is not None:
+            return ident, IDENTIFICATION
         goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
         self._phase_log(t)
         if self.machine.failed:
@@ -222,25 +220,22 @@ class Episode:
                 s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
             }
 
-    def _identifying(self, t: float) -> bool:
-        """Whether this tick belongs to the identification motion (task setting
-        ``controller.identification``); logs it as the first ``phases`` entry."""
+    def _identification_goal(self, t: float, y_peg: Mapping[str, np.ndarray]) -> Any:
+        """The identification motion's goal while it runs (task setting
+        ``controller.identification``), logged as the first ``phases`` entry; else None."""
         ident = self.identification
-        if ident is None or self._ident_done:
-            return False
-        if self._ident_t0 is None:
-            self._ident_t0 = t
-            self.phases.append(
-                {"name": "identification", "kind": "identification", "start_s": t}
-                | {"end_s": None, "reason": None}
-            )
+        if ident is None or ident.done:
+            return None
+        first = ident.t0 is None
+        goal = ident.goal(t, y_peg)
+        if first:
+            entry = {"name": "identification", "kind": "identification", "start_s": t}
+            self.phases.append(entry | {"end_s": None, "reason": None})
             self.report.update(phases=self.phases)
             self.report.flush()
-        if t - self._ident_t0 < ident.duration_s:
-            return True
-        self._ident_done = True
-        self._end_phase_entry(t, f"{ident.duration_s:g} s identification motion done")
-        return False
+        if goal is None:
+            self._end_phase_entry(t, ident.reason)
+        return goal
 
     def _last_event(self) -> str | None:
         assert self.machine is not None

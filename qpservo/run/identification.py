@@ -62,3 +62,28 @@ class IdentificationMotion:
             feedforward_m_s=self.velocity(t),
             name="identification",
         )
+
+
+class IdentificationPhase:
+    """The motion's place in one episode: it runs from the first tick asked for
+    ``duration_s``, then never again."""
+
+    def __init__(self, settings: IdentificationSettings) -> None:
+        self.motion = IdentificationMotion(settings)
+        self.t0: float | None = None  # loop time it began [s]
+        self.done = False
+
+    @property
+    def reason(self) -> str:
+        return f"{self.motion.duration_s:g} s identification motion done"
+
+    def goal(self, t: float, y_peg) -> Goal | None:
+        """This tick's goal while the motion runs; None from the tick it is over."""
+        if self.done:
+            return None
+        if self.t0 is None:
+            self.t0 = t
+        if t - self.t0 < self.motion.duration_s:
+            return self.motion.goal(t - self.t0, y_peg)
+        self.done = True
+        return None
