@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qpservo.run.port_bench import _f
 from qpservo.settings.lighting import LIGHTING_PRESETS
 
 CHAINS = (
@@ -120,10 +121,6 @@ def aggregate_lighting(results: Sequence[tuple[str, str, str, int, dict]]) -> li
 def _short(reason) -> str:
     s = str(reason)
     return s.split(" (")[0] if s.startswith("port lost") else s.split(":")[0]
-
-
-def _f(x, nd=2) -> str:
-    return "–" if x is None else f"{x:.{nd}f}"
 
 
 def markdown_lighting_table(rows: Sequence[dict]) -> str:
