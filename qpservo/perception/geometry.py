@@ -157,3 +157,62 @@ def quarter_turn(conic: np.ndarray) -> np.ndarray:
     a = evecs @ np.diag(np.sqrt(evals)) @ evecs.T
     r90 = np.array([[0.0, -1.0], [1.0, 0.0]])
     return a @ r90 @ np.linalg.inv(a)
+
+
+def fit_ellipse(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ellipse through points (N, 2) [px] (direct least squares): its centre (2,) and its
+    shape Q (2, 2), (x - c)^T Q (x - c) = 1 [1/px^2]; raises SemanticError."""
+    if len(pts) < 6:
+        raise SemanticError(f"too few points ({len(pts)}) for an ellipse fit")
+    (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts.astype(np.float32))
+    if not min(w, h) > 0:
+        raise SemanticError("degenerate ellipse fit")
+    t = np.radians(ang)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    return np.array([cx, cy], float), rot @ np.diag([4.0 / w**2, 4.0 / h**2]) @ rot.T
+
+
+def pole_center(center: np.ndarray, shape: np.ndarray, horizon: np.ndarray) -> np.ndarray:
+    """Image (2,) [px] of the centre of a circle whose image is the ellipse (``center``
+    (2,), ``shape`` Q (2, 2), see ``fit_ellipse``) in a plane whose vanishing line is
+    ``horizon`` (3,), a u + b v + c = 0: the pole of the vanishing line, which under
+    perspective is not the ellipse's centre (it lies b^2 / D towards the horizon, b the
+    semi-axis towards it, D the distance to it). Without perspective (the line at
+    infinity) it is the centre."""
+    n, k = horizon[:2], float(horizon[:2] @ center + horizon[2])
+    if abs(k) < 1e-9:
+        raise SemanticError("the ellipse's centre lies on the vanishing line")
+    return center - np.linalg.solve(shape, n) / k
+
+
+def horizon_of_concentric(
+    center: np.ndarray, shape: np.ndarray, arc: np.ndarray, *, f_scale_px: float = 0.5
+) -> np.ndarray | None:
+    """The vanishing line (3,) of the plane of two concentric circles: the inner one's image
+    is the ellipse (``center``, ``shape``), ``arc`` (K, 2) [px] are points of the outer one's
+    image (any part of it). The outer image conic is C_in - n n^T with n parallel to the
+    vanishing line (the pencil of concentric circles), so n (3 numbers) is fitted to the
+    arc (Sampson distance, robust loss) from the affine start n = (0, 0, R/r - ...).
+    None when the arc is too short or the fit does not explain it."""
+    from scipy.optimize import least_squares
+
+    if len(arc) < 12:
+        return None
+    q = shape
+    c_in = np.block([[q, -(q @ center)[:, None]], [-(center @ q)[None], center @ q @ center - 1]])
+    x = np.c_[arc, np.ones(len(arc))]
+    s = max(float(np.abs(arc - center).max()), 1.0)  # scale n's linear part to pixels
+    k0 = np.sqrt(max(float(np.median(np.einsum("ni,ij,nj->n", x, c_in, x))), 1e-6))
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        n = np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])
+        c = c_in - np.outer(n, n)
+        alg = np.einsum("ni,ij,nj->n", x, c, x)
+        grad = 2 * (x @ c)[:, :2]
+        return alg / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
+
+    r = least_squares(resid, np.array([0.0, 0.0, k0]), loss="soft_l1", f_scale=f_scale_px)
+    if not r.success or np.median(np.abs(r.fun)) > 0.5:
+        return None
+    p = r.x
+    return np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])

@@ -20,7 +20,10 @@ from qpservo.perception.geometry import (
     apply_homography,
     closed_polygon_vertices,
     diagonals_intersection,
+    fit_ellipse,
+    horizon_of_concentric,
     plane_conic,
+    pole_center,
     polyline_distance,
     unit_polygon,
 )
@@ -32,22 +35,63 @@ class HolePlane:
     """The hole fixture's top plane as one view sees it.
 
     conic: ``plane_conic`` (2, 2), the opening's ellipse (its foreshortening);
-    homography: ``plane_homography`` (3, 3) for a polygonal opening, else None."""
+    homography: ``plane_homography`` (3, 3) for a polygonal opening, else None;
+    horizon: the vanishing line (3,) of horizontal planes, a u + b v + c = 0 (from the
+    homography, or from the fixture's outer top edge around a round opening), else None.
+    The images of circle centres on horizontal planes (the opening's, the peg's bottom
+    face's) are the poles of this line (``geometry.pole_center``), not ellipse centres."""
 
     conic: np.ndarray
     homography: np.ndarray | None = None
+    horizon: np.ndarray | None = None
 
 
-def hole_plane(rim: np.ndarray, shape: str) -> HolePlane:
-    """HolePlane from the opening's rim contour (M, 2) [px] and the hole's shape name."""
+def hole_plane(
+    rim: np.ndarray,
+    shape: str,
+    *,
+    outer: np.ndarray | None = None,
+    occluder: np.ndarray | None = None,
+) -> HolePlane:
+    """HolePlane from the opening's rim contour (M, 2) [px] and the hole's shape name.
+
+    outer: the fixture mask's outer contour (K, 2) [px]; around a round opening, its far
+    arc (the top face's outer edge, concentric with the rim) gives the horizon. occluder:
+    (H, W) bool mask of what may cover that edge (the peg)."""
     n_sides = {"square": 4, "hexagon": 6}.get(shape)
-    homography = None
+    homography = horizon = None
     if n_sides is not None:
         try:
             homography = plane_homography(rim, n_sides)
         except SemanticError:
             homography = None
-    return HolePlane(plane_conic(rim), homography)
+    if homography is not None:
+        horizon = np.linalg.inv(homography).T @ np.array([0.0, 0.0, 1.0])
+    elif outer is not None and len(rim) >= 12:
+        center, q = fit_ellipse(rim)
+        horizon = horizon_of_concentric(center, q, far_arc(outer, occluder=occluder))
+    return HolePlane(plane_conic(rim), homography, horizon)
+
+
+def far_arc(outer: np.ndarray, *, occluder: np.ndarray | None = None, margin_px: float = 3.0):
+    """The far part (K, 2) of a fixture's outer contour (N, 2) [px]: the top face's outer
+    edge above the tangent points of the side silhouette (below them the contour runs down
+    the outer wall and along its foot), without points within ``margin_px`` of the occluder."""
+    if len(outer) < 12:
+        return np.zeros((0, 2))
+    u = outer[:, 0]
+    tangent_v = []
+    for side in (u <= u.min() + 0.75, u >= u.max() - 0.75):
+        tangent_v.append(outer[side, 1].min())
+    sel = outer[:, 1] < min(tangent_v) - margin_px
+    if occluder is not None and occluder.any():
+        k = 2 * int(np.ceil(margin_px)) + 1
+        occ = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+        h, w = occ.shape
+        ui = np.clip(np.round(outer[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.round(outer[:, 1]).astype(int), 0, h - 1)
+        sel &= ~occ[vi, ui]
+    return outer[sel]
 
 
 def plane_homography(hole_inner: np.ndarray, n_sides: int) -> np.ndarray:
@@ -85,6 +129,7 @@ def hole_points(
     mask: np.ndarray | None = None,
     occlusion_margin_px: int = 3,
     min_visible: float = 0.6,
+    horizon: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Named semantic points of the hole opening from the red mask's inner contours.
 
@@ -92,6 +137,9 @@ def hole_points(
     occluder: (H, W) bool mask of whatever may cover the rim (the peg), or None.
     mask: the fixture's (H, W) bool mask; with an occluder, the opening is taken from
     (mask | occluder) so a peg that cuts the red ring still leaves an inner contour.
+    horizon: the view's vanishing line of horizontal planes (``HolePlane.horizon``); a
+    round opening's centre is then the pole of that line, exact under perspective (without
+    it, the ellipse's centre, a few tenths of a pixel below the true centre's image).
     Raises SemanticError when the opening is not visible enough.
     """
     if mask is not None and occluder is not None and occluder.any():
@@ -122,16 +170,17 @@ def hole_points(
         verts = closed_polygon_vertices(rim, n_sides)
         center = diagonals_intersection(verts)
         vis = rim
-    elif frac > 0.995:
+    elif frac > 0.995 and horizon is None:
         m = cv2.moments(rim.astype(np.float32))
         if m["m00"] <= 0:
             raise SemanticError("hole opening has zero area")
         center = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
         vis = rim
     elif shape == "cylinder" and frac >= min_visible and visible.sum() >= 12:
-        (cx, cy), _, _ = cv2.fitEllipseDirect(rim[visible].astype(np.float32))
-        center = np.array([cx, cy], float)
         vis = rim[visible]
+        center, q = fit_ellipse(vis)
+        if horizon is not None:
+            center = pole_center(center, q, horizon)
     else:
         raise SemanticError(
             f"hole opening is {100 * (1 - frac):.0f}% occluded; cannot measure its centre"

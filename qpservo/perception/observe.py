@@ -76,14 +76,23 @@ def observe_view(task: Any, image: np.ndarray, view: str) -> ViewObservation:
     errors: dict[str, str] = {}
     plane = None
     try:
+        if not masks["hole"].inner:
+            raise SemanticError("hole fixture mask has no inner contour")
+        hole_pl = hole_plane(
+            masks["hole"].inner[0],
+            task.hole.shape,
+            outer=masks["hole"].outer,
+            occluder=masks["peg"].mask,
+        )
         sem["hole"] = hole_points(
             masks["hole"].inner,
             task.hole.shape,
             occluder=masks["peg"].mask,
             mask=masks["hole"].mask,
             occlusion_margin_px=settings.occlusion_margin_px,
+            horizon=hole_pl.horizon,
         )
-        plane = hole_plane(masks["hole"].inner[0], task.hole.shape)
+        plane = hole_pl  # (an occluded opening's rim does not give the plane)
     except (SemanticError, np.linalg.LinAlgError) as exc:
         errors["hole"] = str(exc)
     try:

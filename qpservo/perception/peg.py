@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpservo.perception.geometry import Line
+from qpservo.perception.geometry import Line, pole_center
 from qpservo.perception.hole import HolePlane
 from qpservo.perception.peg_outline import PegGeometry, axis_of, bottom_chain, side_lines
 from qpservo.perception.peg_polygon import (
@@ -55,7 +55,10 @@ def peg_geometry(
     if len(chain) < 6:
         raise SemanticError("peg silhouette has no visible bottom edge")
     if shape == "cylinder":
-        pts, face = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic), None
+        pts = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic)
+        face = None
+        if plane is not None and plane.horizon is not None:
+            pts["peg_bottom_center"] = _perspective_center(pts, axis, plane.horizon)
     else:
         sides = ((left, left_low), (right, right_low))
         pts, face = _polygon_points(contour, shape, chain, s, t, sides, axis, plane, face_hint)
@@ -141,6 +144,17 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
     pts["peg_bottom_center"] = center
     pts["peg_lowest"] = center + b * axis.direction
     return pts
+
+
+def _perspective_center(pts: dict, axis: Line, horizon: np.ndarray) -> np.ndarray:
+    """The bottom face's centre image as the pole of the horizon (``pole_center``) with
+    respect to the fitted bottom ellipse: conjugate semi-diameters half the chord between
+    the side lines' tangent points and (lowest point - centre) along the axis."""
+    c = pts["peg_bottom_center"]
+    half = 0.5 * (pts["peg_bottom_right"] - pts["peg_bottom_left"])
+    down = pts["peg_lowest"] - c
+    q_inv = np.outer(half, half) + np.outer(down, down)
+    return pole_center(c, np.linalg.inv(q_inv), horizon)
 
 
 def _polygon_points(contour, shape: str, chain, s, t, sides, axis: Line, plane, face_hint):

@@ -238,7 +238,7 @@ def segment_object(
     outer, inner = contours_of(mask)
     # sub-pixel where the semantic points need it: the peg's outline, the opening's rim
     sub = settings.subpixel_contours
-    if sub and name == "peg":
+    if sub:  # the peg's outline; the fixture's (its far top edge gives the horizon)
         outer = refine_contour(outer, image, name, inward=1.0)
     else:
         outer = _on_edge(outer, 1.0)

@@ -174,8 +174,33 @@ def measure_semantic(
         occluder=peg,
         mask=m.mask,
         occlusion_margin_px=st.occlusion_margin_px,
+        horizon=None if plane is None else _shifted_line(plane.horizon, off),
     )
     return pts["hole_top_center"] + off
+
+
+def _shifted_line(line: np.ndarray | None, off: np.ndarray) -> np.ndarray | None:
+    """A line (3,) of image coordinates in the coordinates of a window at ``off`` (2,)."""
+    if line is None:
+        return None
+    return np.array([line[0], line[1], line[2] + line[:2] @ off])
+
+
+def start_plane(
+    task: Any, image: np.ndarray, rim: np.ndarray | None, outer: np.ndarray | None
+) -> HolePlane | None:
+    """The hole's plane in one view from the start frame's fixture rim and outer contour
+    (the peg masked out of the outer edge), or None when it cannot be measured."""
+    if rim is None:
+        return None
+    try:
+        peg = segment_object(image, "peg", task.perception).mask
+    except SegmentationError:
+        peg = None
+    try:
+        return hole_plane(rim, task.hole.shape, outer=outer, occluder=peg)
+    except SemanticError:
+        return None
 
 
 class StereoTracker:
@@ -213,20 +238,16 @@ class StereoTracker:
             for v in VIEWS
         }
         self.rims: dict[str, np.ndarray | None] = {}
+        outers: dict[str, np.ndarray | None] = {}
         for v in VIEWS:  # the opening's rim, while no peg is over it (static afterwards)
             try:
-                inner = segment_object(images[v], "hole", self.settings).inner
-                self.rims[v] = inner[0] if inner else None
+                m = segment_object(images[v], "hole", self.settings)
+                self.rims[v] = m.inner[0] if m.inner else None
+                outers[v] = m.outer
             except SegmentationError:
-                self.rims[v] = None
+                self.rims[v] = outers[v] = None
         if planes is None:  # the opening's plane (see semantic.hole_plane)
-            planes = {}
-            for v in VIEWS:
-                try:
-                    rim = self.rims[v]
-                    planes[v] = None if rim is None else hole_plane(rim, task.hole.shape)
-                except SemanticError:
-                    planes[v] = None
+            planes = {v: start_plane(task, images[v], self.rims[v], outers[v]) for v in VIEWS}
         self.planes = planes
         self._memo: dict[str, dict[str, dict]] = {v: {o: {} for o in OBJECTS} for v in VIEWS}
         self.frames = 0

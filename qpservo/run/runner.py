@@ -150,11 +150,14 @@ def run_episode(
     out_dir: str | Path | None,
     options: EpisodeOptions = EpisodeOptions(),
     wrap: Callable[[Any], Any] | None = None,
+    on_frame: Callable[..., None] | None = None,
 ) -> dict:
     """Run one episode of the task (file or ``Task``) and return its report (also written
     to ``out_dir/report.json`` with the pictures, when ``out_dir`` is given). ``wrap``:
     applied to the opened world before the loop sees it (e.g.
-    :class:`qpservo.testing.faults.FaultyWorld` to inject faults)."""
+    :class:`qpservo.testing.faults.FaultyWorld` to inject faults). ``on_frame(t, images,
+    y_peg, y_hole, goal)``: called after every control tick with the points the tick used
+    (e.g. to compare them with the ground truth, ``benchmarks/true_sse_bench.py``)."""
     report = ReportWriter(
         out_dir,
         version=__version__,
@@ -172,7 +175,8 @@ def run_episode(
         options.world, spec, seed=options.seed, trial=options.trial, image_size=options.image_size
     )
     try:
-        return _run_in(world if wrap is None else wrap(world), spec, report, out_dir, options)
+        w = world if wrap is None else wrap(world)
+        return _run_in(w, spec, report, out_dir, options, on_frame=on_frame)
     finally:
         world.close()
 
@@ -181,13 +185,23 @@ def run_episode(
 run_episode_file = run_episode
 
 
-def _run_in(world: Any, task: Task, report: ReportWriter, out_dir, options: EpisodeOptions) -> dict:
+def _run_in(
+    world: Any,
+    task: Task,
+    report: ReportWriter,
+    out_dir,
+    options: EpisodeOptions,
+    *,
+    on_frame: Callable[..., None] | None = None,
+) -> dict:
     """Build the controller and the loop in an open world, run, write the pictures."""
     settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
     model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
     frames: list[np.ndarray] = []
 
     def frame_hook(t, images, y_peg, y_hole, goal) -> None:
+        if on_frame is not None:
+            on_frame(t, images, y_peg, y_hole, goal)
         every_third = int(round(t / world.control_period_s)) % 3 == 0
         if options.video and len(frames) < 600 and every_third:
             frames.append(annotated_pair(images, y_peg, y_hole, goal))

@@ -45,12 +45,21 @@ def servo_frames(
 
 def exact_planes(task, seg, *, supersample: int = 1) -> dict:
     """The hole plane of each view from an exact segmentation render (the hole unoccluded)."""
-    return {
-        v: hole_plane(
-            boundary_contours(seg[v]["hole"], supersample=supersample)[1][0], task.hole.shape
-        )
-        for v in VIEWS
-    }
+    out = {}
+    for v in VIEWS:
+        outer, inner = boundary_contours(seg[v]["hole"], supersample=supersample)
+        peg = _coarse(seg[v]["peg"], supersample)
+        out[v] = hole_plane(inner[0], task.hole.shape, outer=outer, occluder=peg)
+    return out
+
+
+def _coarse(mask, supersample: int):
+    """A fine (supersampled) bool mask at image resolution (any fine pixel set)."""
+    if supersample == 1:
+        return mask
+    h, w = mask.shape[0] // supersample, mask.shape[1] // supersample
+    fine = mask[: h * supersample, : w * supersample]
+    return fine.reshape(h, supersample, w, supersample).any(axis=(1, 3))
 
 
 def exact_semantic(task, seg, size, *, supersample: int = 1, planes=None) -> dict:
@@ -61,10 +70,16 @@ def exact_semantic(task, seg, size, *, supersample: int = 1, planes=None) -> dic
     out = {}
     for v in VIEWS:
         outer, _ = boundary_contours(seg[v]["peg"], supersample=supersample)
-        _, inner = boundary_contours(seg[v]["hole"] | seg[v]["peg"], supersample=supersample)
-        q = planes[v] if planes else hole_plane(inner[0], task.hole.shape)
+        hole_outer, inner = boundary_contours(
+            seg[v]["hole"] | seg[v]["peg"], supersample=supersample
+        )
+        if planes:
+            q = planes[v]
+        else:
+            peg = _coarse(seg[v]["peg"], supersample)
+            q = hole_plane(inner[0], task.hole.shape, outer=hole_outer, occluder=peg)
         try:  # (not measurable while the peg hides part of a polygonal rim)
-            hole = hole_points(inner, task.hole.shape)["hole_top_center"]
+            hole = hole_points(inner, task.hole.shape, horizon=q.horizon)["hole_top_center"]
         except SemanticError:
             hole = None
         out[v] = {
