@@ -10,6 +10,8 @@ import numpy as np
 
 from qpservo.perception.points import SemanticError
 
+MIN_HORIZON_DISTANCE = 3.0  # the horizon lies this many outer radii from the centre, or more
+
 
 @dataclass(frozen=True)
 class Line:
@@ -172,6 +174,13 @@ def fit_ellipse(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([cx, cy], float), rot @ np.diag([4.0 / w**2, 4.0 / h**2]) @ rot.T
 
 
+def ellipse_conic(center: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """The (3, 3) conic x^T C x = 0 (x = [u, v, 1]) of the ellipse (x - c)^T Q (x - c) = 1
+    (``center`` (2,), ``shape`` Q (2, 2)), negative inside."""
+    qc = shape @ center
+    return np.block([[shape, -qc[:, None]], [-qc[None], np.array([[center @ qc - 1.0]])]])
+
+
 def pole_center(center: np.ndarray, shape: np.ndarray, horizon: np.ndarray) -> np.ndarray:
     """Image (2,) [px] of the centre of a circle whose image is the ellipse (``center``
     (2,), ``shape`` Q (2, 2), see ``fit_ellipse``) in a plane whose vanishing line is
@@ -198,8 +207,7 @@ def horizon_of_concentric(
 
     if len(arc) < 12:
         return None
-    q = shape
-    c_in = np.block([[q, -(q @ center)[:, None]], [-(center @ q)[None], center @ q @ center - 1]])
+    c_in = ellipse_conic(center, shape)
     x = np.c_[arc, np.ones(len(arc))]
     s = max(float(np.abs(arc - center).max()), 1.0)  # scale n's linear part to pixels
     k0 = np.sqrt(max(float(np.median(np.einsum("ni,ij,nj->n", x, c_in, x))), 1e-6))
@@ -215,4 +223,32 @@ def horizon_of_concentric(
     if not r.success or np.median(np.abs(r.fun)) > 0.5:
         return None
     p = r.x
-    return np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])
+    line = np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])
+    # a camera that sees the outer circle from above has its horizon far outside it (the
+    # fixture spans a few degrees of view): a line through or near it is a bad fit
+    dist = abs(line @ np.r_[center, 1.0]) / max(float(np.hypot(*line[:2])), 1e-12)
+    return line if dist > MIN_HORIZON_DISTANCE * s else None
+
+
+def circle_homography(center: np.ndarray, shape: np.ndarray, horizon: np.ndarray) -> np.ndarray:
+    """Homography (3, 3) from a horizontal plane, in units of a circle's radius about its
+    centre, to the image, given the circle's image (the ellipse ``center`` (2,), ``shape``
+    Q (2, 2)) and the plane's vanishing line ``horizon`` (3,): P sends the horizon to
+    infinity (leaving the circle's image an ellipse, the affine image of the circle), the
+    ellipse's affine map A sends the unit circle onto it, H = P^-1 A. Fixed up to a rotation
+    of the plane, which a circle does not have; as ``plane_homography`` for a polygon."""
+    ln = horizon / horizon[2] if abs(horizon[2]) > 1e-12 else horizon
+    p = np.array([[1.0, 0, 0], [0, 1.0, 0], ln])
+    if abs(np.linalg.det(p)) < 1e-12:
+        raise SemanticError("the vanishing line passes through the image origin")
+    c3 = ellipse_conic(center, shape)
+    pinv = np.linalg.inv(p)
+    cp = pinv.T @ c3 @ pinv  # the conic after P
+    q = cp[:2, :2]
+    c = -np.linalg.solve(q, cp[:2, 2])
+    k = c @ q @ c - cp[2, 2]  # (x - c)^T Q (x - c) = k
+    if not k > 0 or np.linalg.det(q) <= 0:
+        raise SemanticError("the circle's image is not an ellipse after rectification")
+    evals, evecs = np.linalg.eigh(q / k)
+    a = evecs @ np.diag(1.0 / np.sqrt(evals)) @ evecs.T  # A A^T = (Q / k)^-1
+    return pinv @ np.block([[a, c[:, None]], [np.zeros((1, 2)), np.ones((1, 1))]])

@@ -18,6 +18,7 @@ import numpy as np
 
 from qpservo.perception.geometry import (
     apply_homography,
+    circle_homography,
     closed_polygon_vertices,
     diagonals_intersection,
     fit_ellipse,
@@ -35,7 +36,8 @@ class HolePlane:
     """The hole fixture's top plane as one view sees it.
 
     conic: ``plane_conic`` (2, 2), the opening's ellipse (its foreshortening);
-    homography: ``plane_homography`` (3, 3) for a polygonal opening, else None;
+    homography: ``plane_homography`` (3, 3) for a polygonal opening, ``circle_homography``
+    for a round one whose horizon was measured, else None;
     horizon: the vanishing line (3,) of horizontal planes, a u + b v + c = 0 (from the
     homography, or from the fixture's outer top edge around a round opening), else None.
     The images of circle centres on horizontal planes (the opening's, the peg's bottom
@@ -70,6 +72,8 @@ def hole_plane(
     elif outer is not None and len(rim) >= 12:
         center, q = fit_ellipse(rim)
         horizon = horizon_of_concentric(center, q, far_arc(outer, occluder=occluder))
+        if horizon is not None:
+            homography = circle_homography(center, q, horizon)
     return HolePlane(plane_conic(rim), homography, horizon)
 
 

@@ -24,6 +24,7 @@ from qpservo.perception.peg_polygon import (
 from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
 
 PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
+CIRCLE_SIDES = 48  # a circle as a regular polygon in the projective fit (0.2 % off round)
 
 
 def peg_geometry(
@@ -57,7 +58,11 @@ def peg_geometry(
     if shape == "cylinder":
         pts = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic)
         face = None
-        if plane is not None and plane.horizon is not None:
+        if plane is not None and plane.homography is not None:
+            fit = _circle_projective(contour, pts, left, right, axis, plane, face_hint)
+            if fit is not None:
+                pts["peg_bottom_center"], face = fit
+        if face is None and plane is not None and plane.horizon is not None:
             pts["peg_bottom_center"] = _perspective_center(pts, axis, plane.horizon)
     else:
         sides = ((left, left_low), (right, right_low))
@@ -144,6 +149,21 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
     pts["peg_bottom_center"] = center
     pts["peg_lowest"] = center + b * axis.direction
     return pts
+
+
+def _circle_projective(contour, pts: dict, left: Line, right: Line, axis: Line, plane, hint):
+    """The bottom face as the image of a circle in the hole's plane (``plane.homography``
+    composed with a similarity, exact under perspective: ``fit_polygon_projective`` with a
+    fine regular polygon), fitted to the bottom arc between the side lines and touching
+    both: (centre (2,) [px], solution (4,)) or None when the fit does not explain the arc."""
+    arc = chain_between(contour, pts["peg_bottom_left"], pts["peg_bottom_right"], axis)
+    bottom = arc[(np.abs(left.distance(arc)) > 1.0) & (np.abs(right.distance(arc)) > 1.0)]
+    if len(bottom) < 8:
+        return None
+    fit = fit_polygon_projective(
+        bottom, CIRCLE_SIDES, plane.homography, left, right, axis, hint=hint
+    )
+    return None if fit is None else (fit[0], fit[2])
 
 
 def _perspective_center(pts: dict, axis: Line, horizon: np.ndarray) -> np.ndarray:

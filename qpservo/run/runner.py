@@ -77,7 +77,9 @@ class _PegTracker:
         if plane is not None and plane.homography is not None:
             T = np.eye(3)
             T[:2, 2] = shift_px
-            self.tracker.planes[side] = replace(plane, homography=T @ plane.homography)
+            hz = plane.horizon
+            hz = None if hz is None else np.linalg.inv(T).T @ hz
+            self.tracker.planes[side] = replace(plane, homography=T @ plane.homography, horizon=hz)
 
     def update(self, images: Any) -> dict[str, np.ndarray | None]:
         states = self.tracker.update(images)

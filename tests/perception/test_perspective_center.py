@@ -80,3 +80,23 @@ def test_far_arc_keeps_the_top_edge_above_the_side_silhouette():
     outline = np.vstack([top[::-1], left, foot[::-1], right])
     arc = far_arc(outline)
     assert len(arc) > 100 and arc[:, 1].max() < 100 - 2.9
+
+
+def test_circle_homography_maps_parallel_circles_like_the_camera():
+    from qpservo.perception.geometry import (
+        apply_homography,
+        circle_homography,
+        polyline_distance,
+    )
+
+    m = _camera(45, 3)
+    c, q = fit_ellipse(_project(m, _circle((0.01, 0.0, 0.0), 0.0225)))
+    h = circle_homography(c, q, _horizon(m))
+    assert np.allclose(
+        apply_homography(h, np.zeros((1, 2))), _project(m, [[0.01, 0, 0]]), atol=1e-3
+    )
+    # a concentric circle twice as large, in plane units, lands on its image
+    a = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    mapped = apply_homography(h, 2 * np.c_[np.cos(a), np.sin(a)])
+    ring = _project(m, _circle((0.01, 0.0, 0.0), 0.045, n=4000))
+    assert polyline_distance(mapped, np.vstack([ring, ring[:1]])).max() < 0.01
