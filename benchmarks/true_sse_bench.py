@@ -24,6 +24,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -97,7 +98,7 @@ def episode_rows(n: int, n_light: int, tolerance_px: float) -> list[dict]:
         t0 = time.time()
         rep, log = run_recorded(_task(pair, tolerance_px), opts, light=light)
         idx = log.window("alignment", 0.3, 1 / 30.0)
-        row = {
+        row: dict[str, Any] = {
             "pair": pair,
             "seed": seed,
             "light": light,
@@ -157,6 +158,13 @@ def summarize_episodes(rows: list[dict]) -> dict:
             cell["true_sse_px"] = {**stats(sse), "mean": float(np.mean(sse))}
             cell["within_target"] = f"{sum(x <= TARGET_PX for x in sse)}/{len(sse)}"
             cell["tracked_sse_px"] = stats(trk)
+        bias = [
+            float(np.hypot(*np.subtract(r["peg_err_px"][v], r["hole_err_px"][v])))
+            for r in sel
+            for v in VIEWS
+            if r["peg_err_px"][v] is not None and r["hole_err_px"][v] is not None
+        ]
+        cell["point_sse_px"] = stats(bias) if bias else None
         for o in ("peg", "hole"):
             d = [
                 float(np.hypot(*r[f"{o}_err_px"][v]))
@@ -190,7 +198,8 @@ def _print_episodes(summ: dict, tol: float) -> None:
     )
     print(
         f"{'light':<6} {'n':>3} {'ok':>3} {'succ':>4}  {'true SSE':<20} {'<=0.3':>6} "
-        f"{'mean':>5}  {'tracked SSE':<20} {'|peg err|':<20} {'|hole err|':<20}"
+        f"{'mean':>5}  {'tracked SSE':<20} {'|peg err|':<20} {'|hole err|':<20} "
+        "|peg err - hole err|"
     )
     for k, c in summ.items():
         if "true_sse_px" not in c:
@@ -203,8 +212,13 @@ def _print_episodes(summ: dict, tol: float) -> None:
         print(
             f"{k:<6} {c['n']:>3} {c['ok']:>3} {c['success']:>4}  {f(c['true_sse_px']):<20} "
             f"{c['within_target']:>6} {c['true_sse_px']['mean']:5.2f}  "
-            f"{f(c['tracked_sse_px']):<20} {f(c['peg_err_px']):<20} {f(c['hole_err_px']):<20}"
+            f"{f(c['tracked_sse_px']):<20} {f(c['peg_err_px']):<20} {f(c['hole_err_px']):<20} "
+            f"{f(c['point_sse_px'])}"
         )
+    print(
+        "(|peg err - hole err|: the true SSE the two points' errors leave once the tracked "
+        "error is zero, i.e. perception's share)"
+    )
 
 
 def main() -> int:
@@ -225,8 +239,10 @@ def main() -> int:
         _print_episodes(esum, args.tolerance_px)
     print(f"\n(total {time.time() - t0:.0f} s)")
     if args.json:
-        out = {"static": {"summary": ssum, "rows": srows}, "episodes": {"summary": esum}}
-        out["episodes"]["rows"] = erows
+        out = {
+            "static": {"summary": ssum, "rows": srows},
+            "episodes": {"summary": esum, "rows": erows},
+        }
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
