@@ -3,10 +3,11 @@ opening, its homography) from the fixture's mask.
 
 The fixture's top face is red and the hole's walls and bottom are not, so the red mask has
 an inner contour, the opening's top rim. Its area centroid is the opening centre (affine
-images keep centroids; a polygonal rim's centre is its diagonals' meeting point, exact
-under perspective); rim points next to the peg are treated as occluded, and a partly
-occluded round rim is fitted with an ellipse on the visible arc. A polygonal rim that is
-occluded gives no value.
+images keep centroids; a polygonal rim's centre is the centre's image under the rim's
+fitted homography, exact under perspective; with the horizon, a round rim's centre is
+the pole of the horizon, exact too); rim points next to the peg are treated as occluded,
+and a partly occluded round rim is fitted with an ellipse on the visible arc. A polygonal
+rim that is occluded gives no value.
 """
 
 from __future__ import annotations
@@ -171,8 +172,10 @@ def hole_points(
     pts: dict[str, np.ndarray] = {}
     n_sides = {"square": 4, "hexagon": 6}.get(shape)
     if frac > 0.995 and n_sides is not None:
-        verts = closed_polygon_vertices(rim, n_sides)
-        center = diagonals_intersection(verts)
+        try:  # the whole rim's homography: less noisy than the corners' diagonals
+            center = apply_homography(plane_homography(rim, n_sides), np.zeros((1, 2)))[0]
+        except SemanticError:
+            center = diagonals_intersection(closed_polygon_vertices(rim, n_sides))
         vis = rim
     elif frac > 0.995 and horizon is None:
         m = cv2.moments(rim.astype(np.float32))

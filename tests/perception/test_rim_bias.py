@@ -50,3 +50,19 @@ def test_polygon_peg_point_near_the_rim_within_a_quarter_pixel(pair):
         pts = tracked_points(task, view)
     for v in ("left", "right"):
         assert np.hypot(*(pts[v]["peg"] - view.peg_px[v])) < 0.25
+
+
+def test_polygonal_hole_point_from_the_whole_rim():
+    """The start frame's hexagonal opening (the point the loop holds): the centre's image
+    under the rim's fitted homography, within 0.25 px (the corners' diagonals: 0.39 px in
+    the left view of seed 9002)."""
+    from qpservo.perception.observe import observe
+
+    task = Task.from_yaml("tasks/hexagon.yaml")
+    for trial, seed in ((None, 9002), (None, 9005), (1, 1)):
+        with sw.open_world(task, seed=seed, trial=trial) as w:
+            obs = observe(task, dict(zip(("left", "right"), w.capture(), strict=True)))
+            truth = w.truth()
+        for v in ("left", "right"):
+            err = obs[v].semantic["hole"]["hole_top_center"] - truth.hole_px[v]
+            assert np.hypot(*err) < 0.25, (seed, v, err)
