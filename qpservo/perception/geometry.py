@@ -10,6 +10,8 @@ import numpy as np
 
 from qpservo.perception.points import SemanticError
 
+MIN_HORIZON_DISTANCE = 3.0  # the horizon lies this many outer radii from the centre, or more
+
 
 @dataclass(frozen=True)
 class Line:
@@ -157,3 +159,96 @@ def quarter_turn(conic: np.ndarray) -> np.ndarray:
     a = evecs @ np.diag(np.sqrt(evals)) @ evecs.T
     r90 = np.array([[0.0, -1.0], [1.0, 0.0]])
     return a @ r90 @ np.linalg.inv(a)
+
+
+def fit_ellipse(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ellipse through points (N, 2) [px] (direct least squares): its centre (2,) and its
+    shape Q (2, 2), (x - c)^T Q (x - c) = 1 [1/px^2]; raises SemanticError."""
+    if len(pts) < 6:
+        raise SemanticError(f"too few points ({len(pts)}) for an ellipse fit")
+    (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts.astype(np.float32))
+    if not min(w, h) > 0:
+        raise SemanticError("degenerate ellipse fit")
+    t = np.radians(ang)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    return np.array([cx, cy], float), rot @ np.diag([4.0 / w**2, 4.0 / h**2]) @ rot.T
+
+
+def ellipse_conic(center: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """The (3, 3) conic x^T C x = 0 (x = [u, v, 1]) of the ellipse (x - c)^T Q (x - c) = 1
+    (``center`` (2,), ``shape`` Q (2, 2)), negative inside."""
+    qc = shape @ center
+    return np.block([[shape, -qc[:, None]], [-qc[None], np.array([[center @ qc - 1.0]])]])
+
+
+def pole_center(center: np.ndarray, shape: np.ndarray, horizon: np.ndarray) -> np.ndarray:
+    """Image (2,) [px] of the centre of a circle whose image is the ellipse (``center``
+    (2,), ``shape`` Q (2, 2), see ``fit_ellipse``) in a plane whose vanishing line is
+    ``horizon`` (3,), a u + b v + c = 0: the pole of the vanishing line, which under
+    perspective is not the ellipse's centre (it lies b^2 / D towards the horizon, b the
+    semi-axis towards it, D the distance to it). Without perspective (the line at
+    infinity) it is the centre."""
+    n, k = horizon[:2], float(horizon[:2] @ center + horizon[2])
+    if abs(k) < 1e-9:
+        raise SemanticError("the ellipse's centre lies on the vanishing line")
+    return center - np.linalg.solve(shape, n) / k
+
+
+def horizon_of_concentric(
+    center: np.ndarray, shape: np.ndarray, arc: np.ndarray, *, f_scale_px: float = 0.5
+) -> np.ndarray | None:
+    """The vanishing line (3,) of the plane of two concentric circles: the inner one's image
+    is the ellipse (``center``, ``shape``), ``arc`` (K, 2) [px] are points of the outer one's
+    image (any part of it). The outer image conic is C_in - n n^T with n parallel to the
+    vanishing line (the pencil of concentric circles), so n (3 numbers) is fitted to the
+    arc (Sampson distance, robust loss) from the affine start n = (0, 0, R/r - ...).
+    None when the arc is too short or the fit does not explain it."""
+    from scipy.optimize import least_squares
+
+    if len(arc) < 12:
+        return None
+    c_in = ellipse_conic(center, shape)
+    x = np.c_[arc, np.ones(len(arc))]
+    s = max(float(np.abs(arc - center).max()), 1.0)  # scale n's linear part to pixels
+    k0 = np.sqrt(max(float(np.median(np.einsum("ni,ij,nj->n", x, c_in, x))), 1e-6))
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        n = np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])
+        c = c_in - np.outer(n, n)
+        alg = np.einsum("ni,ij,nj->n", x, c, x)
+        grad = 2 * (x @ c)[:, :2]
+        return alg / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
+
+    r = least_squares(resid, np.array([0.0, 0.0, k0]), loss="soft_l1", f_scale=f_scale_px)
+    if not r.success or np.median(np.abs(r.fun)) > 0.5:
+        return None
+    p = r.x
+    line = np.array([p[0] / s, p[1] / s, p[2] - (p[0] * center[0] + p[1] * center[1]) / s])
+    # a camera that sees the outer circle from above has its horizon far outside it (the
+    # fixture spans a few degrees of view): a line through or near it is a bad fit
+    dist = abs(line @ np.r_[center, 1.0]) / max(float(np.hypot(*line[:2])), 1e-12)
+    return line if dist > MIN_HORIZON_DISTANCE * s else None
+
+
+def circle_homography(center: np.ndarray, shape: np.ndarray, horizon: np.ndarray) -> np.ndarray:
+    """Homography (3, 3) from a horizontal plane, in units of a circle's radius about its
+    centre, to the image, given the circle's image (the ellipse ``center`` (2,), ``shape``
+    Q (2, 2)) and the plane's vanishing line ``horizon`` (3,): P sends the horizon to
+    infinity (leaving the circle's image an ellipse, the affine image of the circle), the
+    ellipse's affine map A sends the unit circle onto it, H = P^-1 A. Fixed up to a rotation
+    of the plane, which a circle does not have; as ``plane_homography`` for a polygon."""
+    ln = horizon / horizon[2] if abs(horizon[2]) > 1e-12 else horizon
+    p = np.array([[1.0, 0, 0], [0, 1.0, 0], ln])
+    if abs(np.linalg.det(p)) < 1e-12:
+        raise SemanticError("the vanishing line passes through the image origin")
+    c3 = ellipse_conic(center, shape)
+    pinv = np.linalg.inv(p)
+    cp = pinv.T @ c3 @ pinv  # the conic after P
+    q = cp[:2, :2]
+    c = -np.linalg.solve(q, cp[:2, 2])
+    k = c @ q @ c - cp[2, 2]  # (x - c)^T Q (x - c) = k
+    if not k > 0 or np.linalg.det(q) <= 0:
+        raise SemanticError("the circle's image is not an ellipse after rectification")
+    evals, evecs = np.linalg.eigh(q / k)
+    a = evecs @ np.diag(1.0 / np.sqrt(evals)) @ evecs.T  # A A^T = (Q / k)^-1
+    return pinv @ np.block([[a, c[:, None]], [np.zeros((1, 2)), np.ones((1, 1))]])

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpservo.perception.geometry import Line
+from qpservo.perception.geometry import Line, pole_center
 from qpservo.perception.hole import HolePlane
 from qpservo.perception.peg_outline import PegGeometry, axis_of, bottom_chain, side_lines
 from qpservo.perception.peg_polygon import (
@@ -24,6 +24,7 @@ from qpservo.perception.peg_polygon import (
 from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
 
 PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
+CIRCLE_SIDES = 48  # a circle as a regular polygon in the projective fit (0.2 % off round)
 
 
 def peg_geometry(
@@ -55,7 +56,14 @@ def peg_geometry(
     if len(chain) < 6:
         raise SemanticError("peg silhouette has no visible bottom edge")
     if shape == "cylinder":
-        pts, face = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic), None
+        pts = _cylinder_points(contour, chain, s, left, right, axis, n_axis, conic)
+        face = None
+        if plane is not None and plane.homography is not None:
+            fit = _circle_projective(contour, pts, left, right, axis, plane, face_hint)
+            if fit is not None:
+                pts["peg_bottom_center"], face = fit
+        if face is None and plane is not None and plane.horizon is not None:
+            pts["peg_bottom_center"] = _perspective_center(pts, axis, plane.horizon)
     else:
         sides = ((left, left_low), (right, right_low))
         pts, face = _polygon_points(contour, shape, chain, s, t, sides, axis, plane, face_hint)
@@ -141,6 +149,32 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
     pts["peg_bottom_center"] = center
     pts["peg_lowest"] = center + b * axis.direction
     return pts
+
+
+def _circle_projective(contour, pts: dict, left: Line, right: Line, axis: Line, plane, hint):
+    """The bottom face as the image of a circle in the hole's plane (``plane.homography``
+    composed with a similarity, exact under perspective: ``fit_polygon_projective`` with a
+    fine regular polygon), fitted to the bottom arc between the side lines and touching
+    both: (centre (2,) [px], solution (4,)) or None when the fit does not explain the arc."""
+    arc = chain_between(contour, pts["peg_bottom_left"], pts["peg_bottom_right"], axis)
+    bottom = arc[(np.abs(left.distance(arc)) > 1.0) & (np.abs(right.distance(arc)) > 1.0)]
+    if len(bottom) < 8:
+        return None
+    fit = fit_polygon_projective(
+        bottom, CIRCLE_SIDES, plane.homography, left, right, axis, hint=hint
+    )
+    return None if fit is None else (fit[0], fit[2])
+
+
+def _perspective_center(pts: dict, axis: Line, horizon: np.ndarray) -> np.ndarray:
+    """The bottom face's centre image as the pole of the horizon (``pole_center``) with
+    respect to the fitted bottom ellipse: conjugate semi-diameters half the chord between
+    the side lines' tangent points and (lowest point - centre) along the axis."""
+    c = pts["peg_bottom_center"]
+    half = 0.5 * (pts["peg_bottom_right"] - pts["peg_bottom_left"])
+    down = pts["peg_lowest"] - c
+    q_inv = np.outer(half, half) + np.outer(down, down)
+    return pole_center(c, np.linalg.inv(q_inv), horizon)
 
 
 def _polygon_points(contour, shape: str, chain, s, t, sides, axis: Line, plane, face_hint):
