@@ -15,50 +15,34 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
-from qpservo.model.camera import SIDES, BehindCamera, project, relative_error
+from qpservo.model.camera import SIDES, BehindCamera, relative_error
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
-from qpservo.run.hole import CameraMotion, HoleMonitor, PegStepDetector
-from qpservo.run.identification import IdentificationPhase
+from qpservo.run.hole import CameraMotion, CameraWatch
+from qpservo.run.identification import IDENTIFICATION, IdentificationPhase
 from qpservo.run.infeasibility import InfeasibilityMonitor
+from qpservo.run.limits import LoopLimits
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
+from qpservo.run.phase_log import PhaseLog
 from qpservo.run.report import ReportWriter
 from qpservo.run.safety import (
+    BlindHold,
     ContactGuard,
     SafetySettings,
     Terminated,
     Watchdog,
-    stop_and_wait,
+    stop_on_exit,
     stop_robot,
 )
 
-#: the identification motion's ticks, as the metrics and the infeasibility monitor see them
-IDENTIFICATION = PhaseSpec("identification", "identification")
-
 __all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
-
-
-@dataclass(frozen=True)
-class LoopLimits:
-    """When the loop gives up or moves on."""
-
-    max_time_s: float = 90.0  # episode time limit [s]
-    release_wait_s: float = 0.5  # wait after opening the gripper [s]
-    max_lost_frames: int = 45  # consecutive frames a view may be lost (the arm waits stopped)
-    max_stale_frames: int = 3  # consecutive repeated frames before a view counts as lost
-    occlusion_guard_px: float = 8.0  # dead-reckon the peg this close above the hole [px]
-    progress_every_s: float = 0.5  # at most one progress line per this much sim time [s]
-    camera_moved_px: float = 2.0  # hole point shift that means a camera moved [px]
-    on_infeasible: str = "stop"  # persistent infeasible relations: stop | least_violating
-    infeasible_persist_s: float = 0.5  # ... after this long without progress [s]
 
 
 class Episode:
@@ -84,21 +68,17 @@ class Episode:
         scoring: Scoring | None = None,
         report: ReportWriter | None = None,
         seed: int = 0,
-        limits: LoopLimits = LoopLimits(),
+        limits: LoopLimits | None = None,
         safety: SafetySettings | None = None,
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
         phase_hook: Callable[[str, float], None] | None = None,
     ) -> None:
-        self.task = task
+        self.task, self.servo, self.selector = task, servo, selector
         self.robot, self.camera, self.clock = robot, camera, clock
-        self.servo = servo
-        self.selector = selector
-        self.tracker_factory = tracker_factory
-        self.scoring = scoring
+        self.tracker_factory, self.scoring, self.seed = tracker_factory, scoring, seed
         self.report = report or ReportWriter(None)
-        self.seed = seed
-        self.limits = limits
+        self.limits = limits = limits or LoopLimits()
         self.safety = safety = safety or SafetySettings()
         self.watchdog = Watchdog(
             robot,
@@ -111,28 +91,35 @@ class Episode:
             policy=limits.on_infeasible,  # type: ignore[arg-type]
             persist_s=limits.infeasible_persist_s,
         )
-        self.blind_holds: list[dict] = []  # the arm stopped for lost/stale views
-        self._blind: dict | None = None
-        self.progress = progress
-        self.frame_hook = frame_hook
-        self.phase_hook = phase_hook
+        self.blind = BlindHold(
+            robot, self.watchdog, deceleration_rad_s2=safety.stop_deceleration_rad_s2
+        )
+        self.progress, self.frame_hook, self.phase_hook = progress, frame_hook, phase_hook
         self.metrics = EpisodeMetrics()
+        self.phase_log = PhaseLog(
+            self.report, estimate_error=self._estimate_error if scoring is not None else None
+        )
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
-        self.phases: list[dict] = []
         self.first_images: dict[str, np.ndarray] | None = None
         self.last_images: dict[str, np.ndarray] | None = None
         self.y_hole: dict[str, np.ndarray] = {}
         self.compiled: dict[str, Any] = {}
         self.measurement: PegMeasurement | None = None
-        self.hole_monitor: HoleMonitor | None = None
-        self.step_detector = PegStepDetector()
-        self._prev_meas: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
+        self.cameras: CameraWatch | None = None
         ident = servo.settings.identification
-        self.identification = IdentificationPhase(ident) if ident.duration_s > 0 else None
+        self.identification = (
+            IdentificationPhase(ident, self.phase_log) if ident.duration_s > 0 else None
+        )
         self._qd_sent: np.ndarray | None = None  # the command sent at the last tick
         self.reach_relaxed_ticks = 0  # ticks planned past one tick's reach (hard rows conflict)
+        self._t_progress = -1e9  # sim time of the last progress line [s]
         self._t_wall0 = time.perf_counter()
+
+    @property
+    def phases(self) -> list[dict]:
+        """The phases reached (:class:`~qpservo.run.phase_log.PhaseLog` entries)."""
+        return self.phase_log.entries
 
     @property
     def log(self):
@@ -180,19 +167,13 @@ class Episode:
 
     def _phase_log(self, t: float) -> None:
         assert self.machine is not None
-        name = self.machine.phase.name
-        if self.phases and self.phases[-1]["name"] == name:
+        name, kind = self.machine.phase.name, self.machine.phase.kind
+        if self.phase_log.current == name:
             return
-        if self.phases and self.phases[-1]["end_s"] is None:
-            self._end_phase_entry(t, self._last_event())
-        kind = self.machine.phase.kind
-        self.phases.append(
-            {"name": name, "kind": kind, "start_s": t, "end_s": None, "reason": None}
-        )
+        self.phase_log.end(t, self._last_event())
         if kind == "insertion" and self.scoring is not None:
             self.scoring.mark_insertion_started()
-        self.report.update(phases=self.phases)
-        self.report.flush()  # a killed run still shows the phases it reached
+        self.phase_log.begin(name, kind, t)
         if self.phase_hook is not None:
             self.phase_hook(name, t)
 
@@ -200,42 +181,21 @@ class Episode:
         """This tick's (goal, phase spec): the identification motion's while it runs, then
         the phase machine's (a failed machine stops the arm and aborts)."""
         assert self.machine is not None
-        ident = self._identification_goal(t, y_peg)
-        if ident is not None:
-            return ident, IDENTIFICATION
+        ident = self.identification  # the motion's goal while it runs (first phase entry)
+        ident_goal = ident.goal(t, y_peg) if ident is not None else None
+        if ident_goal is not None:
+            return ident_goal, IDENTIFICATION
         goal = self.machine.step(t, p, y_peg, self.y_hole, self.servo.models_in_use())
         self._phase_log(t)
         if self.machine.failed:
             self._abort(self.machine.failed)
         return goal, self.machine.phase
 
-    def _end_phase_entry(self, t: float, reason: str | None) -> None:
-        """Close the last ``phases`` entry; a scored run records the camera estimates'
-        relative error at its end."""
-        entry = self.phases[-1]
-        entry["end_s"], entry["reason"] = t, reason
-        if self.scoring is not None:
-            est = self.servo.estimates()
-            entry["estimate_error"] = {
-                s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
-            }
-
-    def _identification_goal(self, t: float, y_peg: Mapping[str, np.ndarray]) -> Any:
-        """The identification motion's goal while it runs (task setting
-        ``controller.identification``), logged as the first ``phases`` entry; else None."""
-        ident = self.identification
-        if ident is None or ident.done:
-            return None
-        first = ident.t0 is None
-        goal = ident.goal(t, y_peg)
-        if first:
-            entry = {"name": "identification", "kind": "identification", "start_s": t}
-            self.phases.append(entry | {"end_s": None, "reason": None})
-            self.report.update(phases=self.phases)
-            self.report.flush()
-        if goal is None:
-            self._end_phase_entry(t, ident.reason)
-        return goal
+    def _estimate_error(self) -> dict[str, float]:
+        """The camera estimates' relative error now, per view (needs ground truth)."""
+        assert self.scoring is not None
+        est = self.servo.estimates()
+        return {s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES}
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -272,12 +232,7 @@ class Episode:
         """Grasp, first frame, selection, tracker; returns the first images."""
         self.robot.set_gripper(True)
         if self.scoring is not None:
-            est = self.servo.estimates()
-            self.report.update(
-                estimate_error_initial={
-                    s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES
-                }
-            )
+            self.report.update(estimate_error_initial=self._estimate_error())
         images = self._capture()
         self.first_images = self.last_images = images
         self._select(images)
@@ -291,7 +246,7 @@ class Episode:
             occlusion_guard_px=self.limits.occlusion_guard_px,
             max_stale_frames=self.limits.max_stale_frames,
         )
-        self.hole_monitor = HoleMonitor(self.y_hole, moved_px=self.limits.camera_moved_px)
+        self.cameras = CameraWatch(self.y_hole, moved_px=self.limits.camera_moved_px)
         return images
 
     def _run(self) -> None:
@@ -299,7 +254,6 @@ class Episode:
         assert self.machine is not None and self.measurement is not None
         robot, lim = self.robot, self.limits
         t = self.clock.now()
-        t_progress = -1e9
         released_at = None
         while True:
             if t > lim.max_time_s:
@@ -324,52 +278,73 @@ class Episode:
             y_peg = self.measurement.last
             self._check_cameras(t, p)
             if released_at is None and self.measurement.blind:
-                self._blind_hold(t)  # the arm decelerates to a stop until the views are back
+                self.blind.hold(t, list(self.measurement.blind))  # decelerate, wait for views
                 t = self._tick()
                 images = self.last_images = self._capture()
                 continue
-            self._blind_end(t)
+            self.blind.end(t)
             goal, spec = self._goal(t, p, y_peg)
             if spec.kind == "release":
-                self._command(np.zeros(robot.dof))
-                if released_at is None:
-                    robot.set_gripper(False)
-                    released_at = t
-                    self.report.flush()
+                released_at = self._release(t, released_at)
                 if t - released_at >= lim.release_wait_s:
                     break
                 t = self._tick()
                 continue
-            qd, rec = self.servo.tick(
-                q,
-                y_peg,
-                self.y_hole,
-                goal,
-                self.clock.control_period_s,
-                learn=self.measurement.fresh,
-                qd_now=qd_ref,
-            )
-            if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
-                self._abort(
-                    f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
-                    f"{', '.join(rec.violated) or '-'}"
-                )
-            self.reach_relaxed_ticks += rec.reach_relaxed
-            stop = self.infeasible.on_tick(t, spec.name, rec)
-            if stop is not None:
-                self._abort(stop)
-            self._command(qd)
-            self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
-            truth = self.scoring.truth() if self.scoring is not None else None
-            self.metrics.score(truth, goal, spec, self.y_hole)
-            if self.progress is not None and t - t_progress >= lim.progress_every_s:
-                t_progress = t
-                self.progress(_progress_line(t, spec.name, rec))
+            self._servo_tick(t, q, qd_ref, y_peg, goal, spec, t_tick0)
             t = self._tick()
             images = self._capture()
             self.last_images = images
             if self.frame_hook is not None:
                 self.frame_hook(t, images, y_peg, self.y_hole, goal)
+
+    def _release(self, t: float, released_at: float | None) -> float:
+        """A release tick: the arm held still, the gripper opened at the first; returns
+        when it opened [s]."""
+        self._command(np.zeros(self.robot.dof))
+        if released_at is None:
+            self.robot.set_gripper(False)
+            self.report.flush()
+            return t
+        return released_at
+
+    def _servo_tick(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd_ref: np.ndarray,
+        y_peg: Mapping[str, np.ndarray],
+        goal: Any,
+        spec: PhaseSpec,
+        t_tick0: float,
+    ) -> None:
+        """One controller tick: the servo's command (an infeasible QP, or relations that
+        stay infeasible, stop the arm and abort), sent, logged and scored."""
+        assert self.measurement is not None
+        qd, rec = self.servo.tick(
+            q,
+            y_peg,
+            self.y_hole,
+            goal,
+            self.clock.control_period_s,
+            learn=self.measurement.fresh,
+            qd_now=qd_ref,
+        )
+        if rec.status != "optimal" and self.servo.settings.on_infeasible == "stop":
+            self._abort(
+                f"QP {rec.status} at t={t:.2f}s in phase {spec.name!r}; violated rows: "
+                f"{', '.join(rec.violated) or '-'}"
+            )
+        self.reach_relaxed_ticks += rec.reach_relaxed
+        stop = self.infeasible.on_tick(t, spec.name, rec)
+        if stop is not None:
+            self._abort(stop)
+        self._command(qd)
+        self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
+        truth = self.scoring.truth() if self.scoring is not None else None
+        self.metrics.score(truth, goal, spec, self.y_hole)
+        if self.progress is not None and t - self._t_progress >= self.limits.progress_every_s:
+            self._t_progress = t
+            self.progress(_progress_line(t, spec.name, rec))
 
     def _command(self, qd: np.ndarray) -> None:
         """A fresh motion command (feeds the watchdog)."""
@@ -378,32 +353,16 @@ class Episode:
         self.watchdog.feed()
 
     def _check_cameras(self, t: float, p: np.ndarray) -> None:
-        """Signs of camera motion: the hole re-measured somewhere else, or (the hole hidden)
-        a step in one view's peg point the motion does not explain. A camera that moved
-        gets the new hole point and a translated, re-opened estimate (:mod:`.hole`)."""
-        assert self.measurement is not None and self.hole_monitor is not None
+        """Signs of camera motion (:class:`~qpservo.run.hole.CameraWatch`). A camera that
+        moved gets the new hole point and a translated, re-opened estimate."""
+        assert self.measurement is not None and self.cameras is not None
         assert self.machine is not None
-        m, phase = self.measurement, self.machine.phase.name
-        hole = m.hole_measured
-        events = self.hole_monitor.update(t, phase, hole) if hole else []
-        if events:
-            self.step_detector.reset()
-        prev, fresh = self._prev_meas, all(m.fresh.values()) and not m.dead_reckoning
-        self._prev_meas = ({s: m.last[s].copy() for s in SIDES}, p.copy()) if fresh else None
-        if fresh and prev is not None and not events:
-            Ms = self.servo.models_in_use()
-            res = {
-                s: m.last[s] - (prev[0][s] + project(Ms[s], p) - project(Ms[s], prev[1]))
-                for s in SIDES
-            }
-            for ev in self.step_detector.update(t, phase, res, set(hole)):
-                self.hole_monitor.adopt(ev)
-                events.append(ev)
-        for ev in events:
+        phase = self.machine.phase.name
+        for ev in self.cameras.update(t, phase, self.measurement, p, self.servo.models_in_use):
             self._camera_moved(ev)
 
     def _camera_moved(self, ev: CameraMotion) -> None:
-        assert self.measurement is not None and self.hole_monitor is not None
+        assert self.measurement is not None and self.cameras is not None
         shift = np.array(ev.shift_px)
         self.servo.estimators[ev.view].shift_image(shift)
         moved = getattr(self.measurement.tracker, "camera_moved", None)
@@ -411,22 +370,8 @@ class Episode:
             moved(ev.view, shift)
         if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
             self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + shift
-        self.report.update(camera_moved=[e.as_dict() for e in self.hole_monitor.events])
+        self.report.update(camera_moved=[e.as_dict() for e in self.cameras.events])
         self.report.flush()
-
-    def _blind_hold(self, t: float) -> None:
-        """A view is lost (or stale too long): stop once, then hold the stop."""
-        assert self.measurement is not None
-        if self._blind is None:
-            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
-            self._blind = {"start_s": t, "end_s": None, "views": list(self.measurement.blind)}
-            self.blind_holds.append(self._blind)
-        self.watchdog.feed()  # the stop is the command in force
-
-    def _blind_end(self, t: float) -> None:
-        if self._blind is not None:
-            self._blind["end_s"] = t
-            self._blind = None
 
     def _abort(self, reason: str) -> None:
         """Stop the arm, then end the episode as failed with ``reason``."""
@@ -441,23 +386,13 @@ class Episode:
         return t
 
     # ------------------------------------------------------------------ report
-    def _stop_on_exit(self, reason: str) -> dict[str, Any]:
-        """The exit's stop: commanded, then waited for (bounded); its record."""
-        try:
-            return stop_and_wait(self.robot, self.clock, reason, self.safety).as_dict()
-        except Exception as exc:  # a broken robot/clock must not hide the run's outcome
-            stop_robot(self.robot, self.safety.stop_deceleration_rad_s2)
-            return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
-
     def _finish(self, status: str, reason: str) -> dict:
-        moved = self.hole_monitor.events if self.hole_monitor is not None else []
+        moved = self.cameras.events if self.cameras is not None else []
         if moved and status != "ok":
-            reason = f"{reason} ({self.hole_monitor.summary()})"  # type: ignore[union-attr]
-        stop = self._stop_on_exit(reason)
+            reason = f"{reason} ({self.cameras.summary()})"  # type: ignore[union-attr]
+        stop = stop_on_exit(self.robot, self.clock, reason, self.safety)
         t_end = self.clock.now()
-        if self.phases and self.phases[-1]["end_s"] is None:
-            self.phases[-1]["end_s"] = t_end
-            self.phases[-1]["reason"] = reason
+        self.phase_log.end(t_end, reason, score=False)
         perception_s = self.measurement.perception_s if self.measurement is not None else []
         fields: dict[str, Any] = {
             "phases": self.phases,
@@ -465,7 +400,7 @@ class Episode:
             "sim_time_s": t_end,
             "stop": stop,
             "watchdog_trips_s": list(self.watchdog.trips),
-            "blind_holds": self.blind_holds,
+            "blind_holds": self.blind.holds,
             "camera_moved": [e.as_dict() for e in moved],
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,

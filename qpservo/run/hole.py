@@ -13,10 +13,13 @@ at 320x240 (11.5 px at 640x480).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from qpservo.model.camera import SIDES, project
 
 
 @dataclass(frozen=True)
@@ -147,3 +150,51 @@ class PegStepDetector:
             s = jumped[0]
             self._candidate = (s, t, np.asarray(residual[s], float)[:2].copy(), 0)
         return []
+
+
+class CameraWatch:
+    """Both signs of camera motion, per tick: the hole re-measured somewhere else
+    (:class:`HoleMonitor`), or, the hole hidden, a step in one view's peg point the robot's
+    motion does not explain (:class:`PegStepDetector`, fed with fresh, non-dead-reckoned
+    measurements only). ``y_hole``: the loop's hole points, moved in place on a motion."""
+
+    def __init__(self, y_hole: dict[str, np.ndarray], *, moved_px: float = 2.0) -> None:
+        self.holes = HoleMonitor(y_hole, moved_px=moved_px)
+        self.steps = PegStepDetector()
+        self._prev: tuple[dict[str, np.ndarray], np.ndarray] | None = None  # (y, p)
+
+    @property
+    def events(self) -> list[CameraMotion]:
+        return self.holes.events
+
+    def summary(self) -> str:
+        return self.holes.summary()
+
+    def update(
+        self,
+        t: float,
+        phase: str,
+        measurement: Any,
+        p: np.ndarray,
+        models: Callable[[], Mapping[str, np.ndarray]],
+    ) -> list[CameraMotion]:
+        """This tick's camera motions. ``measurement``: the loop's
+        :class:`~qpservo.run.measurement.PegMeasurement`; ``p``: the kinematic point (3,)
+        [m]; ``models()``: the projection matrices in use (called only when needed)."""
+        m = measurement
+        hole = m.hole_measured
+        events = self.holes.update(t, phase, hole) if hole else []
+        if events:
+            self.steps.reset()
+        prev, fresh = self._prev, all(m.fresh.values()) and not m.dead_reckoning
+        self._prev = ({s: m.last[s].copy() for s in SIDES}, p.copy()) if fresh else None
+        if fresh and prev is not None and not events:
+            Ms = models()
+            res = {
+                s: m.last[s] - (prev[0][s] + project(Ms[s], p) - project(Ms[s], prev[1]))
+                for s in SIDES
+            }
+            for ev in self.steps.update(t, phase, res, set(hole)):
+                self.holes.adopt(ev)
+                events.append(ev)
+        return events

@@ -22,7 +22,12 @@ import math
 import numpy as np
 
 from qpservo.control.goal import Goal
+from qpservo.phases.spec import PhaseSpec
+from qpservo.run.phase_log import PhaseLog
 from qpservo.settings.controller import IdentificationSettings
+
+#: the motion's ticks, as the metrics and the infeasibility monitor see them
+IDENTIFICATION = PhaseSpec("identification", "identification")
 
 
 class IdentificationMotion:
@@ -66,10 +71,11 @@ class IdentificationMotion:
 
 class IdentificationPhase:
     """The motion's place in one episode: it runs from the first tick asked for
-    ``duration_s``, then never again."""
+    ``duration_s``, then never again; ``log`` gets it as the first phase entry."""
 
-    def __init__(self, settings: IdentificationSettings) -> None:
+    def __init__(self, settings: IdentificationSettings, log: PhaseLog | None = None) -> None:
         self.motion = IdentificationMotion(settings)
+        self.log = log
         self.t0: float | None = None  # loop time it began [s]
         self.done = False
 
@@ -83,7 +89,11 @@ class IdentificationPhase:
             return None
         if self.t0 is None:
             self.t0 = t
+            if self.log is not None:
+                self.log.begin(IDENTIFICATION.name, IDENTIFICATION.kind, t)
         if t - self.t0 < self.motion.duration_s:
             return self.motion.goal(t - self.t0, y_peg)
         self.done = True
+        if self.log is not None:
+            self.log.end(t, self.reason)
         return None

@@ -139,6 +139,17 @@ def stop_and_wait(robot: Robot, clock: Clock, reason: str, settings: SafetySetti
     return StopRecord(reason, t, speed0, still, residual)
 
 
+def stop_on_exit(robot: Robot, clock: Clock, reason: str, settings: SafetySettings) -> dict:
+    """A loop's exit stop: commanded, then waited for (bounded); its record. A broken robot
+    or clock must not hide the run's outcome: the stop is commanded again and the error
+    recorded."""
+    try:
+        return stop_and_wait(robot, clock, reason, settings).as_dict()
+    except Exception as exc:
+        stop_robot(robot, settings.stop_deceleration_rad_s2)
+        return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
+
+
 class Watchdog:
     """Stops ``robot`` when :meth:`feed` was not called within ``timeout_s`` of ``now()``.
 
@@ -198,6 +209,29 @@ class Watchdog:
         if self._thread is not None:
             self._thread.join()
             self._thread = None
+
+
+class BlindHold:
+    """A view lost (or stale too long): the arm stopped once (deceleration-bounded), the
+    stop held (the watchdog fed: the stop is the command in force) until the views are
+    back. ``holds``: one ``{"start_s", "end_s", "views"}`` record a hold, for the report."""
+
+    def __init__(self, robot: Robot, watchdog: Watchdog, *, deceleration_rad_s2: float) -> None:
+        self.robot, self.watchdog, self.deceleration = robot, watchdog, deceleration_rad_s2
+        self.holds: list[dict] = []
+        self._open: dict | None = None
+
+    def hold(self, t: float, views: list[str]) -> None:
+        if self._open is None:
+            stop_robot(self.robot, self.deceleration)
+            self._open = {"start_s": t, "end_s": None, "views": list(views)}
+            self.holds.append(self._open)
+        self.watchdog.feed()
+
+    def end(self, t: float) -> None:
+        if self._open is not None:
+            self._open["end_s"] = t
+            self._open = None
 
 
 class WatchedClock:

@@ -19,14 +19,54 @@ def _selector_row(report: dict) -> tuple[str, list[str]]:
     return f"{used} (partial fallback)", why
 
 
+def _f(x: Any, nd: int = 2) -> str:
+    return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def _pair(d: dict | None, nd: int = 2) -> str:
+    d = d or {}
+    return f"{_f(d.get('left'), nd)} / {_f(d.get('right'), nd)}"
+
+
+def summary_rows(report: dict, selector: str) -> list[tuple[str, str]]:
+    """The end-of-run table's (figure, value) rows."""
+    phases = " → ".join(
+        f"{p['name']} {p['end_s'] - p['start_s']:.1f}s"
+        for p in report.get("phases") or []
+        if p.get("end_s") is not None
+    )
+    tick = report.get("tick_ms") or {}
+    return [
+        ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
+        ("selector", selector),
+        ("phases", phases),
+        ("settled SSE L / R [px]", _pair(report.get("sse_px"))),
+        ("true SSE L / R [px]", _pair(report.get("true_sse_px"))),
+        (
+            "alignment end error L / R [px] (true)",
+            f"{_pair(report.get('alignment_end_error_px'))} "
+            f"({_pair(report.get('true_alignment_end_error_px'))})",
+        ),
+        ("alignment error at rim [mm]", _f(report.get("align_error_mm"))),
+        ("max descent force [N]", _f(report.get("max_descent_force_N"), 1)),
+        ("insertion depth [mm]", _f(report.get("insertion_depth_mm"), 1)),
+        ("max constraint violation [px]", _f(report.get("max_constraint_violation_px"))),
+        ("collisions before insertion", _f(report.get("collisions_before_insertion"))),
+        ("tick median / p99 [ms]", f"{_f(tick.get('median'), 3)} / {_f(tick.get('p99'), 3)}"),
+        ("QP median [ms]", _f((report.get("qp_ms") or {}).get("median"), 3)),
+        ("render median [ms]", _f(report.get("render_ms"), 1)),
+        (
+            "sim / wall time [s]",
+            f"{_f(report.get('sim_time_s'), 1)} / {_f(report.get('wall_time_s'), 1)}",
+        ),
+    ]
+
+
 def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> None:
     """The end-of-run table (names the selector used and any fallback)."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
-
-    def f(x: Any, nd: int = 2) -> str:
-        return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
 
     used, why = _selector_row(report)
     verdict = "SUCCESS" if report.get("success") else "FAILED"
@@ -35,45 +75,7 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
     tab = Table(title=f"qpservo run — {verdict}")
     tab.add_column("figure")
     tab.add_column("value", justify="right")
-    sse = report.get("sse_px") or {}
-    tsse = report.get("true_sse_px") or {}
-    end = report.get("alignment_end_error_px") or {}
-    tend = report.get("true_alignment_end_error_px") or {}
-    rows = [
-        ("status", f"{report.get('status')} ({report.get('stop_reason')})"),
-        ("selector", used),
-        (
-            "phases",
-            " → ".join(
-                f"{p['name']} {p['end_s'] - p['start_s']:.1f}s"
-                for p in report.get("phases") or []
-                if p.get("end_s") is not None
-            ),
-        ),
-        ("settled SSE L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
-        ("true SSE L / R [px]", f"{f(tsse.get('left'))} / {f(tsse.get('right'))}"),
-        (
-            "alignment end error L / R [px] (true)",
-            f"{f(end.get('left'))} / {f(end.get('right'))} "
-            f"({f(tend.get('left'))} / {f(tend.get('right'))})",
-        ),
-        ("alignment error at rim [mm]", f(report.get("align_error_mm"))),
-        ("max descent force [N]", f(report.get("max_descent_force_N"), 1)),
-        ("insertion depth [mm]", f(report.get("insertion_depth_mm"), 1)),
-        ("max constraint violation [px]", f(report.get("max_constraint_violation_px"))),
-        ("collisions before insertion", f(report.get("collisions_before_insertion"))),
-        (
-            "tick median / p99 [ms]",
-            f"{f((report.get('tick_ms') or {}).get('median'), 3)} / "
-            f"{f((report.get('tick_ms') or {}).get('p99'), 3)}",
-        ),
-        ("QP median [ms]", f((report.get("qp_ms") or {}).get("median"), 3)),
-        ("render median [ms]", f(report.get("render_ms"), 1)),
-        (
-            "sim / wall time [s]",
-            f"{f(report.get('sim_time_s'), 1)} / {f(report.get('wall_time_s'), 1)}",
-        ),
-    ]
+    rows = summary_rows(report, used)
     for k, v in rows:
         tab.add_row(escape(k), escape(v))  # "[px]" is not a style tag
     Console().print(tab)

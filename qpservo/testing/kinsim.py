@@ -11,7 +11,7 @@ above ``H``. The controller gets measured pixels and the point's kinematic posit
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,6 +44,31 @@ def make_scene(
 ) -> Scene:
     rng = np.random.default_rng(seed)
     H = np.array([0.4 + rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0.05])
+    cams = _cameras(rng, H, baseline_m)
+    fe, rd, tm = error
+    nominal = {
+        side: perturbed(
+            cams[side], seed=seed * 7919 + k, focal_error=fe, rotation_deg=rd, translation_m=tm
+        )
+        for k, side in enumerate(SIDES)
+    }
+    approach = H + np.array([0.0, 0.0, 0.06])
+    align = H + np.array([0.0, 0.0, 0.02])
+    A, b = _approach_rows(cams, H, approach, inside_px)
+    for _ in range(200):
+        p0 = H + np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.10, 0.20)])
+        y0 = {sd: project(cams[sd].M, p0) for sd in SIDES}
+        s = _s_vector(y0, {sd: project(cams[sd].M, H) for sd in SIDES})
+        inside = all(20 < y0[sd][0] < 620 and 20 < y0[sd][1] < 460 for sd in SIDES)
+        if np.all(b - A @ s >= 15.0) and inside:
+            break
+    else:
+        raise RuntimeError(f"seed {seed}: no start point inside the approach region")
+    return Scene(cams, nominal, H, p0, approach, align, A, b)
+
+
+def _cameras(rng: np.random.Generator, H: np.ndarray, baseline_m: float) -> dict:
+    """Two cameras ``baseline_m`` apart, 0.8-1.1 m from ``H``, looking near it."""
     az = np.deg2rad(rng.uniform(-20, 20))
     el = np.deg2rad(rng.uniform(25, 40))
     dist = rng.uniform(0.8, 1.1)
@@ -56,17 +81,14 @@ def make_scene(
         eye = mid + sgn * 0.5 * baseline_m * side_dir
         tgt = H + rng.normal(scale=0.02, size=3) + np.array([0, 0, 0.05])
         cams[side] = look_at(eye, tgt, f_px=rng.uniform(550, 850))
-    fe, rd, tm = error
-    nominal = {
-        side: perturbed(
-            cams[side], seed=seed * 7919 + k, focal_error=fe, rotation_deg=rd, translation_m=tm
-        )
-        for k, side in enumerate(SIDES)
-    }
-    approach = H + np.array([0.0, 0.0, 0.06])
-    align = H + np.array([0.0, 0.0, 0.02])
-    # approach relation per view: v_peg <= v_hole - delta_c (target 4 px inside),
-    # |u_peg - u_hole| <= lateral (80 px)
+    return cams
+
+
+def _approach_rows(
+    cams: dict, H: np.ndarray, approach: np.ndarray, inside_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The approach relation per view, ``A s <= b`` on the 8-vector: ``v_peg <= v_hole -
+    delta`` (the target ``inside_px`` inside) and ``|u_peg - u_hole| <= 80`` px."""
     rows, bs = [], []
     for k, side in enumerate(SIDES):
         M = cams[side].M
@@ -81,22 +103,7 @@ def make_scene(
             r[4 * k + 0], r[4 * k + 2] = sg, -sg
             rows.append(r)
             bs.append(80.0)
-    A, b = np.asarray(rows), np.asarray(bs)
-    for _ in range(200):
-        p0 = H + np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.10, 0.20)])
-        s = _s_vector(
-            {sd: project(cams[sd].M, p0) for sd in SIDES},
-            {sd: project(cams[sd].M, H) for sd in SIDES},
-        )
-        inside = all(
-            20 < project(cams[sd].M, p0)[0] < 620 and 20 < project(cams[sd].M, p0)[1] < 460
-            for sd in SIDES
-        )
-        if np.all(b - A @ s >= 15.0) and inside:
-            break
-    else:
-        raise RuntimeError(f"seed {seed}: no start point inside the approach region")
-    return Scene(cams, nominal, H, p0, approach, align, A, b)
+    return np.asarray(rows), np.asarray(bs)
 
 
 def _s_vector(yp, yh) -> np.ndarray:
@@ -136,19 +143,9 @@ def run(
     but its command ignored: an identification motion, to see what persistent excitation
     does to the estimate of M."""
     sc = make_scene(seed, inside_px=inside_px)
-    settings = settings or ControllerSettings()
-    if calibrated:
-        settings = settings.model_copy(update={"law": "calibrated"})
     Mt = {s: sc.cams[s].M for s in SIDES}
-    servo = StereoServo(
-        PointMassModel(),
-        sc.nominal["left"].M,
-        sc.nominal["right"].M,
-        settings,
-        M_true=Mt if calibrated else None,
-    )
+    servo = _servo(sc, settings, calibrated=calibrated)
     rng = np.random.default_rng(10_000 + seed)
-    p = sc.p0.copy()
     yh_true = {s: project(Mt[s], sc.hole) for s in SIDES}
     g_app = Goal(
         {s: project(Mt[s], sc.approach) for s in SIDES},
@@ -157,16 +154,93 @@ def run(
         name="approach",
     )
     g_al = Goal({s: project(Mt[s], sc.align) for s in SIDES}, name="alignment")
-    ticks: list[float] = []
-    solves: list[float] = []
-    status: dict[str, int] = {}
-    active_ticks = 0
-    max_viol = 0.0
-    app_err: dict[str, float] = {}
-    t_conv = float("inf")
+    p = _excite(servo, sc.p0.copy(), Mt, yh_true, rng, excite_s=excite_s, dt=dt, noise_px=noise_px)
+    log = _Log()
     n_app, n_al = int(round(approach_s / dt)), int(round(align_s / dt))
-    n_ex = int(round(excite_s / dt))
-    for k in range(n_ex):
+    for k in range(n_app + n_al):
+        goal = g_app if k < n_app else g_al
+        y_true = {s: project(Mt[s], p) for s in SIDES}
+        if k < n_app:
+            h = sc.b - sc.A @ _s_vector(y_true, yh_true)
+            log.max_viol = max(log.max_viol, float(-h.min()))
+        y = {s: y_true[s] + rng.normal(scale=noise_px, size=2) for s in SIDES}
+        yh = {s: yh_true[s] + rng.normal(scale=noise_px, size=2) for s in SIDES}
+        qd, rec = servo.tick(p, y, yh, goal, dt)
+        log.on_tick(rec)
+        p = p + dt * qd
+        log.on_error(
+            {s: float(np.linalg.norm(project(Mt[s], p) - goal.y_star[s])) for s in SIDES},
+            k - n_app,
+            dt,
+        )
+    est = servo.estimates()
+    return RunResult(
+        final_err_px=log.errs,
+        approach_err_px=log.app_err,
+        max_violation_px=max(log.max_viol, 0.0),
+        M_rel_err={s: float("nan") if calibrated else relative_error(est[s], Mt[s]) for s in SIDES},
+        M0_rel_err={s: relative_error(sc.nominal[s].M, Mt[s]) for s in SIDES},
+        converge_time_s=log.t_conv,
+        tick_us=np.asarray(log.ticks) * 1e6,
+        solve_us=np.asarray(log.solves) * 1e6,
+        statuses=log.status,
+        excitation_m=servo.estimators["left"].excitation(),
+        relation_active_ticks=log.active_ticks,
+    )
+
+
+def _servo(sc: Scene, settings: ControllerSettings | None, *, calibrated: bool) -> StereoServo:
+    """The stereo servo on a point mass from the scene's rough cameras (the calibrated
+    baseline gets the true ones)."""
+    settings = settings or ControllerSettings()
+    if calibrated:
+        settings = settings.model_copy(update={"law": "calibrated"})
+    return StereoServo(
+        PointMassModel(),
+        sc.nominal["left"].M,
+        sc.nominal["right"].M,
+        settings,
+        M_true={s: sc.cams[s].M for s in SIDES} if calibrated else None,
+    )
+
+
+@dataclass
+class _Log:
+    """What :func:`run` gathers tick by tick."""
+
+    ticks: list = field(default_factory=list)
+    solves: list = field(default_factory=list)
+    status: dict = field(default_factory=dict)
+    active_ticks: int = 0
+    max_viol: float = 0.0
+    errs: dict = field(default_factory=dict)  # the true error now, per view [px]
+    app_err: dict = field(default_factory=dict)  # ... at the end of approach
+    t_conv: float = float("inf")
+
+    def on_tick(self, rec) -> None:
+        self.ticks.append(rec.tick_time_s)
+        self.solves.append(rec.solve_time_s)
+        self.status[rec.status] = self.status.get(rec.status, 0) + 1
+        if any(a.startswith("relation") for a in rec.active):
+            self.active_ticks += 1
+
+    def on_error(self, errs: dict, k_align: int, dt: float) -> None:
+        """``k_align``: the tick's index in alignment (negative in approach)."""
+        self.errs = errs
+        if k_align == -1:
+            self.app_err = errs
+        if k_align >= 0:
+            if max(errs.values()) < 0.3:
+                if not np.isfinite(self.t_conv):
+                    self.t_conv = (k_align + 1) * dt
+            else:
+                self.t_conv = float("inf")
+
+
+def _excite(servo, p, Mt, yh_true, rng, *, excite_s: float, dt: float, noise_px: float):
+    """The identification motion (``excite_s`` of a +-2 cm Lissajous curve, the controller
+    ticking on the noisy points with its command ignored); returns the point after it."""
+    for k in range(int(round(excite_s / dt))):
         y = {s: project(Mt[s], p) + rng.normal(scale=noise_px, size=2) for s in SIDES}
         yh = {s: yh_true[s] + rng.normal(scale=noise_px, size=2) for s in SIDES}
         servo.tick(p, y, yh, Goal(y), dt)
@@ -175,41 +249,4 @@ def run(
         p = p + dt * 0.02 * w * np.array(
             [np.cos(w * t), 2 * np.cos(2 * w * t), 3 * np.cos(3 * w * t)]
         )
-    for k in range(n_app + n_al):
-        goal = g_app if k < n_app else g_al
-        y_true = {s: project(Mt[s], p) for s in SIDES}
-        if k < n_app:
-            h = sc.b - sc.A @ _s_vector(y_true, yh_true)
-            max_viol = max(max_viol, float(-h.min()))
-        y = {s: y_true[s] + rng.normal(scale=noise_px, size=2) for s in SIDES}
-        yh = {s: yh_true[s] + rng.normal(scale=noise_px, size=2) for s in SIDES}
-        qd, rec = servo.tick(p, y, yh, goal, dt)
-        ticks.append(rec.tick_time_s)
-        solves.append(rec.solve_time_s)
-        status[rec.status] = status.get(rec.status, 0) + 1
-        if any(a.startswith("relation") for a in rec.active):
-            active_ticks += 1
-        p = p + dt * qd
-        errs = {s: float(np.linalg.norm(project(Mt[s], p) - goal.y_star[s])) for s in SIDES}
-        if k == n_app - 1:
-            app_err = errs
-        if k >= n_app:
-            if max(errs.values()) < 0.3:
-                if not np.isfinite(t_conv):
-                    t_conv = (k - n_app + 1) * dt
-            else:
-                t_conv = float("inf")
-    est = servo.estimates()
-    return RunResult(
-        final_err_px=errs,
-        approach_err_px=app_err,
-        max_violation_px=max(max_viol, 0.0),
-        M_rel_err={s: float("nan") if calibrated else relative_error(est[s], Mt[s]) for s in SIDES},
-        M0_rel_err={s: relative_error(sc.nominal[s].M, Mt[s]) for s in SIDES},
-        converge_time_s=t_conv,
-        tick_us=np.asarray(ticks) * 1e6,
-        solve_us=np.asarray(solves) * 1e6,
-        statuses=status,
-        excitation_m=servo.estimators["left"].excitation(),
-        relation_active_ticks=active_ticks,
-    )
+    return p

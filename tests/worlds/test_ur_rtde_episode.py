@@ -136,11 +136,11 @@ def test_a_diverged_estimate_is_a_safe_stop_not_a_crash(monkeypatch, tmp_path, v
     """A point the loop projects falls behind an estimated camera (a camera estimate gone
     wrong, e.g. learned from an occluder the tracker latched onto): the episode stops the
     arm and fails with the reason, instead of crashing."""
-    import qpservo.run.episode as episode
+    import qpservo.run.hole as hole  # the camera-motion check projects the kinematic point
     from qpservo.model.camera import BehindCamera
 
     calls = {"n": 0}
-    real = episode.project
+    real = hole.project
 
     def project(M, p):
         calls["n"] += 1
@@ -148,7 +148,7 @@ def test_a_diverged_estimate_is_a_safe_stop_not_a_crash(monkeypatch, tmp_path, v
             raise BehindCamera(f"point {p} is behind the camera (depth -0.001 <= 0)")
         return real(M, p)
 
-    monkeypatch.setattr(episode, "project", project)
+    monkeypatch.setattr(hole, "project", project)
     double, caps, report, error = _run(monkeypatch, tmp_path, views, Script())
     assert error is None, error
     assert report["status"] == "failed"
