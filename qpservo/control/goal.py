@@ -16,7 +16,7 @@ from relations.names import COLUMNS
 class Goal:
     """Per-view pixel targets ``y_star`` ``{side: (2,)}``, the relation rows kept
     (``A s <= b`` over the relation columns, ``A`` (m, 8)), an optional error mask per
-    view and a Cartesian feed-forward velocity (insertion) [m/s]."""
+    view, a Cartesian feed-forward velocity (insertion) [m/s] and the measured yaw."""
 
     y_star: Mapping[str, np.ndarray]
     A: np.ndarray = field(default_factory=lambda: np.zeros((0, len(COLUMNS))))
@@ -24,6 +24,11 @@ class Goal:
     mask: Mapping[str, np.ndarray] | None = None
     feedforward_m_s: np.ndarray | None = None
     name: str = ""
+    #: the peg's yaw relative to the opening measured this tick [rad] (about the hole's
+    #: axis, ``qpservo.perception.yaw``), servoed to zero; None: the orientation is held
+    yaw_rad: float | None = None
+    #: the phase holds the yaw whatever is measured (insertion below the rim)
+    hold_yaw: bool = False
 
     @classmethod
     def with_relations(cls, y_star: Mapping[str, np.ndarray], compiled: Any, **kw) -> Goal:

@@ -152,10 +152,24 @@ def joint_velocity(
     return _damped_least_squares(J_p, p_dot, damping)
 
 
-def held_joint_velocity(p_dot: np.ndarray, J: np.ndarray, *, damping: float = 1e-6) -> np.ndarray:
+def held_joint_velocity(
+    p_dot: np.ndarray, J: np.ndarray, *, damping: float = 1e-6, omega: np.ndarray | None = None
+) -> np.ndarray:
     """:func:`joint_velocity` with the orientation held, given the stacked Jacobian
-    ``J = [J_p; J_w]`` (6, n) (as the one-pass kinematics returns it)."""
-    return _damped_least_squares(J, np.concatenate((p_dot, _ZERO3)), damping)
+    ``J = [J_p; J_w]`` (6, n) (as the one-pass kinematics returns it); ``omega`` (3,)
+    [rad/s] an angular velocity to realise instead of zero (the yaw servo's)."""
+    w = _ZERO3 if omega is None else omega
+    return _damped_least_squares(J, np.concatenate((p_dot, w)), damping)
+
+
+def yaw_rate(yaw_rad: float, *, gain: float, max_rate_rad_s: float) -> float:
+    """The yaw servo's rate about the hole's axis [rad/s]: ``-gain * yaw``, clipped to
+    ``max_rate_rad_s``. The feature is the measured relative yaw ``psi`` (peg minus opening,
+    about the axis); its interaction with the angular velocity ``w`` is ``dpsi/dt = a . w``
+    (a rotation about the axis through the peg point, known kinematics), so the rate gives
+    ``dpsi/dt = -gain psi`` until the clip."""
+    r = -gain * float(yaw_rad)
+    return max(-max_rate_rad_s, min(max_rate_rad_s, r))
 
 
 def _damped_least_squares(J: np.ndarray, t: np.ndarray, damping: float) -> np.ndarray:

@@ -29,6 +29,10 @@ class TickRecord:
     qd_nom: np.ndarray  # (n,) the nominal law's joint velocity [rad/s]
     #: the hard rows conflicted within one tick's reach; planned without the reach row
     reach_relaxed: bool = False
+    #: the measured relative yaw servoed this tick [rad] (None: orientation held)
+    yaw_rad: float | None = None
+    #: the commanded rate about the hole's axis [rad/s]
+    yaw_rate_rad_s: float = 0.0
 
     @property
     def active(self) -> tuple[str, ...]:

@@ -51,6 +51,7 @@ from qpservo.qp import (
 )
 from qpservo.qp.robot_limits import robot_limits
 from qpservo.qp.types import VIEW_MAJOR
+from qpservo.qp.yaw_rate import YawRate
 from qpservo.settings.controller import ControllerSettings
 from relations.names import VIEWS
 
@@ -175,11 +176,15 @@ class StereoServo:
         cams = self._estimate(kin.p, Y, dt, learn)
         views = self._views(cams, pts, kin)
         dY = self._errors(Y, goal)
-        qd_nom = self._nominal(cams, kin, views, dY, goal)
+        yaw_rate = self._yaw_rate(goal)
+        qd_nom = self._nominal(cams, kin, views, dY, goal, yaw_rate)
         t1 = time.perf_counter()
         qd_meas = None if qd_now is None else np.asarray(qd_now, float)
         ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size, qd_meas)
         barrier, providers = self._providers_for(goal)
+        if yaw_rate is not None:  # the hold's row turns about the hole's axis
+            row = YawRate(self._yaw_axis, yaw_rate)
+            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
         problem = self._build(ctx, qd_nom, providers)
         t2 = time.perf_counter()
         s = self.settings
@@ -189,6 +194,8 @@ class StereoServo:
             raise InfeasibleTick(problem, res)
         times = (t0, t1, t2, t3)
         rec = self._record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
+        if yaw_rate is not None:
+            rec = replace(rec, yaw_rad=goal.yaw_rad, yaw_rate_rad_s=yaw_rate)
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
@@ -261,11 +268,32 @@ class StereoServo:
         self._dy_prev = dY
         return dY
 
+    @property
+    def _yaw_axis(self) -> np.ndarray:
+        """The hole's axis out of the opening (3,) (base frame): ``-insertion_axis``."""
+        return -np.asarray(self.settings.insertion_axis, float)
+
+    def _yaw_rate(self, goal: Goal) -> float | None:
+        """This tick's rate about the hole's axis [rad/s] (``laws.yaw_rate`` of the goal's
+        measured yaw), or None when the orientation is held (no yaw measured, the goal
+        holds it, the servo is off or the orientation is not held at all)."""
+        s = self.settings
+        if goal.yaw_rad is None or goal.hold_yaw or not (s.yaw_servo and s.hold_orientation):
+            return None
+        return laws.yaw_rate(goal.yaw_rad, gain=s.yaw_gain, max_rate_rad_s=s.yaw_rate_max_rad_s)
+
     def _nominal(
-        self, cams: _Cameras, kin: PointKinematics, vs: ViewStack, dY: np.ndarray, goal: Goal
+        self,
+        cams: _Cameras,
+        kin: PointKinematics,
+        vs: ViewStack,
+        dY: np.ndarray,
+        goal: Goal,
+        yaw_rate: float | None = None,
     ) -> np.ndarray:
         """The nominal joint velocity (n,): the law's ``p_dot``, the insertion feed-forward,
-        then damped least squares with the orientation held."""
+        then damped least squares with the orientation held (turning at ``yaw_rate``
+        [rad/s] about the hole's axis when given)."""
         s = self.settings
         if s.law == "adaptive":
             K = self._gain(cams, vs.y_peg, kin.p)
@@ -285,6 +313,10 @@ class StereoServo:
                 v = v - a * (a @ v) + ff
         if not s.hold_orientation:
             return laws.joint_velocity(v, kin.J_p)
+        if yaw_rate is not None:
+            omega = yaw_rate * self._yaw_axis / np.linalg.norm(self._yaw_axis)
+            J = kin.J if kin.J is not None else np.concatenate([kin.J_p, kin.J_w])
+            return laws.held_joint_velocity(v, J, omega=omega)
         if kin.J is None:
             return laws.joint_velocity(v, kin.J_p, kin.J_w)
         return laws.held_joint_velocity(v, kin.J)

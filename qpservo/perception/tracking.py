@@ -312,7 +312,8 @@ class StereoTracker:
         )
 
     def _measure(self, v: str, o: str, image: np.ndarray, near: np.ndarray) -> np.ndarray:
-        return measure_semantic(
+        memo = self._memo[v][o]
+        uv = measure_semantic(
             image,
             o,
             self.task,
@@ -320,8 +321,19 @@ class StereoTracker:
             roi_half_px=self._roi_half[v][o],
             plane=self.planes.get(v),
             rim=self.rims.get(v),
-            memo=self._memo[v][o],
+            memo=memo,
         )
+        memo["frame"] = self.frames  # the bottom-face fit in memo["face"] is this frame's
+        return uv
+
+    def peg_face(self, view: str) -> np.ndarray | None:
+        """The peg's bottom-face fit (4,) of the last frame in ``view`` (in its plane's
+        frame, ``peg_polygon.fit_polygon_projective``), or None when that frame did not
+        measure it (see ``qpservo.perception.yaw``)."""
+        memo = self._memo[view]["peg"]
+        if memo.get("frame") != self.frames - 1:
+            return None
+        return memo.get("face")
 
     def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
         pred, state = self._lk_step(v, o, gray)

@@ -20,7 +20,8 @@
   the ``u`` servo stops with ``insertion_below_rim: axis`` (the default): both views' ``u``
   stay constant only along a line 1-3 deg off the hole's axis, which would drag the peg
   into the wall. It ends after ``insertion_depth_m`` of descent (kinematic point) or when
-  the descent stalls.
+  the descent stalls. Below the rim the goal also holds the yaw (``Goal.hold_yaw``): the
+  peg's bottom edges, from which the yaw is measured, go out of sight.
 * **release** has no motion; it ends at once (the caller opens the gripper).
 
 Example::
@@ -253,6 +254,7 @@ class PhaseMachine:
                 mask={k: mask for k in SIDES},
                 feedforward_m_s=s.insertion_speed_m_s * axis,
                 name=spec.name,
+                hold_yaw=self._p_rim is not None,  # the bottom edges go out of sight
             )
         return Goal(y_star, spec.A, spec.b, name=spec.name)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -207,7 +207,21 @@ class Episode:
         self._phase_log(t)
         if self.machine.failed:
             self._abort(self.machine.failed)
-        return goal, self.machine.phase
+        return self._with_yaw(goal, self.machine.phase), self.machine.phase
+
+    def _with_yaw(self, goal: Any, spec: PhaseSpec) -> Any:
+        """The goal with this frame's measured yaw (``controller.yaw_servo``, a polygonal
+        peg, a servoed phase whose goal does not hold the yaw), else unchanged."""
+        yaw_of = getattr(self.measurement.tracker, "relative_yaw", None)
+        if (
+            yaw_of is None
+            or goal.hold_yaw
+            or spec.kind not in ("approach", "alignment", "insertion")
+            or not self.servo.settings.yaw_servo
+        ):
+            return goal
+        yaw = yaw_of()
+        return goal if yaw is None else replace(goal, yaw_rad=yaw)
 
     def _end_phase_entry(self, t: float, reason: str | None) -> None:
         """Close the last ``phases`` entry; a scored run records the camera estimates'

@@ -82,6 +82,15 @@ class _PegTracker:
             hz = None if hz is None else np.linalg.inv(T).T @ hz
             self.tracker.planes[side] = replace(plane, homography=T @ plane.homography, horizon=hz)
 
+    def relative_yaw(self) -> float | None:
+        """The peg's yaw relative to the opening this frame [rad] (``perception.yaw``), or
+        None (a cylinder, or the bottom face not measured)."""
+        from qpservo.perception.yaw import stereo_yaw
+
+        t = self.tracker
+        faces = {s: t.peg_face(s) for s in SIDES}
+        return stereo_yaw(faces, t.planes, t.task.peg.shape)
+
     def update(self, images: Any) -> dict[str, np.ndarray | None]:
         states = self.tracker.update(images)
         measured = [s for s in SIDES if states[s]["hole"].status == "reanchored"]

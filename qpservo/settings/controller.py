@@ -126,6 +126,16 @@ class ControllerSettings(Section):
         default=1e-6, gt=0, description="added to the QP Hessian (keeps it positive definite)"
     )
     hold_orientation: bool = True
+    yaw_servo: bool = Field(
+        default=True,
+        description="polygonal pegs: servo the peg's yaw about the hole's axis (the opposite "
+        "of insertion_axis) onto the opening's, measured in the images "
+        "(qpservo.perception.yaw); the other two rotations stay held",
+    )
+    yaw_gain: float = Field(default=1.5, gt=0, description="yaw servo rate [1/s]")
+    yaw_rate_max_rad_s: float = Field(
+        default=0.1, gt=0, description="largest commanded yaw rate [rad/s]"
+    )
     peg_offset_error_m: float = Field(
         default=0.005,
         ge=0,
