@@ -40,10 +40,15 @@ from typing import Any
 import numpy as np
 
 from qpservo.control.goal import Goal
-from qpservo.model.camera import SIDES, project, triangulate
+from qpservo.model.camera import SIDES
 from qpservo.phases.settling import ALIGNMENT_SETTLING_RATE_PX_S, Settling, settled_reason
 from qpservo.phases.spec import PhaseSpec
-from qpservo.phases.targets import equality_target, region_target, state_vector
+from qpservo.phases.targets import (
+    equality_target,
+    region_target,
+    state_vector,
+    stereo_consistent,
+)
 from qpservo.settings.controller import ControllerSettings
 
 
@@ -143,10 +148,8 @@ class PhaseMachine:
             )
             t = region_target(spec, nxt, y_hole, margin_px=self.settings.target_margin_px)
         if self.settings.consistent_targets and estimates is not None:
-            ys = {"left": t[0:2], "right": t[2:4]}
-            X = triangulate(estimates, ys)
             try:
-                t = np.concatenate([project(estimates[s], X) for s in SIDES])
+                t = stereo_consistent(t, estimates)
             except ValueError:
                 pass  # triangulated behind a camera: keep the raw target
         return t

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from qpservo.model.camera import SIDES
+from qpservo.model.camera import SIDES, project, triangulate
 from qpservo.phases.spec import PhaseError, PhaseSpec
 from relations.names import HOLE_COLUMNS, PEG_COLUMNS
 
@@ -35,6 +35,17 @@ def equality_target(spec: PhaseSpec, y_peg, y_hole) -> np.ndarray | None:
     rhs = spec.beq - spec.Aeq[:, _HOLE] @ s[_HOLE]
     cur = s[_PEG]
     return cur + np.linalg.lstsq(Ap, rhs - Ap @ cur, rcond=None)[0]
+
+
+def stereo_consistent(target: np.ndarray, Ms: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The reprojection (4,) ``[u_l, v_l, u_r, v_r]`` [px] by ``Ms`` {side: (3, 4)} of the
+    3-D point that best explains ``target`` (4,) in both views (DLT triangulation): the
+    pair of pixels one 3-D point can reach. A target written per view ("30 px above the
+    hole" in each) generally has none: ``30 px`` is a different height in each view. Raises
+    ValueError when the point falls behind a camera."""
+    ys = {"left": target[0:2], "right": target[2:4]}
+    X = triangulate(Ms, ys)
+    return np.concatenate([project(Ms[s], X) for s in SIDES])
 
 
 def region_target(spec: PhaseSpec, toward: np.ndarray, y_hole, *, margin_px: float) -> np.ndarray:

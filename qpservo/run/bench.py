@@ -110,6 +110,7 @@ def aggregate(results: Sequence[tuple[Job, dict]]) -> list[dict]:
                 "success_rate": float(np.mean([bool(r.get("success")) for r in reps])),
                 "sse_px": {s: side_mean("sse_px", s) for s in VIEWS},
                 "true_sse_px": {s: side_mean("true_sse_px", s) for s in VIEWS},
+                "true_sse_literal_px": {s: side_mean("true_sse_literal_px", s) for s in VIEWS},
                 "alignment_end_error_px": {
                     s: side_mean("alignment_end_error_px", s) for s in VIEWS
                 },

@@ -209,6 +209,13 @@ class Episode:
             self._abort(self.machine.failed)
         return self._with_yaw(goal, self.machine.phase), self.machine.phase
 
+    def _true_projections(self) -> dict[str, np.ndarray] | None:
+        """The true cameras now (scoring only; the loop never reads them), or None."""
+        true_projection = getattr(self.scoring, "true_projection", None)
+        if true_projection is None:
+            return None
+        return {s: true_projection(s) for s in SIDES}
+
     def _with_yaw(self, goal: Any, spec: PhaseSpec) -> Any:
         """The goal with this frame's measured yaw (``controller.yaw_servo``, a polygonal
         peg, a servoed phase whose goal does not hold the yaw), else unchanged."""
@@ -375,7 +382,8 @@ class Episode:
             self._command(qd)
             self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
             truth = self.scoring.truth() if self.scoring is not None else None
-            self.metrics.score(truth, goal, spec, self.y_hole)
+            true_Ms = self._true_projections() if truth is not None else None
+            self.metrics.score(truth, goal, spec, self.y_hole, true_projections=true_Ms)
             if self.progress is not None and t - t_progress >= lim.progress_every_s:
                 t_progress = t
                 self.progress(_progress_line(t, spec.name, rec))

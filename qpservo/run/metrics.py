@@ -20,7 +20,7 @@ from qpservo.control import Goal, TickRecord
 from qpservo.interfaces import Scoring, Truth
 from qpservo.model.camera import SIDES, relative_error
 from qpservo.phases.spec import PhaseSpec
-from qpservo.phases.targets import equality_target
+from qpservo.phases.targets import equality_target, stereo_consistent
 from qpservo.run.report import percentiles_ms
 from relations.names import PEG_COLUMNS
 
@@ -35,6 +35,8 @@ class TickLog:
     phase: list[str] = field(default_factory=list)
     err: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SIDES})
     true_err: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SIDES})
+    #: the true error against the literal per-view target (no 3-D point need reach it)
+    true_err_literal: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in SIDES})
     tick_s: list[float] = field(default_factory=list)
     qp_s: list[float] = field(default_factory=list)
     render_s: list[float] = field(default_factory=list)
@@ -62,8 +64,8 @@ class EpisodeMetrics:
 
     def __init__(self) -> None:
         self.log = TickLog()
-        # (t, tracked error, true error) per view over alignment's last dwell window
-        self._steady: deque[tuple[float, dict[str, float], dict[str, float]]] = deque()
+        # (t, tracked, true, true literal error) per view over alignment's last dwell window
+        self._steady: deque[tuple[float, dict, dict, dict]] = deque()
         self._max_violation: dict[str, float] = {}
         self._held: dict[str, np.ndarray] = {}
         self._initial_violation: dict[str, float] = {}
@@ -84,28 +86,56 @@ class EpisodeMetrics:
         log.status.append(rec.status)
 
     def score(
-        self, truth: Truth | None, goal: Goal, spec: PhaseSpec, y_hole: Mapping[str, np.ndarray]
+        self,
+        truth: Truth | None,
+        goal: Goal,
+        spec: PhaseSpec,
+        y_hole: Mapping[str, np.ndarray],
+        *,
+        true_projections: Mapping[str, np.ndarray] | None = None,
     ) -> None:
-        """Compare the tick with the ground truth (``None``: the world cannot score)."""
+        """Compare the tick with the ground truth (``None``: the world cannot score).
+        ``true_projections`` {side: (3, 4)}: the true cameras, which make the true target
+        stereo-consistent (see :meth:`_score_truth`); without them it is the literal one."""
         if truth is None:
             for s in SIDES:
                 self.log.true_err[s].append(math.nan)
+                self.log.true_err_literal[s].append(math.nan)
             self.log.violation_px.append(math.nan)
         else:
-            self._score_truth(truth, goal, spec, y_hole)
+            self._score_truth(truth, goal, spec, y_hole, true_projections)
         if spec.kind == "alignment":
             self._steady_window(self.log.t[-1], spec.dwell_s)
 
     def _score_truth(
-        self, tr: Truth, goal: Goal, spec: PhaseSpec, y_hole: Mapping[str, np.ndarray]
+        self,
+        tr: Truth,
+        goal: Goal,
+        spec: PhaseSpec,
+        y_hole: Mapping[str, np.ndarray],
+        true_projections: Mapping[str, np.ndarray] | None = None,
     ) -> None:
-        y_star_true = equality_target(spec, tr.peg_px, tr.hole_px)
+        """The true error per view: the true peg point's projection against the phase's
+        target from the true points. The literal target (``v_peg = v_hole - hover`` in each
+        view) is generally reached by no 3-D point (``hover`` px is a different height per
+        view; 0.1-1.0 px of residual with the true cameras on the paper's trials), so the
+        true error is taken against the true cameras' reprojection of the 3-D point that
+        best explains it (``targets.stereo_consistent``), the point the loop's
+        stereo-consistent target stands for; the literal error is kept beside it."""
+        literal = equality_target(spec, tr.peg_px, tr.hole_px)
+        consistent = literal
+        if literal is not None and true_projections is not None:
+            try:
+                consistent = stereo_consistent(literal, true_projections)
+            except ValueError:
+                consistent = literal
         for k, s in enumerate(SIDES):
-            if y_star_true is not None:
-                ref = y_star_true[2 * k : 2 * k + 2]
+            if literal is not None and consistent is not None:
+                ref, ref_lit = consistent[2 * k : 2 * k + 2], literal[2 * k : 2 * k + 2]
             else:  # no equalities: distance to this tick's target, shifted by the hole error
-                ref = goal.y_star[s] + (tr.hole_px[s] - y_hole[s])
+                ref = ref_lit = goal.y_star[s] + (tr.hole_px[s] - y_hole[s])
             self.log.true_err[s].append(float(np.linalg.norm(tr.peg_px[s] - ref)))
+            self.log.true_err_literal[s].append(float(np.linalg.norm(tr.peg_px[s] - ref_lit)))
         v = self._violation(spec, s8_of(tr.peg_px, tr.hole_px))
         self.log.violation_px.append(v)
         if spec.kind in ("approach", "alignment"):
@@ -119,7 +149,12 @@ class EpisodeMetrics:
     def _steady_window(self, t: float, dwell_s: float) -> None:
         log = self.log
         self._steady.append(
-            (t, {s: log.err[s][-1] for s in SIDES}, {s: log.true_err[s][-1] for s in SIDES})
+            (
+                t,
+                {s: log.err[s][-1] for s in SIDES},
+                {s: log.true_err[s][-1] for s in SIDES},
+                {s: log.true_err_literal[s][-1] for s in SIDES},
+            )
         )
         while self._steady[0][0] < t - dwell_s:  # keep the last dwell window
             self._steady.popleft()
@@ -139,18 +174,18 @@ class EpisodeMetrics:
 
     # ------------------------------------------------------------------ report
     def _steady_mean(self, k: int) -> dict[str, float] | None:
-        """Mean per view of column ``k`` (1: tracked, 2: true error) of the steady window."""
+        """Mean per view of column ``k`` (1: tracked, 2: true, 3: true literal error) of the
+        steady window."""
         if not self._steady:
             return None
-        cols = [row[1] if k == 1 else row[2] for row in self._steady]
+        cols = [row[k] for row in self._steady]
         return {s: float(np.mean([c[s] for c in cols])) for s in SIDES}
 
     def _steady_end(self, k: int) -> dict[str, float] | None:
         """Column ``k`` (1: tracked, 2: true error) per view at alignment's last tick."""
         if not self._steady:
             return None
-        row = self._steady[-1]
-        return dict(row[1] if k == 1 else row[2])
+        return dict(self._steady[-1][k])
 
     def fields(self, perception_s: list[float]) -> dict[str, Any]:
         """The report's figures; ``perception_s``: the tracker's time per frame [s]."""
@@ -160,6 +195,8 @@ class EpisodeMetrics:
             # which ends once the error has settled (qpservo.phases.settling)
             "sse_px": self._steady_mean(1),
             "true_sse_px": self._steady_mean(2),
+            # the same against the literal per-view target (the figure before issue 12y)
+            "true_sse_literal_px": self._steady_mean(3),
             # the error at the alignment phase's end (its last tick)
             "alignment_end_error_px": self._steady_end(1),
             "true_alignment_end_error_px": self._steady_end(2),

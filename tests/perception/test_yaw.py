@@ -95,9 +95,7 @@ def test_stereo_yaw_needs_agreeing_views():
     planes = {"left": Plane(), "right": Plane()}
     f = np.array([0.0, 0.0, 1.0, math.radians(1.0)])  # yaw +1 deg (orientation -1)
     g = np.array([0.0, 0.0, 1.0, math.radians(1.4)])
-    assert stereo_yaw({"left": f, "right": g}, planes, "square") == pytest.approx(
-        math.radians(1.2)
-    )
+    assert stereo_yaw({"left": f, "right": g}, planes, "square") == pytest.approx(math.radians(1.2))
     far = np.array([0.0, 0.0, 1.0, math.radians(4.0)])
     assert stereo_yaw({"left": f, "right": far}, planes, "square") is None
     assert stereo_yaw({"left": f, "right": None}, planes, "square") == pytest.approx(
