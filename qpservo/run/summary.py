@@ -37,6 +37,7 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
     tab.add_column("value", justify="right")
     sse = report.get("sse_px") or {}
     tsse = report.get("true_sse_px") or {}
+    lit = report.get("true_sse_literal_px") or {}
     end = report.get("alignment_end_error_px") or {}
     tend = report.get("true_alignment_end_error_px") or {}
     rows = [
@@ -52,6 +53,10 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
         ),
         ("settled SSE L / R [px]", f"{f(sse.get('left'))} / {f(sse.get('right'))}"),
         ("true SSE L / R [px]", f"{f(tsse.get('left'))} / {f(tsse.get('right'))}"),
+        (
+            "true SSE, literal target L / R [px]",
+            f"{f(lit.get('left'))} / {f(lit.get('right'))}",
+        ),
         (
             "alignment end error L / R [px] (true)",
             f"{f(end.get('left'))} / {f(end.get('right'))} "

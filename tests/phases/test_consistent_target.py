@@ -2,7 +2,6 @@
 the true SSE is measured against the true cameras' reprojection of the 3-D point that best
 explains it (``targets.stereo_consistent``), the literal figure kept beside it."""
 
-
 import numpy as np
 import pytest
 
@@ -50,9 +49,7 @@ def test_hover_in_pixels_has_no_3d_point_but_its_best_one_is_reachable():
     resid = np.hypot(*(cons - literal).reshape(2, 2).T)
     assert resid.min() > 0.1, resid
     X = triangulate(Ms, {"left": cons[:2], "right": cons[2:]})
-    np.testing.assert_allclose(
-        np.concatenate([project(Ms[s], X) for s in SIDES]), cons, atol=1e-6
-    )
+    np.testing.assert_allclose(np.concatenate([project(Ms[s], X) for s in SIDES]), cons, atol=1e-6)
     # the metric: a peg exactly at that point has zero true error, the literal one does not
     m = EpisodeMetrics()
     peg = {s: project(Ms[s], X) for s in SIDES}
@@ -63,9 +60,7 @@ def test_hover_in_pixels_has_no_3d_point_but_its_best_one_is_reachable():
     m.score(tr, Goal(peg), spec, hp, true_projections=Ms)
     f = m.fields([])
     assert max(f["true_sse_px"].values()) < 1e-6
-    np.testing.assert_allclose(
-        [f["true_sse_literal_px"][s] for s in SIDES], resid, rtol=1e-6
-    )
+    np.testing.assert_allclose([f["true_sse_literal_px"][s] for s in SIDES], resid, rtol=1e-6)
     # without the true cameras the figure is the literal one
     m2 = EpisodeMetrics()
     m2.log.t.append(0.0)
@@ -73,5 +68,3 @@ def test_hover_in_pixels_has_no_3d_point_but_its_best_one_is_reachable():
     m2.log.err["right"].append(0.0)
     m2.score(tr, Goal(peg), spec, hp)
     assert m2.fields([])["true_sse_px"] == m2.fields([])["true_sse_literal_px"]
-
-
