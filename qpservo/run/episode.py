@@ -219,7 +219,8 @@ class Episode:
     def _with_yaw(self, goal: Any, spec: PhaseSpec) -> Any:
         """The goal with this frame's measured yaw (``controller.yaw_servo``, a polygonal
         peg, a servoed phase whose goal does not hold the yaw), else unchanged."""
-        yaw_of = getattr(self.measurement.tracker, "relative_yaw", None)
+        tracker = getattr(self.measurement, "tracker", None)
+        yaw_of = getattr(tracker, "relative_yaw", None)
         if (
             yaw_of is None
             or goal.hold_yaw

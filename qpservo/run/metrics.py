@@ -12,7 +12,7 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -65,7 +65,7 @@ class EpisodeMetrics:
     def __init__(self) -> None:
         self.log = TickLog()
         # (t, tracked, true, true literal error) per view over alignment's last dwell window
-        self._steady: deque[tuple[float, dict, dict, dict]] = deque()
+        self._steady: deque[tuple[float, dict, dict, dict]] = deque()  # see _steady_mean
         self._max_violation: dict[str, float] = {}
         self._held: dict[str, np.ndarray] = {}
         self._initial_violation: dict[str, float] = {}
@@ -178,14 +178,14 @@ class EpisodeMetrics:
         steady window."""
         if not self._steady:
             return None
-        cols = [row[k] for row in self._steady]
+        cols = [cast(dict[str, float], row[k]) for row in self._steady]
         return {s: float(np.mean([c[s] for c in cols])) for s in SIDES}
 
     def _steady_end(self, k: int) -> dict[str, float] | None:
         """Column ``k`` (1: tracked, 2: true error) per view at alignment's last tick."""
         if not self._steady:
             return None
-        return dict(self._steady[-1][k])
+        return dict(cast(dict[str, float], self._steady[-1][k]))
 
     def fields(self, perception_s: list[float]) -> dict[str, Any]:
         """The report's figures; ``perception_s``: the tracker's time per frame [s]."""

@@ -164,8 +164,10 @@ def test_insertion_stops_servoing_u_below_the_rim_unless_told(below_rim):
     below = {"left": np.array([301.0, 352.0]), "right": np.array([339.0, 346.0])}
     g = m.step(0.0, p, above, HOLE)
     assert g.mask["left"][0] == 1.0 and g.mask["right"][0] == 1.0  # above the rim: servo u
+    assert not g.hold_yaw  # the yaw is servoed while the bottom edges are in sight
     m.step(0.1, p - [0, 0, 0.001], below, HOLE)  # the peg point's image reaches the rim
     g = m.step(0.2, p - [0, 0, 0.002], below, HOLE)
+    assert g.hold_yaw  # below the rim the yaw is held, whatever the mode
     expected = 0.0 if below_rim == "axis" else 1.0
     assert g.mask["left"][0] == expected and g.mask["right"][0] == expected
     np.testing.assert_allclose(g.feedforward_m_s, [0, 0, -settings.insertion_speed_m_s])
