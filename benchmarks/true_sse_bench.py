@@ -14,6 +14,13 @@ steady state is reached (main's phase logic stops at the tolerance): the report'
 SSE per view and the points' errors over alignment's last dwell window
 (``qpservo.testing.point_truth``). Prints medians, p90 and maxima (the spread), not only
 means; ``--episodes 0 --light-episodes 0`` runs the static part alone (about a minute).
+(c) The literal alignment target ``v_peg = v_hole - hover`` in both views against the true
+cameras (closed form, no rendering): trials 1-3 and ``--consistency-seeds`` random starts,
+the residual per view of the 3-D point that best explains it (DLT), i.e. the true SSE no
+controller can go below when measured against the literal target; the report's
+``true_sse_px`` is measured against that point's reprojection instead
+(``phases.targets.stereo_consistent``), ``true_sse_literal_px`` against the literal one.
+``--only-consistency`` runs (c) alone (seconds).
 """
 
 from __future__ import annotations
@@ -106,6 +113,7 @@ def episode_rows(n: int, n_light: int, tolerance_px: float) -> list[dict]:
             "success": rep.get("success"),
             "sse_px": rep.get("sse_px"),
             "true_sse_px": rep.get("true_sse_px"),
+            "true_sse_literal_px": rep.get("true_sse_literal_px"),
             "align_error_mm": rep.get("align_error_mm"),
             "wall_s": time.time() - t0,
         }
@@ -125,6 +133,56 @@ def episode_rows(n: int, n_light: int, tolerance_px: float) -> list[dict]:
             flush=True,
         )
     return rows
+
+
+def consistency_rows(n_seeds: int, hover_px: float = 30.0) -> list[dict]:
+    """(c): per configuration, the literal target's residual [px] per view, the height of
+    its best 3-D point above the hole point [mm] and each view's vertical scale [px/mm]."""
+    from qpservo.model.camera import project
+    from qpservo.phases.targets import stereo_consistent
+    from sim.world import open_world
+
+    task = _task("cylinder")  # the cameras and the hole's placement do not depend on the pair
+    rows = []
+    for trial, seed in [(t, 0) for t in (1, 2, 3)] + [(None, 9000 + k) for k in range(n_seeds)]:
+        with open_world(task, seed=seed, trial=trial) as w:
+            Ms = {v: w.true_projection(v) for v in VIEWS}
+            hp = w.truth().hole_point
+        hole = {v: project(Ms[v], hp) for v in VIEWS}
+        literal = np.concatenate([hole[v] - [0.0, hover_px] for v in VIEWS])
+        cons = stereo_consistent(literal, Ms)
+        resid = np.hypot(*(cons - literal).reshape(2, 2).T)
+        up = hp + [0.0, 0.0, 1e-3]
+        rows.append(
+            {
+                "trial": trial,
+                "seed": seed,
+                "residual_px": dict(zip(VIEWS, resid.tolist(), strict=True)),
+                "v_px_per_mm": {v: float(hole[v][1] - project(Ms[v], up)[1]) for v in VIEWS},
+            }
+        )
+    return rows
+
+
+def _print_consistency(rows: list[dict]) -> None:
+    print(
+        "\n(c) the literal target (30 px above the hole in each view) with the true cameras: "
+        "residual of its best 3-D point [px]"
+    )
+    print(f"{'config':<14} {'left':>6} {'right':>6}   v scale L / R [px/mm]")
+    for r in rows:
+        name = f"trial {r['trial']}" if r["trial"] else f"seed {r['seed']}"
+        res, sc = r["residual_px"], r["v_px_per_mm"]
+        print(
+            f"{name:<14} {res['left']:6.2f} {res['right']:6.2f}   "
+            f"{sc['left']:.3f} / {sc['right']:.3f}"
+        )
+    allr = [x for r in rows for x in r["residual_px"].values()]
+    s = stats(allr)
+    print(
+        f"all {len(allr)} views: median {s['median']:.2f} / p90 {s['p90']:.2f} / max "
+        f"{s['max']:.2f} px; > {TARGET_PX} px in {sum(x > TARGET_PX for x in allr)}"
+    )
 
 
 def _norms(rows: list[dict], key: str) -> list[float]:
@@ -154,8 +212,12 @@ def summarize_episodes(rows: list[dict]) -> dict:
         trk = [r["sse_px"][v] for r in sel if r["sse_px"] for v in VIEWS]
         cell: dict = {"n": len(sel), "ok": sum(r["status"] == "ok" for r in sel)}
         cell["success"] = sum(bool(r["success"]) for r in sel)
+        lit = [
+            r["true_sse_literal_px"][v] for r in sel if r.get("true_sse_literal_px") for v in VIEWS
+        ]
         if sse:
             cell["true_sse_px"] = {**stats(sse), "mean": float(np.mean(sse))}
+            cell["true_sse_literal_px"] = stats(lit) if lit else None
             cell["within_target"] = f"{sum(x <= TARGET_PX for x in sse)}/{len(sse)}"
             cell["tracked_sse_px"] = stats(trk)
         bias = [
@@ -198,8 +260,8 @@ def _print_episodes(summ: dict, tol: float) -> None:
     )
     print(
         f"{'light':<6} {'n':>3} {'ok':>3} {'succ':>4}  {'true SSE':<20} {'<=0.3':>6} "
-        f"{'mean':>5}  {'tracked SSE':<20} {'|peg err|':<20} {'|hole err|':<20} "
-        "|peg err - hole err|"
+        f"{'mean':>5}  {'literal-target SSE':<20} {'tracked SSE':<20} {'|peg err|':<20} "
+        f"{'|hole err|':<20} |peg err - hole err|"
     )
     for k, c in summ.items():
         if "true_sse_px" not in c:
@@ -212,7 +274,8 @@ def _print_episodes(summ: dict, tol: float) -> None:
         print(
             f"{k:<6} {c['n']:>3} {c['ok']:>3} {c['success']:>4}  {f(c['true_sse_px']):<20} "
             f"{c['within_target']:>6} {c['true_sse_px']['mean']:5.2f}  "
-            f"{f(c['tracked_sse_px']):<20} {f(c['peg_err_px']):<20} {f(c['hole_err_px']):<20} "
+            f"{f(c.get('true_sse_literal_px')):<20} {f(c['tracked_sse_px']):<20} "
+            f"{f(c['peg_err_px']):<20} {f(c['hole_err_px']):<20} "
             f"{f(c['point_sse_px'])}"
         )
     print(
@@ -227,9 +290,17 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=30, help="random-start episodes at x1.0")
     ap.add_argument("--light-episodes", type=int, default=10, help="episodes at x0.5 and x1.6")
     ap.add_argument("--tolerance-px", type=float, default=0.2)
+    ap.add_argument("--consistency-seeds", type=int, default=10, help="(c): random starts")
+    ap.add_argument("--only-consistency", action="store_true", help="run (c) alone")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     t0 = time.time()
+    crows = consistency_rows(args.consistency_seeds)
+    _print_consistency(crows)
+    if args.only_consistency:
+        if args.json:
+            Path(args.json).write_text(json.dumps({"consistency": crows}, indent=1) + "\n")
+        return 0
     srows = static_rows(args.seeds)
     ssum = summarize_static(srows)
     _print_static(ssum)
@@ -242,6 +313,7 @@ def main() -> int:
         out = {
             "static": {"summary": ssum, "rows": srows},
             "episodes": {"summary": esum, "rows": erows},
+            "consistency": crows,
         }
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
     return 0
