@@ -20,7 +20,8 @@
   the ``u`` servo stops with ``insertion_below_rim: axis`` (the default): both views' ``u``
   stay constant only along a line 1-3 deg off the hole's axis, which would drag the peg
   into the wall. It ends after ``insertion_depth_m`` of descent (kinematic point) or when
-  the descent stalls.
+  the descent stalls. Below the rim the goal also holds the yaw (``Goal.hold_yaw``): the
+  peg's bottom edges, from which the yaw is measured, go out of sight.
 * **release** has no motion; it ends at once (the caller opens the gripper).
 
 Example::
@@ -39,10 +40,15 @@ from typing import Any
 import numpy as np
 
 from qpservo.control.goal import Goal
-from qpservo.model.camera import SIDES, project, triangulate
+from qpservo.model.camera import SIDES
 from qpservo.phases.settling import ALIGNMENT_SETTLING_RATE_PX_S, Settling, settled_reason
 from qpservo.phases.spec import PhaseSpec
-from qpservo.phases.targets import equality_target, region_target, state_vector
+from qpservo.phases.targets import (
+    equality_target,
+    region_target,
+    state_vector,
+    stereo_consistent,
+)
 from qpservo.settings.controller import ControllerSettings
 
 
@@ -142,10 +148,8 @@ class PhaseMachine:
             )
             t = region_target(spec, nxt, y_hole, margin_px=self.settings.target_margin_px)
         if self.settings.consistent_targets and estimates is not None:
-            ys = {"left": t[0:2], "right": t[2:4]}
-            X = triangulate(estimates, ys)
             try:
-                t = np.concatenate([project(estimates[s], X) for s in SIDES])
+                t = stereo_consistent(t, estimates)
             except ValueError:
                 pass  # triangulated behind a camera: keep the raw target
         return t
@@ -253,6 +257,7 @@ class PhaseMachine:
                 mask={k: mask for k in SIDES},
                 feedforward_m_s=s.insertion_speed_m_s * axis,
                 name=spec.name,
+                hold_yaw=self._p_rim is not None,  # the bottom edges go out of sight
             )
         return Goal(y_star, spec.A, spec.b, name=spec.name)
 

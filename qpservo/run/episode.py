@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -189,7 +190,29 @@ class Episode:
         self._phase_log(t)
         if self.machine.failed:
             self._abort(self.machine.failed)
-        return goal, self.machine.phase
+        return self._with_yaw(goal, self.machine.phase), self.machine.phase
+
+    def _true_projections(self) -> dict[str, np.ndarray] | None:
+        """The true cameras now (scoring only; the loop never reads them), or None."""
+        true_projection = getattr(self.scoring, "true_projection", None)
+        if true_projection is None:
+            return None
+        return {s: true_projection(s) for s in SIDES}
+
+    def _with_yaw(self, goal: Any, spec: PhaseSpec) -> Any:
+        """The goal with this frame's measured yaw (``controller.yaw_servo``, a polygonal
+        peg, a servoed phase whose goal does not hold the yaw), else unchanged."""
+        tracker = getattr(self.measurement, "tracker", None)
+        yaw_of = getattr(tracker, "relative_yaw", None)
+        if (
+            yaw_of is None
+            or goal.hold_yaw
+            or spec.kind not in ("approach", "alignment", "insertion")
+            or not self.servo.settings.yaw_servo
+        ):
+            return goal
+        yaw = yaw_of()
+        return goal if yaw is None else replace(goal, yaw_rad=yaw)
 
     def _estimate_error(self) -> dict[str, float]:
         """The camera estimates' relative error now, per view (needs ground truth)."""
@@ -341,7 +364,8 @@ class Episode:
         self._command(qd)
         self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
         truth = self.scoring.truth() if self.scoring is not None else None
-        self.metrics.score(truth, goal, spec, self.y_hole)
+        true_Ms = self._true_projections() if truth is not None else None
+        self.metrics.score(truth, goal, spec, self.y_hole, true_projections=true_Ms)
         if self.progress is not None and t - self._t_progress >= self.limits.progress_every_s:
             self._t_progress = t
             self.progress(_progress_line(t, spec.name, rec))

@@ -42,6 +42,7 @@ def summary_rows(report: dict, selector: str) -> list[tuple[str, str]]:
         ("phases", phases),
         ("settled SSE L / R [px]", _pair(report.get("sse_px"))),
         ("true SSE L / R [px]", _pair(report.get("true_sse_px"))),
+        ("true SSE, literal target L / R [px]", _pair(report.get("true_sse_literal_px"))),
         (
             "alignment end error L / R [px] (true)",
             f"{_pair(report.get('alignment_end_error_px'))} "
