@@ -1,19 +1,29 @@
-"""MuJoCo renders of the refuelling port with ground truth, for ``match_bench.py --renders``.
+"""MuJoCo renders of the refuelling port with ground truth, per lighting regime, for
+``match_bench.py --renders``.
 
-For each seed the port world draws a port pose; the camera is put at a pose drawn around the
-desired one within the matcher's configured range (``--depth-mm`` along the axis, i.e. the
-scale range; ``--lateral-mm``; any rotation about the axis; ``--tilt-deg``), or at the episode's
-start pose with ``--starts``. The wrist camera's frame there is written with the true image
-position of the port's centre
-(the projection of its 3-D centre through the true camera), the exact top-face mask (MuJoCo's
-segmentation) and the classical segmenter's mask. The template is the desired view (camera
-15 cm above the port) with its exact mask, its reference point the port centre's image.
+For each regime (``--lighting``, issue 17's presets of ``sim/lighting.py``) and each seed the
+port world draws a port pose and the regime's parameters (lights, materials, camera effects,
+the flicker's phase, the occluder's pass); the camera is put at a pose drawn around the
+desired one (``--depth-mm`` along the axis, ``--lateral-mm`` across, any rotation about the
+axis, ``--tilt-deg``), or at the episode's start pose with ``--starts``. The frame is taken
+at a time drawn per seed (for ``occluder``: while the hose is over the port, anywhere from
+grazing it to covering its centre), with the regime's image effects applied as the world's
+``capture_rgbd`` does.
 
-Lighting: the world's nominal light only; the named lighting regimes are issue 17's (each
-frame is tagged ``nominal`` so the bench's per-regime table has one row).
+The truth is independent of any segmenter or matcher: the port's known geometry (the task's
+``PortSpec.region_contours``: outer circle, inner circle, hinge block, in the port frame)
+projected through the true camera pose and intrinsics gives the image polygons of the top
+face (``region``, for exact moments), the centre's image (``x``, ``y``) and the image angle
+of the port's x axis against the taught view's (``angle_deg``). MuJoCo's segmentation of the
+top face is written too (``true_mask``, occluded parts excluded).
 
-    .venv/bin/python benchmarks/port_renders.py --out runs/port_renders [--n 40] [--task ...]
-    .venv/bin/python benchmarks/match_bench.py --quick --renders runs/port_renders
+Masks written per frame, as the port chain (``qpservo.perception.port_chain``) would get
+them: ``threshold`` (the classical segmenter's soft ``port_top``; where it finds no ring,
+every threshold pixel, as the chain's matched features do) and, with ``--unet``, the
+shipped port U-Net's ``port_top``; the same for the template (the taught view, nominal light).
+
+    .venv/bin/python benchmarks/port_renders.py --out runs/port_renders --lighting all [--n 20]
+    .venv/bin/python benchmarks/match_bench.py --renders-only --renders runs/port_renders
 """
 
 from __future__ import annotations
@@ -35,17 +45,43 @@ from qpservo.perception.port_segmentation import (  # noqa: E402
     ClassicalPortSegmenter,
     SegmentationFailed,
 )
+from qpservo.settings.lighting import LIGHTING_PRESETS  # noqa: E402
 from qpservo.task.eye_in_hand import EyeInHandTask  # noqa: E402
 from qpservo.task.port import start_pose  # noqa: E402
 from sim.port_world import open_port_world  # noqa: E402
+from sim.scene_lighting import OCCLUDER_START_M  # noqa: E402
+
+OCCLUDED_SPAN_M = 0.035  # occluder frames: the hose's centre within this of the port's [m]
+
+
+def project(world, q: np.ndarray, pts_port: np.ndarray) -> np.ndarray:
+    """(N, 2) image (u, v) [px] of points (N, 3) in the port frame seen from ``q``."""
+    T_cp = np.linalg.inv(world.camera_pose(q)) @ world.T_wp
+    p = pts_port @ T_cp[:3, :3].T + T_cp[:3, 3]
+    x = p @ np.asarray(world.intrinsics).T
+    return x[:, :2] / x[:, 2:3]
 
 
 def port_centre_px(world, q: np.ndarray) -> np.ndarray:
     """The true image (u, v) [px] of the port's top-face centre from configuration ``q``."""
-    T_wc = world.camera_pose(q)
-    p_c = np.linalg.inv(T_wc) @ world.T_wp[:, 3]
-    x = world.intrinsics @ p_c[:3]
-    return x[:2] / x[2]
+    return project(world, q, np.zeros((1, 3)))[0]
+
+
+def port_angle_deg(world, q: np.ndarray) -> float:
+    """The image angle [deg] of the port's x axis seen from configuration ``q`` (x right,
+    y down, as the matcher's rotation acts on pixel coordinates)."""
+    R_wc = world.camera_pose(q)[:3, :3]
+    x_c = R_wc.T @ world.T_wp[:3, 0]
+    return float(np.degrees(np.arctan2(x_c[1], x_c[0])))
+
+
+def true_region(world, q: np.ndarray, task) -> dict:
+    """The top face's image polygons [px] from the port's geometry: {"outer": [...],
+    "holes": [...]}, each a list of (u, v) (the outer circle and the hinge block are outer
+    boundaries, the inner circle a hole)."""
+    cs = task.port.region_contours(512)
+    polys = [project(world, q, np.c_[c, np.zeros(len(c))]).tolist() for c in cs]
+    return {"outer": [polys[0], *polys[2:]], "holes": [polys[1]]}
 
 
 def _pose(seed: int, args: argparse.Namespace) -> np.ndarray:
@@ -59,12 +95,47 @@ def _pose(seed: int, args: argparse.Namespace) -> np.ndarray:
     )
 
 
-def port_angle_deg(world, q: np.ndarray) -> float:
-    """The image angle [deg] of the port's x axis seen from configuration ``q`` (x right,
-    y down, as the matcher's rotation acts on pixel coordinates)."""
-    R_wc = world.camera_pose(q)[:3, :3]
-    x_c = R_wc.T @ world.T_wp[:3, 0]
-    return float(np.degrees(np.arctan2(x_c[1], x_c[0])))
+def frame_time_s(world, seed: int) -> float:
+    """The frame's time [s]: for ``occluder`` while the hose is over the port (its centre
+    within ``OCCLUDED_SPAN_M`` of the port's along its line), else drawn in 0-5 s."""
+    rng = np.random.default_rng((seed, 31))
+    p = world.lighting.params
+    if world.lighting.name != "occluder":
+        return float(rng.uniform(0.0, 5.0))
+    s = rng.uniform(-OCCLUDED_SPAN_M, OCCLUDED_SPAN_M)
+    return float(p["occluder_t0_s"] + (s + OCCLUDER_START_M) / p["occluder_speed_m_s"])
+
+
+def capture_at(world, q: np.ndarray, t_s: float) -> np.ndarray:
+    """The (H, W, 3) RGB frame at ``q`` at time ``t_s`` under the world's preset (flicker,
+    occluder, camera effects), as ``PortWorld.capture_rgbd`` takes it."""
+    L = world.lighting
+    L.before_render(world.model, world.data, t_s, world.T_wp[:3, 3])
+    try:
+        rgb, _ = world.render_at(q)
+    finally:
+        L.after_render(world.model, world.data)
+    return L.frame(rgb, t_s)
+
+
+def chain_masks(rgb: np.ndarray, seg: ClassicalPortSegmenter, unet) -> dict[str, np.ndarray]:
+    """{"threshold": (H, W) uint8, "unet": ...}: the masks the port chain matches to (the
+    soft coverage x 255 when the segmenter gives one; for the threshold without a ring,
+    every threshold pixel; the U-Net's port_top x 255). A segmenter seeing nothing gives
+    an all-zero mask."""
+    out = {}
+    try:
+        m = seg.segment(rgb)
+        soft = m.get("port_top_soft")
+        out["threshold"] = np.round(255 * (soft if soft is not None else m["port_top"]))
+    except SegmentationFailed:
+        out["threshold"] = 255.0 * seg.steel(rgb)
+    if unet is not None:
+        try:
+            out["unet"] = 255.0 * unet.segment(rgb)["port_top"]
+        except SegmentationFailed:
+            out["unet"] = np.zeros(rgb.shape[:2])
+    return {k: v.astype(np.uint8) for k, v in out.items()}
 
 
 def save_png(path: Path, image: np.ndarray) -> None:
@@ -75,51 +146,97 @@ def save_png(path: Path, image: np.ndarray) -> None:
         raise SystemExit(f"cannot write {path}")
 
 
+def _save_masks(out: Path, name: str, masks: dict[str, np.ndarray]) -> dict[str, str]:
+    names = {}
+    for k, m in masks.items():
+        save_png(out / f"{name}_{k}.png", m)
+        names[k] = f"{name}_{k}.png"
+    return names
+
+
+def template_entry(world, task, out: Path, seg, unet) -> dict:
+    """The taught view (desired pose, nominal light): image, exact and chain masks, the
+    port centre's image as the reference point."""
+    rgb, _ = world.desired_view()
+    save_png(out / "template.png", rgb)
+    save_png(out / "template_exact.png", world.region_mask(world.desired_q))
+    ref = port_centre_px(world, world.desired_q)
+    return {
+        "image": "template.png",
+        "mask": "template_exact.png",
+        "masks": _save_masks(out, "template", chain_masks(rgb, seg, unet)),
+        "ref": ref.tolist(),
+    }
+
+
+def regime_frames(task, regime: str, args, seg, unet, a0: float) -> list[dict]:
+    """Render ``args.n`` frames of one regime (seeds ``args.seed0 + k``)."""
+    spec = task.model_dump()
+    spec["scene"]["lighting"] = {"preset": regime}
+    task = EyeInHandTask.from_dict(spec)
+    frames = []
+    with open_port_world(task, seed=0) as world:
+        for k in range(args.n):
+            seed = args.seed0 + k
+            world.reset(seed)
+            q = world.q0 if args.starts else world.ik_camera(world.T_wp @ _pose(seed, args))
+            rgb = capture_at(world, q, frame_time_s(world, seed))
+            name = f"{regime}_{seed:04d}"
+            save_png(args.out / f"{name}.png", rgb)
+            save_png(args.out / f"{name}_exact.png", world.region_mask(q))
+            u, v = port_centre_px(world, q)
+            da = (port_angle_deg(world, q) - a0 + 180.0) % 360.0 - 180.0
+            frames.append(
+                {
+                    "image": f"{name}.png",
+                    "regime": regime,
+                    "seed": seed,
+                    "x": float(u),
+                    "y": float(v),
+                    "angle_deg": da,
+                    "true_mask": f"{name}_exact.png",
+                    "region": true_region(world, q, task),
+                    "masks": _save_masks(args.out, name, chain_masks(rgb, seg, unet)),
+                }
+            )
+            print(f"\r{regime}: {k + 1}/{args.n} frames", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    return frames
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--n", type=int, default=40, help="frames (one seed each)")
+    ap.add_argument("--n", type=int, default=20, help="frames per regime (one seed each)")
+    ap.add_argument("--seed0", type=int, default=0, help="first seed")
+    ap.add_argument("--lighting", default="nominal", help="'all' or comma-separated presets")
+    ap.add_argument("--unet", action="store_true", help="also the shipped port U-Net's masks")
     ap.add_argument("--task", default=str(ROOT / "tasks" / "refuel_port.yaml"))
-    ap.add_argument("--depth-mm", type=float, default=15.0, help="+- along the axis [mm]")
+    ap.add_argument("--depth-mm", type=float, default=30.0, help="+- along the axis [mm]")
     ap.add_argument("--lateral-mm", type=float, default=30.0, help="+- across the axis [mm]")
-    ap.add_argument("--tilt-deg", type=float, default=3.0, help="+- of the optical axis [deg]")
+    ap.add_argument("--tilt-deg", type=float, default=5.0, help="+- of the optical axis [deg]")
     ap.add_argument("--starts", action="store_true", help="the episodes' start poses instead")
     args = ap.parse_args(argv)
+    regimes = LIGHTING_PRESETS if args.lighting == "all" else tuple(args.lighting.split(","))
+    bad = [r for r in regimes if r not in LIGHTING_PRESETS]
+    if bad:
+        raise SystemExit(f"--lighting: unknown presets {bad}; one of {LIGHTING_PRESETS}")
     task = EyeInHandTask.from_yaml(args.task)
     args.out.mkdir(parents=True, exist_ok=True)
-    seg = ClassicalPortSegmenter()
-    frames = []
+    seg = ClassicalPortSegmenter.from_settings(task.segmentation)
+    unet = None
+    if args.unet:
+        from qpservo.perception.unet import UNetSegmenter
+
+        unet = UNetSegmenter.for_task(task, threads=1)
     with open_port_world(task, seed=0) as world:
-        rgb, _ = world.desired_view()
-        save_png(args.out / "template.png", rgb)
-        save_png(args.out / "template_mask.png", world.region_mask(world.desired_q))
-        ref = port_centre_px(world, world.desired_q)
+        tpl = template_entry(world, task, args.out, seg, unet)
         a0 = port_angle_deg(world, world.desired_q)
-        for seed in range(args.n):
-            world.reset(seed)
-            q = world.q0 if args.starts else world.ik_camera(world.T_wp @ _pose(seed, args))
-            rgb, _ = world.render_at(q)
-            name = f"f{seed:03d}"
-            save_png(args.out / f"{name}.png", rgb)
-            save_png(args.out / f"{name}_exact.png", world.region_mask(q))
-            frame = {"image": f"{name}.png", "regime": "nominal", "true_mask": f"{name}_exact.png"}
-            try:
-                raw = next(iter(seg.segment(rgb).values()))
-                save_png(args.out / f"{name}_segmentation.png", raw > 0)
-                frame["raw_mask"] = f"{name}_segmentation.png"
-            except SegmentationFailed:
-                pass
-            u, v = port_centre_px(world, q)
-            da = (port_angle_deg(world, q) - a0 + 180.0) % 360.0 - 180.0
-            frames.append({**frame, "x": float(u), "y": float(v), "angle_deg": da})
-            print(f"\r{seed + 1}/{args.n} frames", end="", file=sys.stderr)
-    print(file=sys.stderr)
-    truth = {
-        "template": {"image": "template.png", "mask": "template_mask.png", "ref": ref.tolist()},
-        "min_score": 0.5,
-        "frames": frames,
-    }
-    (args.out / "truth.json").write_text(json.dumps(truth, indent=1))
+    frames = []
+    for regime in regimes:
+        frames += regime_frames(task, regime, args, seg, unet, a0)
+    truth = {"template": tpl, "min_score": 0.7, "scale_range": [0.6, 1.7], "frames": frames}
+    (args.out / "truth.json").write_text(json.dumps(truth))
     print(f"wrote {len(frames)} frames and {args.out}/truth.json")
     return 0
 
