@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from qpservo.perception.shape_match import (  # noqa: E402
     Region,
@@ -42,6 +43,8 @@ from qpservo.perception.shape_match import (  # noqa: E402
     central_moments,
     ellipse_axes,
 )
+from match_renders import renders  # noqa: E402
+from match_renders import report as report_renders  # noqa: E402
 from qpservo.testing.shapes import (  # noqa: E402
     Lighting,
     Pose,
@@ -280,66 +283,6 @@ def moments_table(n: int, seed: int) -> dict:
     return out
 
 
-def renders(folder: Path) -> dict:
-    """Accuracy (and moments, where masks are given) on rendered frames with truth.
-
-    truth.json: {"template": {"image": "t.png"?, "mask": "tm.png", "ref": [x, y]?},
-    "min_score": 0.6?, "frames": [{"image": "f.png", "regime": "dark", "x": .., "y": ..,
-    "angle_deg": ..?, "scale_x": ..?, "scale_y": ..?, "raw_mask": "r.png"?,
-    "true_mask": "e.png"?}, ...]}. "ref" is the template point whose truth the frames
-    give (default: the model's reference point, the mask's centroid)."""
-    spec = json.loads((folder / "truth.json").read_text())
-    tpl = spec["template"]
-    mask = cv2.imread(str(folder / tpl["mask"]), cv2.IMREAD_GRAYSCALE)
-    if mask is None:
-        raise SystemExit(f"--renders: cannot read the template mask {tpl['mask']}")
-    if "image" in tpl:
-        image = cv2.cvtColor(cv2.imread(str(folder / tpl["image"])), cv2.COLOR_BGR2RGB)
-        model = ShapeModel.from_image(image, mask)
-    else:
-        model = ShapeModel.from_mask(mask)
-    ref = np.asarray(tpl.get("ref", model.ref), float)
-    per: dict[str, list] = {}
-    for fr in spec["frames"]:
-        img = cv2.cvtColor(cv2.imread(str(folder / fr["image"])), cv2.COLOR_BGR2RGB)
-        t0 = time.perf_counter()
-        ms = model.find(img, min_score=float(spec.get("min_score", MIN_SCORE)))
-        row = {"ms": 1e3 * (time.perf_counter() - t0)}
-        if ms:
-            m = ms[0]
-            a = np.radians(m.axis_angle_deg)
-            r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-            p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
-            row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
-            if fr.get("angle_deg") is not None and m.angle_deg is not None:
-                row["angle_deg"] = abs((m.angle_deg - fr["angle_deg"] + 180.0) % 360.0 - 180.0)
-            if fr.get("true_mask"):
-                tm = cv2.imread(str(folder / fr["true_mask"]), cv2.IMREAD_GRAYSCALE) > 127
-                truth = mask_moments(tm)
-                row["matched"] = region_moment_errors(m.region.moments(2), truth)
-                if fr.get("raw_mask"):
-                    rm = cv2.imread(str(folder / fr["raw_mask"]), cv2.IMREAD_GRAYSCALE) > 127
-                    row["raw"] = region_moment_errors(mask_moments(rm), truth)
-        per.setdefault(fr.get("regime", "all"), []).append(row)
-    out = {}
-    for regime, rs in per.items():
-        pos = [r.get("pos_px", np.inf) for r in rs]
-        out[regime] = {
-            "frames": len(rs),
-            "within_1px_pct": float(100 * np.mean(np.asarray(pos) <= 1.0)),
-            "pos_px": stats([p for p in pos if np.isfinite(p)]),
-            "angle_deg": stats([r["angle_deg"] for r in rs if "angle_deg" in r]),
-            "ms": stats([r["ms"] for r in rs]),
-        }
-        for side in ("matched", "raw"):
-            got = [r[side] for r in rs if side in r]
-            if got:
-                out[regime][f"moments_{side}"] = {
-                    k: stats([g[k] for g in got]) for k in ("centroid_px", "area_pct", "mu2_pct")
-                }
-    return out
-
-
 def fmt(s: dict, unit: str = "") -> str:
     if not s.get("n"):
         return "-"
@@ -398,9 +341,6 @@ def report(res: dict) -> None:
             print(
                 f"  {key:26s} {q:12s} {fmt(t[q]['raw_mask']):>26s}  ->  {fmt(t[q]['matched']):>26s}"
             )
-    if "renders" in res:
-        print("\nrenders:")
-        print(json.dumps(res["renders"], indent=1))
 
 
 def first_call_ms(shape: Shape) -> float:
@@ -411,15 +351,38 @@ def first_call_ms(shape: Shape) -> float:
     return 1e3 * (time.perf_counter() - t0)
 
 
+def renders_only(args) -> None:
+    """``--renders-only``: the renders table alone (with the load and the reference op)."""
+    if args.renders is None:
+        raise SystemExit("--renders-only needs --renders DIR")
+    res: dict = {"load_start": [round(v, 2) for v in os.getloadavg()]}
+    res["reference_ms"] = reference_ms()
+    src = None if args.sources is None else tuple(args.sources.split(","))
+    res["renders"] = renders(args.renders, sources=src)
+    res["reference_ms_end"] = reference_ms()
+    res["load_end"] = [round(v, 2) for v in os.getloadavg()]
+    print(f"load average {res['load_start']} -> {res['load_end']} (2 cores); reference op "
+          f"{res['reference_ms']:.1f} -> {res['reference_ms_end']:.1f} ms")
+    report_renders(res["renders"])
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(res, indent=1, default=float))
+        print(f"wrote {args.json}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="3 poses per shape and condition")
     ap.add_argument("--poses", type=int, default=10, help="poses per shape and condition")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--renders", type=Path, default=None)
+    ap.add_argument("--renders-only", action="store_true", help="skip the synthetic set")
+    ap.add_argument("--sources", default=None, help="renders: comma-separated sources")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.renders_only:
+        return renders_only(args)
     n = 3 if args.quick else args.poses
     res: dict = {"load_start": [round(v, 2) for v in os.getloadavg()]}
     res["reference_ms"] = reference_ms()
@@ -443,6 +406,9 @@ def main() -> None:
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
     res["rows"] = rows
     report(res)
+    if "renders" in res:
+        print("\nrenders (regime x source):")
+        report_renders(res["renders"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=1, default=float))

@@ -1,0 +1,201 @@
+"""``match_bench.py --renders DIR``: the matcher on rendered frames with ground truth (the
+MuJoCo refuelling-port renders of ``benchmarks/port_renders.py``), per lighting regime and
+per source the match starts from.
+
+Sources, as the port chain (``qpservo.perception.port_chain``) runs them:
+
+* ``threshold`` / ``unet``: the template is ``ShapeModel.from_mask`` of that segmenter's mask
+  on the taught view; each frame it is matched (cold search, ``polarity="any"``) to that
+  segmenter's mask of the frame (``perception.match.on: mask``, the chain's default);
+* ``image``: the template cut from the taught image within the threshold mask
+  (``ShapeModel.from_image``), matched to the frame's camera image (``match.on: image``).
+
+Per frame: the position error of the template's reference point (the port centre's true
+image, projected from the port's geometry by ``port_renders.py``), the angle error of the
+port's x axis, and the moments (centroid, area, second-order central) of the matched
+region and of the raw mask (the mask chain's region O: the segmenter's soft coverage)
+against the exact moments of the projected top-face polygons. A frame is *within 1 px*
+when a match is returned and its position error is <= 1 px; *missed* when no match scores
+``min_score``; *error* when the matcher raised (it never should).
+
+truth.json: {"template": {"image", "mask", "masks": {source: png}, "ref": [x, y]},
+"min_score", "scale_range", "frames": [{"image", "regime", "seed", "x", "y", "angle_deg",
+"region": {"outer": [[[u, v], ...], ...], "holes": [...]}, "masks": {source: png}}]}
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from qpservo.perception.shape_match import Region, ShapeModel, central_moments
+from qpservo.perception.shape_match.region import orient
+
+MOMENT_KEYS = ("centroid_px", "area_pct", "mu2_pct")
+ANGLE_OFF_DEG = 1.0  # an angle error above this is counted
+
+
+def stats(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"n": 0}
+    return {
+        "median": float(np.median(x)),
+        "p95": float(np.percentile(x, 95)),
+        "max": float(x.max()),
+        "n": int(x.size),
+    }
+
+
+def moment_errors(m: dict, truth: dict) -> dict:
+    """Centroid [px], area [%] and second-order central moments [% of mu20 + mu02]."""
+    cm, ct = central_moments(m), central_moments(truth)
+    norm = ct[(2, 0)] + ct[(0, 2)]
+    c = [m[k] / m[(0, 0)] - truth[k] / truth[(0, 0)] for k in ((1, 0), (0, 1))]
+    return {
+        "centroid_px": float(np.hypot(*c)),
+        "area_pct": float(100 * abs(m[(0, 0)] / truth[(0, 0)] - 1)),
+        "mu2_pct": float(100 * max(abs(cm[k] - ct[k]) for k in cm) / norm),
+    }
+
+
+def weighted_moments(weights: np.ndarray) -> dict | None:
+    """Raw moments m_pq (p + q <= 2) of a (H, W) weight image in [0, 1] (None if empty)."""
+    mm = cv2.moments(weights.astype(np.float64), binaryImage=False)
+    if mm["m00"] <= 0:
+        return None
+    return {(p, q): mm[f"m{p}{q}"] for p in range(3) for q in range(3) if p + q <= 2}
+
+
+def _read(folder: Path, name: str, flags=cv2.IMREAD_GRAYSCALE) -> np.ndarray:
+    img = cv2.imread(str(folder / name), flags)
+    if img is None:
+        raise SystemExit(f"--renders: cannot read {folder / name}")
+    return img if flags == cv2.IMREAD_GRAYSCALE else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def models(folder: Path, spec: dict) -> dict[str, ShapeModel]:
+    """One template per source (see the module docstring)."""
+    tpl, sr = spec["template"], tuple(spec.get("scale_range", (0.85, 1.15)))
+    out = {}
+    for src, name in tpl.get("masks", {}).items():
+        out[src] = ShapeModel.from_mask(_read(folder, name), scale_range=sr)
+    if "image" in tpl and "threshold" in tpl.get("masks", {}):
+        img = _read(folder, tpl["image"], cv2.IMREAD_COLOR)
+        out["image"] = ShapeModel.from_image(
+            img, _read(folder, tpl["masks"]["threshold"]), scale_range=sr
+        )
+    return out
+
+
+def match_frame(model, src: str, fr: dict, folder: Path, ref, min_score: float) -> dict:
+    """One frame through one source: errors against the truth (module docstring)."""
+    region = fr["region"]
+    truth = Region(
+        tuple(orient(np.asarray(c, float), hole=False) for c in region["outer"]),
+        tuple(orient(np.asarray(c, float), hole=True) for c in region["holes"]),
+    ).moments(2)
+    mask = _read(folder, fr["masks"]["threshold" if src == "image" else src])
+    raw = weighted_moments(mask / 255.0)
+    row: dict = {"raw": None if raw is None else moment_errors(raw, truth)}
+    img = _read(folder, fr["image"], cv2.IMREAD_COLOR) if src == "image" else mask
+    t0 = time.perf_counter()
+    try:
+        found = model.find(img, min_score=min_score, polarity="any")
+    except Exception as exc:  # the bench counts what the matcher must never do
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        return row
+    row["ms"] = 1e3 * (time.perf_counter() - t0)
+    if not found:
+        return row
+    m = found[0]
+    a = np.radians(m.axis_angle_deg)
+    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
+    row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
+    row["score"] = float(m.score)
+    if m.angle_deg is not None and fr.get("angle_deg") is not None:
+        row["angle_deg"] = float(abs((m.angle_deg - fr["angle_deg"] + 180.0) % 360.0 - 180.0))
+    row["matched"] = moment_errors(m.region.moments(2), truth)
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    """Per regime and source: within 1 px, misses, errors, pose errors, moments."""
+    pos = np.array([r.get("pos_px", np.inf) for r in rows])
+    ang = [r["angle_deg"] for r in rows if "angle_deg" in r]
+    out: dict = {
+        "frames": len(rows),
+        "within_1px_pct": float(100 * np.mean(pos <= 1.0)),
+        "missed": sum("pos_px" not in r and "error" not in r for r in rows),
+        "errors": sum("error" in r for r in rows),
+        "pos_px": stats(pos[np.isfinite(pos)]),
+        "angle_deg": stats(ang),
+        "angle_off": int(sum(a > ANGLE_OFF_DEG for a in ang)),
+        "ms": stats([r["ms"] for r in rows if "ms" in r]),
+        "raw_empty": sum(r["raw"] is None for r in rows),
+        "error_messages": sorted({r["error"] for r in rows if "error" in r})[:3],
+    }
+    for k in MOMENT_KEYS:  # raw over its frames; "better": frames both have, matched closer
+        both = [r for r in rows if r.get("matched") and r["raw"]]
+        out[k] = {
+            "matched": stats([r["matched"][k] for r in rows if r.get("matched")]),
+            "raw": stats([r["raw"][k] for r in rows if r["raw"]]),
+            "matched_closer_pct": float(
+                100 * np.mean([r["matched"][k] < r["raw"][k] for r in both]) if both else np.nan
+            ),
+        }
+    return out
+
+
+def renders(folder: Path, *, sources: tuple[str, ...] | None = None) -> dict:
+    """{regime: {source: summary}} over the folder's frames (module docstring)."""
+    spec = json.loads((folder / "truth.json").read_text())
+    ms = models(folder, spec)
+    if sources is not None:
+        ms = {k: v for k, v in ms.items() if k in sources}
+    ref = np.asarray(spec["template"]["ref"], float)
+    min_score = float(spec.get("min_score", 0.7))
+    per: dict[tuple[str, str], list] = {}
+    for fr in spec["frames"]:
+        for src, model in ms.items():
+            row = match_frame(model, src, fr, folder, ref, min_score)
+            row["seed"] = fr.get("seed")
+            per.setdefault((fr.get("regime", "all"), src), []).append(row)
+    out: dict = {}
+    for (regime, src), rows in per.items():
+        out.setdefault(regime, {})[src] = summary(rows) | {"rows": rows}
+    return out
+
+
+def report(res: dict) -> None:
+    """The regime x source table."""
+
+    def f(s: dict, d: int = 2) -> str:
+        return "-" if not s.get("n") else f"{s['median']:.{d}f}/{s['p95']:.{d}f}/{s['max']:.{d}f}"
+
+    print(
+        f"{'regime':12s} {'source':9s} {'n':>3s} {'<=1px':>6s} {'miss':>4s} {'err':>3s} "
+        f"{'pos px med/p95/max':>18s} {'angle deg':>18s} {'>1deg':>5s} "
+        f"{'centroid px: matched | raw (closer %)':>40s} {'area %: matched | raw':>28s} "
+        f"{'mu2 %: matched | raw':>28s}"
+    )
+    for regime, by in res.items():
+        for src, s in by.items():
+            mom = [
+                f"{s[k]['matched'].get('median', np.nan):.2f} | {s[k]['raw'].get('median', np.nan):.2f}"
+                f" ({s[k]['matched_closer_pct']:.0f}%)"
+                for k in MOMENT_KEYS
+            ]
+            print(
+                f"{regime:12s} {src:9s} {s['frames']:3d} {s['within_1px_pct']:6.1f} "
+                f"{s['missed']:4d} {s['errors']:3d} {f(s['pos_px']):>18s} "
+                f"{f(s['angle_deg']):>18s} {s['angle_off']:5d} {mom[0]:>40s} {mom[1]:>28s} "
+                f"{mom[2]:>28s}"
+            )
+            for msg in s["error_messages"]:
+                print(f"{'':12s}   raised: {msg}")
