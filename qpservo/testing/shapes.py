@@ -81,6 +81,22 @@ def keyed_ring(
     return Shape(f"keyed_ring_{kind}", (outer, _circle(r_in, n)[::-1]))
 
 
+def hinged_ring(
+    r_out: float = 51.0,
+    r_in: float = 33.0,
+    *,
+    block: tuple[float, float] = (56.0, 77.0),
+    half_width: float = 13.0,
+    n: int = 720,
+) -> Shape:
+    """A ring with a separate rectangular block beside it at +x (from block[0] to block[1]
+    along x, +-half_width across), the refuelling port's top face (ring + hinge) in the
+    proportions of its desired view; the block's edges are ~6 % of the edge points."""
+    x0, x1, h = block[0], block[1], half_width
+    hinge = np.array([[x0, -h], [x1, -h], [x1, h], [x0, h]])
+    return Shape("hinged_ring", (_circle(r_out, n), _circle(r_in, n)[::-1], hinge))
+
+
 def bracket(size: float = 60.0) -> Shape:
     """An L-shaped plate with a round hole: a generic shape with no symmetry."""
     s = size

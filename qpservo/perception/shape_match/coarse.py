@@ -30,6 +30,13 @@ def _cells(lo: float, hi: float, origin: float, step: float) -> np.ndarray:
     return np.arange(j0, j1 + 1)
 
 
+def scale_step(model, lv: int) -> float:
+    """The scale lattice's step on level lv (TOLERANCE_PX at the template's radius)."""
+    r = max(model.levels[lv].r_max, 1.0)
+    s0, s1 = model.scale_range
+    return (s1 - s0) / max(1, int(np.ceil((s1 - s0) / (TOLERANCE_PX / r) - 1e-9)))
+
+
 def pose_grid(model, lv: int, arange, srange) -> tuple[np.ndarray, np.ndarray]:
     """Poses (P, 5) [0, 0, angle_rad, sx, sy] searched on level lv, and their lattice
     keys (P, 3) int. The lattice is fixed per model and level (angles k * 2 pi / n, scales
@@ -45,9 +52,8 @@ def pose_grid(model, lv: int, arange, srange) -> tuple[np.ndarray, np.ndarray]:
         ka = np.arange(n_full)
     else:
         ka = _cells(arange[0] + da / 2, arange[1] + da / 2, 0.0, da)
-    s0, s1 = model.scale_range
-    ns = max(1, int(np.ceil((s1 - s0) / (TOLERANCE_PX / r) - 1e-9)))
-    ds = (s1 - s0) / ns
+    s0, _ = model.scale_range
+    ds = scale_step(model, lv)
     if model.anisotropic:
         kx = _cells(srange[0, 0], srange[0, 1], s0, ds)
         ky = _cells(srange[1, 0], srange[1, 1], s0, ds)

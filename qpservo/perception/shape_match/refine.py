@@ -60,6 +60,44 @@ def edge_offsets(level: Level, q: np.ndarray, m: np.ndarray, *, search_px: int, 
     return s[k] + np.clip(frac, -0.5, 0.5), ok
 
 
+AFFINE_STEP = 0.12  # largest change of the affine map's matrix per iteration (Frobenius)
+MIN_WEIGHT = 8.0  # a Gauss-Newton step needs at least this much total point weight
+
+
+def gauss_newton_step(j: np.ndarray, w: np.ndarray, r: np.ndarray, damping: np.ndarray):
+    """The weighted least-squares step (K,) for Jacobian j (N, K), weights w (N,), residuals
+    r (N,) and a damping added to the normal matrix (K, K); None when the points cannot
+    determine it (too little weight left after the robust weights, e.g. most of the edge
+    occluded, or a rank-deficient set such as the edge points of half a ring seen as a
+    line): the refinement then stops where it is and the match is kept or dropped on its
+    score, never raised as an error."""
+    if not np.isfinite(r).all() or float(w.sum()) < MIN_WEIGHT:
+        return None
+    h = j.T @ (j * w[:, None]) + damping
+    h += 1e-9 * np.trace(h) * np.eye(len(h))
+    b = j.T @ (w * r)
+    if not (np.isfinite(h).all() and np.isfinite(b).all()) or np.linalg.cond(h) > 1e12:
+        return None
+    return np.linalg.solve(h, b)
+
+
+def dominant_sign(level: Level, q: np.ndarray, m: np.ndarray) -> float:
+    """+1 / -1 when the image's gradients at the carried points q (N, 2) mostly point
+    along / against the carried normals m (N, 2) (a clear majority of the points with an
+    edge: 0.3 of the mean |cos| or more), else 0. Polarities "any" and "global" refine with
+    this sign, so a hypothesis whose template edges sit between a thin ring's two edges
+    cannot fit its outer edge to the ring's inner edge (the opposite polarity) and its
+    inner edge to the outer one."""
+    g, inside = sample_gradient(level, q)
+    norm = np.hypot(g[..., 0], g[..., 1])
+    strong = inside & (norm > level.min_contrast)
+    if strong.sum() < 8:
+        return 0.0
+    cos = np.sum(g * m, axis=-1)[strong] / norm[strong]
+    mean, mabs = float(np.mean(cos)), float(np.mean(np.abs(cos)))
+    return float(np.sign(mean)) if abs(mean) >= 0.3 * mabs and mabs > 0 else 0.0
+
+
 def robust_weights(r: np.ndarray, iteration: int) -> np.ndarray:
     """IRLS weights of point-to-edge residuals r [level px]: Cauchy on the first pass
     (wide basin), then Tukey's biweight (an occluder's edge a pixel off the expected one
@@ -89,6 +127,8 @@ def refine_pose(
     frac = 0.0
     for it in range(iterations):
         q, m = carry(pose, pts, normals)
+        if it == 0 and sign == 0:
+            sign = dominant_sign(level, q, m)
         e, ok = edge_offsets(level, q, m, search_px=search_px, sign=sign)
         frac = float(ok.mean())
         if ok.sum() < 8:
@@ -107,10 +147,9 @@ def refine_pose(
             cols.append(np.sum(m * (dsx + dsy), axis=1))
         j = np.column_stack(cols)[ok]
         w = robust_weights(e[ok], it)
-        r = e[ok]
-        h = j.T @ (j * w[:, None])
-        h += 1e-9 * np.trace(h) * np.eye(len(h))
-        delta = np.linalg.solve(h, j.T @ (w * r))
+        delta = gauss_newton_step(j, w, e[ok], np.zeros((j.shape[1], j.shape[1])))
+        if delta is None:
+            break
         pose[:2] += delta[:2]
         k = 2
         if not fix_angle:
@@ -129,6 +168,9 @@ def refine_pose(
 def carry_affine(t: np.ndarray, a: np.ndarray, pts: np.ndarray, normals: np.ndarray):
     """Template points and normals under a general affine map q = a p + t, a (2, 2)."""
     q = pts @ a.T + t
+    det = float(np.linalg.det(a))
+    if not np.isfinite(det) or abs(det) < 1e-12:
+        raise ValueError(f"carry_affine: a degenerate affine map (det {det:.1e})")
     m = normals @ np.linalg.inv(a)
     m /= np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
     return q, m
@@ -144,14 +186,19 @@ def refine_affine(
     iterations: int,
     search_px: int,
     sign: float,
+    scale_bounds: tuple[float, float] = (0.05, 20.0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least squares over a general affine map (t (2,), a (2, 2)): the fit for a nearly
     symmetric template before its angle is known, where R(angle) diag(sx, sy) is singular
     (a ring's rotation has no signal, yet its ellipse is fully determined). Damped, so the
-    unobservable rotation part stays where it is."""
+    unobservable rotation part stays where it is. The map's singular values (the ellipse's
+    semi-axes) are kept within ``scale_bounds`` (low, high): without it the fit to a ring
+    cut by a straight edge can collapse onto that edge (a line, every point aligned)."""
     t, a = np.array(t, float), np.array(a, float)
     for it in range(iterations):
         q, m = carry_affine(t, a, pts, normals)
+        if it == 0 and sign == 0:
+            sign = dominant_sign(level, q, m)
         e, ok = edge_offsets(level, q, m, search_px=search_px, sign=sign)
         if ok.sum() < 8:
             break
@@ -167,13 +214,26 @@ def refine_affine(
         )[ok]
         r = e[ok]
         w = robust_weights(r, it)
-        h = j.T @ (j * w[:, None])
-        h[2:, 2:] += 1e-3 * np.trace(h[2:, 2:]) / 4 * np.eye(4)
-        h += 1e-9 * np.trace(h) * np.eye(6)
-        d = np.linalg.solve(h, j.T @ (w * r))
+        damp = np.zeros((6, 6))
+        damp[2:, 2:] = 1e-3 * np.trace((j[:, 2:] * w[:, None]).T @ j[:, 2:]) / 4 * np.eye(4)
+        d = gauss_newton_step(j, w, r, damp)
+        if d is None:
+            break
+        step = float(np.linalg.norm(d[2:]))
+        if step > AFFINE_STEP:  # a trust region: a few wrong edges on a small level
+            d *= AFFINE_STEP / step  # must not shear the ring in one jump
+        a_new = clamp_axes(a + d[2:].reshape(2, 2), scale_bounds)
+        if not np.linalg.det(a_new) > 1e-6 * max(np.linalg.det(a), 1e-12):
+            break  # the map would fold (or vanish): keep the last valid one
         t += d[:2]
-        a += d[2:].reshape(2, 2)
+        a = a_new
     return t, a
+
+
+def clamp_axes(a: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """The affine map a (2, 2) with its singular values clipped to bounds (low, high)."""
+    u, sv, vt = np.linalg.svd(a)
+    return (u * np.clip(sv, *bounds)) @ vt
 
 
 def ellipse_axes(a: np.ndarray) -> tuple[float, float, float]:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpservo.perception.shape_match.coarse import coarse_candidates
+from qpservo.perception.shape_match.coarse import coarse_candidates, scale_step
 from qpservo.perception.shape_match.model import ShapeModel
 from qpservo.perception.shape_match.pyramid import (
     POLARITIES,
@@ -27,6 +27,9 @@ from qpservo.perception.shape_match.refine import (
     refine_pose,
 )
 from qpservo.perception.shape_match.region import Region
+
+
+SAME_SIZE = 0.2  # candidates whose area scales differ by more (log ratio) are distinct
 
 
 @dataclass(frozen=True)
@@ -87,11 +90,20 @@ def _crop(grey: np.ndarray, roi, margin: float):
     return grey[y0:y1, x0:x1], np.array([x0, y0], float), (x - x0, y - y0, rw, rh)
 
 
+def _size(c: np.ndarray) -> float:
+    """A candidate's area scale: sx sy for a pose (5,), |det a| for an affine fit (6,)."""
+    return float(abs(c[3] * c[4]) if len(c) == 5 else abs(c[2] * c[5] - c[3] * c[4]))
+
+
 def _same(a: np.ndarray, b: np.ndarray, min_dist: float) -> bool:
-    """Two candidates are one if their positions are within min_dist and (for poses, not
-    affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit at
-    the same position."""
+    """Two candidates are one if their positions are within min_dist, their sizes within
+    ``SAME_SIZE`` (a ring's hypotheses one scale step apart are kept apart: with polarity
+    "any" the template's outer edge on the ring's inner edge also fits) and (for poses,
+    not affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit
+    at the same position."""
     if np.hypot(*(a[:2] - b[:2])) >= min_dist:
+        return False
+    if abs(np.log(max(_size(a), 1e-12) / max(_size(b), 1e-12))) > SAME_SIZE:
         return False
     return len(a) != 5 or abs(np.angle(np.exp(1j * (a[2] - b[2])))) < 0.3
 
@@ -158,11 +170,16 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
     A weakly keyed template's hypotheses are ranked by score + the score of its key
     points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
     if affine:
+        # a weakly keyed template's ellipse comes from its circular part (its key is not
+        # placed yet); a symmetric one's from all its points
+        sel = lp.round if model.rotation_weak and lp.round.sum() >= 16 else slice(None)
+        pts, nrm = lp.points[sel], lp.normals[sel]
         t, a = refine_affine(
-            level, lp.points, lp.normals, c[:2], c[2:].reshape(2, 2),
+            level, pts, nrm, c[:2], c[2:].reshape(2, 2),
             iterations=it, search_px=rad, sign=sign,
+            scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
         )  # fmt: skip
-        q, m = carry_affine(t, a, lp.points, lp.normals)
+        q, m = carry_affine(t, a, pts, nrm)
         s = float(score(level, q, m, polarity))
         return np.concatenate([t, a.ravel()]), s, s
     p, _ = refine_pose(
@@ -266,6 +283,7 @@ def find_matches(
         model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
         floor=plan.floor,
     )  # fmt: skip
+    cands = _scale_neighbours(cands, scale_step(model, top), plan.bounds)
     if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
         cands = [_affine(c) for c in cands]
     scores: list[float] = []
@@ -275,6 +293,22 @@ def find_matches(
     if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
     return [_match(model, c, s, offset, plan.fixed) for c, s in zip(cands, scores, strict=True)]
+
+
+def _scale_neighbours(cands, ds: float, bounds) -> list[np.ndarray]:
+    """Each coarse candidate and its neighbours one scale step smaller and larger (both
+    axes): on the top level a thin ring's inner and outer edges are a step or two apart,
+    so with polarity "any" the best-scoring scale cell can be one off, outside the
+    refinement's basin (the refuelling port at scale 1.14 found at 0.93); the levels below
+    keep whichever refines best."""
+    out = []
+    for c in cands:
+        out.append(c)
+        for f in (-ds, ds):
+            sc = c[3:5] + f
+            if np.all(sc >= bounds[0]) and np.all(sc <= bounds[1]):
+                out.append(np.concatenate([c[:3], sc]))
+    return out
 
 
 def _final(cands, scores, max_matches: int, min_dist: float):
