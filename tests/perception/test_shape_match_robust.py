@@ -1,0 +1,99 @@
+"""Shape matching's failure modes on synthetic masks with known poses: half-covered rings
+(never an exception, a cut ring never collapses onto the cut), a ring with a separate hinge
+block at the port chain's wide scale range (the outer edge must not fit the inner one)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpservo.perception.shape_match import ShapeModel
+from qpservo.perception.shape_match.refine import gauss_newton_step
+from qpservo.testing.shapes import Pose, coverage, hinged_ring, keyed_ring, ring
+
+C0 = (130.0, 125.0)
+WIDE = (0.6, 1.7)  # the port chain's cold-search scale range (depth 10-25 cm)
+
+
+def model_of(shape, **kw) -> ShapeModel:
+    return ShapeModel.from_mask(coverage(shape, Pose(*C0), (260, 250)), **kw)
+
+
+def cut_mask(shape, pose: Pose, theta: float, offset_px: float) -> np.ndarray:
+    """The shape's mask (uint8 0-255) with the half-plane (p - t) . (cos, sin) <= offset
+    removed: a ring cut by a straight occluder edge."""
+    cov = coverage(shape, pose, (640, 480))
+    yy, xx = np.mgrid[0:480, 0:640]
+    keep = (xx - pose.x) * np.cos(theta) + (yy - pose.y) * np.sin(theta) > offset_px
+    return np.round(255 * cov * keep).astype(np.uint8)
+
+
+def true_ref(model: ShapeModel, pose: Pose) -> np.ndarray:
+    return pose.apply((model.ref - np.array(C0))[None])[0]
+
+
+@pytest.mark.parametrize(
+    ("shape", "pose", "theta", "offset"),
+    [  # the first raised LinAlgError (singular matrix), the second collapsed onto the cut
+        (keyed_ring(), Pose(347.69, 219.06, 179.0, 1.2885), 4.3074, 12.04),
+        (ring(), Pose(247.88, 319.58, -48.56, 0.7633), 3.9528, 25.63),
+    ],
+)
+def test_a_cut_ring_is_a_clean_match_or_miss(shape, pose, theta, offset):
+    model = model_of(shape, scale_range=WIDE)
+    for m in model.find(cut_mask(shape, pose, theta, offset), min_score=0.3):
+        assert WIDE[0] - 0.03 <= min(m.scale_x, m.scale_y)
+        assert max(m.scale_x, m.scale_y) <= WIDE[1] + 0.03
+        assert np.hypot(*(np.array([m.x, m.y]) - true_ref(model, pose))) < 2.0
+
+
+def test_half_covered_rings_never_raise():
+    """Cut lines through and beside the centre, both rings: no exception; whatever scores
+    the chain's 0.7 is within 1 px of the truth."""
+    rng = np.random.default_rng(7)
+    for shape in (ring(), keyed_ring()):
+        model = model_of(shape, scale_range=WIDE)
+        for _ in range(8):
+            pose = Pose(*rng.uniform([220, 170], [420, 310]), rng.uniform(-180, 180),
+                        *rng.uniform(0.75, 1.25, 2))  # fmt: skip
+            img = cut_mask(shape, pose, rng.uniform(0, 2 * np.pi), rng.uniform(-30, 30))
+            for m in model.find(img, min_score=0.3):
+                err = np.hypot(*(np.array([m.x, m.y]) - true_ref(model, pose)))
+                assert m.score < 0.7 or err < 1.0, f"{shape.name} {pose}: {err:.2f} px"
+
+
+@pytest.mark.parametrize("angle", [-150.0, -41.5, 113.0])
+def test_hinged_ring_at_the_chain_scale_range(angle):
+    """The refuelling port's top face (a ring, a separate hinge block: 6 % of the edge)
+    matched to its mask over scales 0.6-1.7 with polarity "any": on the top level the
+    thin ring's two edges are a scale cell apart, so a one-cell-off candidate used to fit
+    the template's outer edge to the ring's inner edge (a port render: scale 0.73 for
+    1.14), and on these masks nothing was found at scales 0.65-0.73."""
+    shape = hinged_ring()
+    model = model_of(shape, scale_range=WIDE)
+    assert model.rotation_weak and model.round_contours
+    for s in (0.69, 0.73, 1.0, 1.14):
+        pose = Pose(321.3, 243.7, angle, s, s * 1.01)
+        (m,) = model.find(np.round(255 * coverage(shape, pose, (640, 480))).astype(np.uint8))
+        assert np.hypot(*(np.array([m.x, m.y]) - true_ref(model, pose))) < 0.1
+        assert abs((m.angle_deg - angle + 180) % 360 - 180) < 0.3
+        assert abs(m.scale_x / s - 1) < 0.005 and abs(m.scale_y / (1.01 * s) - 1) < 0.005
+
+
+def test_symmetry_centre_from_the_circles():
+    """The ring's centre, not the centroid (pulled toward the hinge) nor where all the
+    normals meet (the block's sides too): the hinged ring's centre is C0 exactly."""
+    model = model_of(hinged_ring())
+    np.testing.assert_allclose(model.ref + model.symmetry_centre, C0, atol=0.02)
+    assert len(model.round_contours) == 2  # outer and inner circle; the block is not round
+
+
+def test_gauss_newton_step_refuses_what_the_points_cannot_determine():
+    j = np.column_stack([np.ones(20), np.zeros(20)])  # nothing constrains the second unknown
+    assert gauss_newton_step(j, np.zeros(20), np.ones(20), np.zeros((2, 2))) is None
+    d = gauss_newton_step(j, np.ones(20), np.ones(20), np.zeros((2, 2)))  # rank-deficient:
+    np.testing.assert_allclose(d, [1, 0], atol=1e-6)  # the free unknown stays where it is
+    assert gauss_newton_step(j, np.ones(20), np.full(20, np.nan), np.zeros((2, 2))) is None
+    j[:, 1] = np.linspace(-1, 1, 20)
+    d = gauss_newton_step(j, np.ones(20), 2 + 3 * j[:, 1], np.zeros((2, 2)))
+    np.testing.assert_allclose(d, [2, 3], atol=1e-6)
