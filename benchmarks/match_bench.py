@@ -37,14 +37,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from match_renders import renders  # noqa: E402
+from match_renders import report as report_renders  # noqa: E402
+
 from qpservo.perception.shape_match import (  # noqa: E402
     Region,
     ShapeModel,
     central_moments,
     ellipse_axes,
 )
-from match_renders import renders  # noqa: E402
-from match_renders import report as report_renders  # noqa: E402
 from qpservo.testing.shapes import (  # noqa: E402
     Lighting,
     Pose,
@@ -361,8 +362,10 @@ def renders_only(args) -> None:
     res["renders"] = renders(args.renders, sources=src)
     res["reference_ms_end"] = reference_ms()
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
-    print(f"load average {res['load_start']} -> {res['load_end']} (2 cores); reference op "
-          f"{res['reference_ms']:.1f} -> {res['reference_ms_end']:.1f} ms")
+    print(
+        f"load average {res['load_start']} -> {res['load_end']} (2 cores); reference op "
+        f"{res['reference_ms']:.1f} -> {res['reference_ms_end']:.1f} ms"
+    )
     report_renders(res["renders"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

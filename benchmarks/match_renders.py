@@ -113,9 +113,7 @@ def match_frame(model, src: str, fr: dict, folder: Path, ref, min_score: float) 
     if not found:
         return row
     m = found[0]
-    a = np.radians(m.axis_angle_deg)
-    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    p = np.array([m.x, m.y]) + r @ np.diag([m.scale_x, m.scale_y]) @ (ref - model.ref)
+    p = m.apply((ref - model.ref)[None])[0]  # the port centre's template point, matched
     row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
     row["score"] = float(m.score)
     if m.angle_deg is not None and fr.get("angle_deg") is not None:
@@ -186,9 +184,11 @@ def report(res: dict) -> None:
     )
     for regime, by in res.items():
         for src, s in by.items():
+            med = {
+                k: [s[k][w].get("median", np.nan) for w in ("matched", "raw")] for k in MOMENT_KEYS
+            }
             mom = [
-                f"{s[k]['matched'].get('median', np.nan):.2f} | {s[k]['raw'].get('median', np.nan):.2f}"
-                f" ({s[k]['matched_closer_pct']:.0f}%)"
+                f"{med[k][0]:.2f} | {med[k][1]:.2f} ({s[k]['matched_closer_pct']:.0f}%)"
                 for k in MOMENT_KEYS
             ]
             print(

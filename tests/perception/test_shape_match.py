@@ -285,29 +285,36 @@ def test_bad_input_is_rejected_clearly(keyed):
 
 
 def test_bench_reads_a_renders_folder(tmp_path: Path):
-    """The MuJoCo-port path of benchmarks/match_bench.py, on a folder of synthetic renders."""
+    """The MuJoCo-port path of benchmarks/match_bench.py (benchmarks/match_renders.py), on
+    a folder of synthetic renders in port_renders.py's layout: per regime and source."""
     spec = importlib.util.spec_from_file_location(
-        "match_bench", Path(__file__).parents[2] / "benchmarks" / "match_bench.py"
+        "match_renders", Path(__file__).parents[2] / "benchmarks" / "match_renders.py"
     )
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     shape = keyed_ring()
-    cv2.imwrite(str(tmp_path / "tm.png"), (coverage(shape, Pose(*C0), (260, 250)) > 0.5) * 255)
+    cv2.imwrite(str(tmp_path / "tm.png"), np.round(255 * coverage(shape, Pose(*C0), (260, 250))))
     frames = []
     for k, pose in enumerate([Pose(300.0, 240.0, 30.0), Pose(330.5, 250.2, -60.0, 1.1, 0.9)]):
         img = render(shape, pose, lighting=Lighting(exposure=0.3), rgb=True, seed=k)
         cv2.imwrite(str(tmp_path / f"f{k}.png"), img[:, :, ::-1])
-        true_mask = (coverage(shape, pose, (640, 480)) > 0.5) * 255
-        cv2.imwrite(str(tmp_path / f"t{k}.png"), true_mask)
+        cv2.imwrite(str(tmp_path / f"m{k}.png"), np.round(255 * coverage(shape, pose, (640, 480))))
+        outer, hole = (pose.apply(c).tolist() for c in shape.contours)
         frames.append(
-            {"image": f"f{k}.png", "regime": "dark", "x": pose.x, "y": pose.y,
-             "true_mask": f"t{k}.png", "raw_mask": f"t{k}.png"}
+            {"image": f"f{k}.png", "regime": "dark", "seed": k, "x": pose.x, "y": pose.y,
+             "angle_deg": pose.angle_deg, "region": {"outer": [outer], "holes": [hole]},
+             "masks": {"threshold": f"m{k}.png"}}
         )  # fmt: skip
-    spec_json = {"template": {"mask": "tm.png", "ref": list(C0)}, "frames": frames}
+    spec_json = {
+        "template": {"masks": {"threshold": "tm.png"}, "ref": list(C0)},
+        "min_score": 0.7, "frames": frames,
+    }  # fmt: skip
     (tmp_path / "truth.json").write_text(json.dumps(spec_json))
-    res = bench.renders(tmp_path)["dark"]
-    assert res["frames"] == 2 and res["within_1px_pct"] == 100.0
-    assert res["moments_matched"]["centroid_px"]["max"] < 0.5
+    res = bench.renders(tmp_path)["dark"]["threshold"]
+    assert res["frames"] == 2 and res["within_1px_pct"] == 100.0 and res["errors"] == 0
+    assert res["angle_deg"]["max"] < 0.2
+    assert res["centroid_px"]["matched"]["max"] < 0.1  # the exact masks: both close
+    assert res["centroid_px"]["raw"]["max"] < 0.1
 
 
 def test_eq2_score_on_a_ramp_has_its_closed_form(plain):

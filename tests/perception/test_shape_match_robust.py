@@ -97,3 +97,25 @@ def test_gauss_newton_step_refuses_what_the_points_cannot_determine():
     j[:, 1] = np.linspace(-1, 1, 20)
     d = gauss_newton_step(j, np.ones(20), 2 + 3 * j[:, 1], np.zeros((2, 2)))
     np.testing.assert_allclose(d, [2, 3], atol=1e-6)
+
+
+def test_perspective_view_is_fitted_by_a_homography():
+    """A tilted view of the hinged ring (a true homography): the match's homography puts
+    the template's points where the view has them (<= 0.05 px), the affine pose alone
+    cannot (the ~0.3 px of the port renders at 5 deg of tilt)."""
+    from qpservo.perception.shape_match.perspective import apply_homography
+
+    shape = hinged_ring()
+    model = model_of(shape, scale_range=WIDE)
+    h = np.array([[1.05, -0.2, 330.0], [0.22, 1.02, 250.0], [6e-4, -4e-4, 1.0]])
+    shifted = [c - (model.ref - np.array(C0)) for c in shape.contours]  # rel. ref
+    view = type(shape)("tilted", tuple(apply_homography(h, c) for c in shifted))
+    img = np.round(255 * coverage(view, Pose(0.0, 0.0), (640, 480))).astype(np.uint8)
+    probe = np.vstack([c[::40] for c in shifted])
+    (m,) = model.find(img)
+    assert m.homography is not None
+    assert np.max(np.hypot(*(m.apply(probe) - apply_homography(h, probe)).T)) < 0.05
+    np.testing.assert_allclose([m.x, m.y], apply_homography(h, np.zeros((1, 2)))[0], atol=0.03)
+    (a,) = model.find(img, perspective=False)
+    assert a.homography is None
+    assert np.max(np.hypot(*(a.apply(probe) - apply_homography(h, probe)).T)) > 0.2

@@ -308,6 +308,7 @@ class ShapeModel:
         min_contrast: float | None = None,
         greediness: float = 0.5,
         levels: int | None = None,
+        perspective: bool = True,
     ) -> list[Match]:
         """Matches of this model in a uint8 grey (H, W) or RGB (H, W, 3) image, best
         first (list[Match], at most max_matches, each scoring >= min_score by eq. 2).
@@ -317,7 +318,9 @@ class ShapeModel:
         ((low, high), or ((low_x, high_x), (low_y, high_y))) override the model's;
         min_contrast [grey/px] (None: automatic); greediness: coarse levels keep
         candidates scoring at least greediness * min_score; levels: how many pyramid
-        levels to use (None: the model's).
+        levels to use (None: the model's); perspective: a template whose rotation is
+        observable is refined by a homography at the end (a tilted view of a planar
+        part), carried in ``Match.homography`` and by its contours (``Match.apply``).
         """
         from qpservo.perception.shape_match.search import find_matches
 
@@ -325,6 +328,7 @@ class ShapeModel:
             self, image, min_score=min_score, max_matches=max_matches, roi=roi,
             polarity=polarity, angle_range_deg=angle_range_deg, scale_range=scale_range,
             min_contrast=min_contrast, greediness=greediness, levels=levels,
+            perspective=perspective,
         )  # fmt: skip
 
     def track(

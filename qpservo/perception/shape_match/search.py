@@ -11,6 +11,7 @@ import numpy as np
 
 from qpservo.perception.shape_match.coarse import coarse_candidates, scale_step
 from qpservo.perception.shape_match.model import ShapeModel
+from qpservo.perception.shape_match.perspective import apply_homography, better_homography
 from qpservo.perception.shape_match.pyramid import (
     POLARITIES,
     ShapeMatchError,
@@ -27,7 +28,6 @@ from qpservo.perception.shape_match.refine import (
     refine_pose,
 )
 from qpservo.perception.shape_match.region import Region
-
 
 SAME_SIZE = 0.2  # candidates whose area scales differ by more (log ratio) are distinct
 
@@ -52,6 +52,18 @@ class Match:
     contour: tuple[np.ndarray, ...]
     region: Region
     axis_angle_deg: float = 0.0
+    homography: np.ndarray | None = None  # (3, 3): template points rel. ref -> image [px]
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Template points (N, 2) relative to the model's ref [template px] -> image (N, 2)
+        [px]: by the homography when the match has one (``perspective=True``), else by
+        (x, y) + R(axis_angle_deg) diag(scale_x, scale_y) p."""
+        p = np.asarray(points, float).reshape(-1, 2)
+        if self.homography is not None:
+            return apply_homography(self.homography, p)
+        a = np.radians(self.axis_angle_deg)
+        r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        return p @ (r @ np.diag([self.scale_x, self.scale_y])).T + [self.x, self.y]
 
 
 def _ranges(model: ShapeModel, angle_range_deg, scale_range):
@@ -261,9 +273,12 @@ def find_matches(
     min_contrast: float | None = None,
     greediness: float = 0.5,
     levels: int | None = None,
+    perspective: bool = True,
 ) -> list[Match]:
     """See :meth:`ShapeModel.find`. levels: how many pyramid levels to use (default all
-    of the model's; tracking uses fewer, its window being small)."""
+    of the model's; tracking uses fewer, its window being small); perspective: refine a
+    template with an observable rotation by a homography at the end (see
+    :mod:`perspective`)."""
     if polarity not in POLARITIES:
         raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
     if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
@@ -292,7 +307,16 @@ def find_matches(
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
     if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
-    return [_match(model, c, s, offset, plan.fixed) for c, s in zip(cands, scores, strict=True)]
+    homs: list[np.ndarray | None] = [None] * len(cands)
+    if perspective and not plan.fixed:
+        lp = model.levels[0]
+        homs = [
+            better_homography(pyr[0], lp.points, lp.normals, c, polarity, plan.sign) for c in cands
+        ]
+    return [
+        _match(model, c, s, offset, plan.fixed, h)
+        for c, s, h in zip(cands, scores, homs, strict=True)
+    ]
 
 
 def _scale_neighbours(cands, ds: float, bounds) -> list[np.ndarray]:
@@ -324,13 +348,18 @@ def _final(cands, scores, max_matches: int, min_dist: float):
     return [out[i] for i in order], [sc[i] for i in order]
 
 
-def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
+def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, hom=None) -> Match:
     pose = pose.copy()
     pose[:2] += offset
+    if hom is not None:
+        shift = np.eye(3)
+        shift[:2, 2] = offset
+        hom = shift @ hom
+        pose[:2] = apply_homography(hom, np.zeros((1, 2)))[0]
     outer: list[np.ndarray] = []
     holes: list[np.ndarray] = []
     for poly, hole in model.contours:
-        q, _ = carry(pose, poly, np.ones_like(poly))
+        q = apply_homography(hom, poly) if hom is not None else carry(pose, poly, poly)[0]
         (holes if hole else outer).append(q)
     if np.linalg.det(np.diag(pose[3:5])) < 0:
         outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
@@ -345,4 +374,5 @@ def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -
         (*outer, *holes),
         Region(tuple(outer), tuple(holes)),
         axes,
+        hom,
     )
