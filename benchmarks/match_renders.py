@@ -8,7 +8,9 @@ Sources, as the port chain (``qpservo.perception.port_chain``) runs them:
   on the taught view; each frame it is matched (cold search, ``polarity="any"``) to that
   segmenter's mask of the frame (``perception.match.on: mask``, the chain's default);
 * ``image``: the template cut from the taught image within the threshold mask
-  (``ShapeModel.from_image``), matched to the frame's camera image (``match.on: image``).
+  (``ShapeModel.from_image``), matched to the frame's camera image (``match.on: image``);
+* ``unet@thr``: the template from the threshold mask of the taught view (nominal light,
+  where that mask is good), matched to the U-Net's mask of each frame.
 
 Per frame: the position error of the template's reference point (the port centre's true
 image, projected from the port's geometry by ``port_renders.py``), the angle error of the
@@ -37,6 +39,7 @@ from qpservo.perception.shape_match.region import orient
 
 MOMENT_KEYS = ("centroid_px", "area_pct", "mu2_pct")
 ANGLE_OFF_DEG = 1.0  # an angle error above this is counted
+FRAME_MASK = {"image": "threshold", "unet@thr": "unet"}  # source -> the frame mask it reads
 
 
 def stats(x) -> dict:
@@ -84,6 +87,8 @@ def models(folder: Path, spec: dict) -> dict[str, ShapeModel]:
     out = {}
     for src, name in tpl.get("masks", {}).items():
         out[src] = ShapeModel.from_mask(_read(folder, name), scale_range=sr)
+    if "unet" in out and "threshold" in out:
+        out["unet@thr"] = out["threshold"]
     if "image" in tpl and "threshold" in tpl.get("masks", {}):
         img = _read(folder, tpl["image"], cv2.IMREAD_COLOR)
         out["image"] = ShapeModel.from_image(
@@ -99,7 +104,7 @@ def match_frame(model, src: str, fr: dict, folder: Path, ref, min_score: float) 
         tuple(orient(np.asarray(c, float), hole=False) for c in region["outer"]),
         tuple(orient(np.asarray(c, float), hole=True) for c in region["holes"]),
     ).moments(2)
-    mask = _read(folder, fr["masks"]["threshold" if src == "image" else src])
+    mask = _read(folder, fr["masks"][FRAME_MASK.get(src, src)])
     raw = weighted_moments(mask / 255.0)
     row: dict = {"raw": None if raw is None else moment_errors(raw, truth)}
     img = _read(folder, fr["image"], cv2.IMREAD_COLOR) if src == "image" else mask

@@ -119,3 +119,24 @@ def test_perspective_view_is_fitted_by_a_homography():
     (a,) = model.find(img, perspective=False)
     assert a.homography is None
     assert np.max(np.hypot(*(a.apply(probe) - apply_homography(h, probe)).T)) > 0.2
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_template_region_has_the_masks_moments(binary):
+    """The region a match carries is the template mask's own (the unsmoothed iso-line):
+    area and centroid of the template's polygons against the mask's raw moments, for a
+    soft coverage mask and a binary one (whose staircase the iso-line cuts: 0.34 %)."""
+    import cv2
+
+    from qpservo.perception.shape_match import Region
+
+    cov = coverage(hinged_ring(), Pose(*C0, 17.0), (260, 250))
+    mask = (cov > 0.5).astype(np.float32) if binary else cov
+    model = ShapeModel.from_mask(mask)
+    outer = tuple(c for c, hole in model.contours if not hole)
+    holes = tuple(c for c, hole in model.contours if hole)
+    m = Region(outer, holes).moments(1)
+    mm = cv2.moments(mask.astype(np.float64))
+    assert abs(m[(0, 0)] / mm["m00"] - 1) < (5e-3 if binary else 2e-3)  # 0.34 / 0.10 %
+    centroid = np.array([m[(1, 0)], m[(0, 1)]]) / m[(0, 0)] + model.ref
+    np.testing.assert_allclose(centroid, [mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]], atol=0.01)

@@ -25,6 +25,11 @@ class EdgeContour:
     normals: np.ndarray
     hole: bool
     corner: np.ndarray | None = None  # (K,) bool: near a corner (normal unreliable)
+    # (K, 2) the region's boundary: the 0.5 iso-line of the unsmoothed (bilinear) mask,
+    # whose polygon has the mask's own area and moments (the smoothed iso-line that the
+    # matching uses is pulled in by ~sigma^2 / 2r on curves and rounds the corners);
+    # None: the points themselves
+    boundary: np.ndarray | None = None
 
 
 def as_coverage(mask: np.ndarray) -> np.ndarray:
@@ -83,7 +88,8 @@ def mask_contours(mask: np.ndarray, *, min_length_px: float = 12.0) -> list[Edge
         n = _normals(gx, gy, p)
         smooth_turn = np.sum(np.roll(n, 2, axis=0) * np.roll(n, -2, axis=0), axis=1)
         keep = smooth_turn > np.cos(np.radians(CORNER_TURN_DEG))
-        out.append(EdgeContour(p, n, hole=bool(h[3] >= 0), corner=~keep))
+        boundary = _to_isoline(cov, gx, gy, p)
+        out.append(EdgeContour(p, n, hole=bool(h[3] >= 0), corner=~keep, boundary=boundary))
     if not out:
         raise ShapeMatchError(
             f"shape model: no contour of at least {min_length_px} px in the mask; "

@@ -162,7 +162,13 @@ class ShapeModel:
         self.anisotropic = bool(anisotropic)
         m = cv2.moments(coverage)
         self.ref = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])  # (2,) template px
-        self.contours = tuple((orient(c.points - self.ref, hole=c.hole), c.hole) for c in contours)
+        self.contours = tuple(  # the region's boundaries (Match.contour, Match.region)
+            (
+                orient((c.points if c.boundary is None else c.boundary) - self.ref, hole=c.hole),
+                c.hole,
+            )
+            for c in contours
+        )
         # edge points (corners left out: their normals are unreliable) [template px]
         self.points = np.vstack([_edge(c).points for c in contours]) - self.ref  # (N, 2)
         self.normals = np.vstack([_edge(c).normals for c in contours])  # (N, 2)
