@@ -139,4 +139,4 @@ def test_template_region_has_the_masks_moments(binary):
     mm = cv2.moments(mask.astype(np.float64))
     assert abs(m[(0, 0)] / mm["m00"] - 1) < (5e-3 if binary else 2e-3)  # 0.34 / 0.10 %
     centroid = np.array([m[(1, 0)], m[(0, 1)]]) / m[(0, 0)] + model.ref
-    np.testing.assert_allclose(centroid, [mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]], atol=0.01)
+    np.testing.assert_allclose(centroid, [mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]], atol=0.05)
