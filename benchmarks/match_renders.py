@@ -155,14 +155,17 @@ def summary(rows: list[dict]) -> dict:
     return out
 
 
-def renders(folder: Path, *, sources: tuple[str, ...] | None = None) -> dict:
-    """{regime: {source: summary}} over the folder's frames (module docstring)."""
+def renders(
+    folder: Path, *, sources: tuple[str, ...] | None = None, min_score: float | None = None
+) -> dict:
+    """{regime: {source: summary}} over the folder's frames (module docstring); min_score:
+    instead of truth.json's (the port chain's 0.7)."""
     spec = json.loads((folder / "truth.json").read_text())
     ms = models(folder, spec)
     if sources is not None:
         ms = {k: v for k, v in ms.items() if k in sources}
     ref = np.asarray(spec["template"]["ref"], float)
-    min_score = float(spec.get("min_score", 0.7))
+    min_score = float(spec.get("min_score", 0.7) if min_score is None else min_score)
     per: dict[tuple[str, str], list] = {}
     for fr in spec["frames"]:
         for src, model in ms.items():
