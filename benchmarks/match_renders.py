@@ -121,6 +121,9 @@ def match_frame(model, src: str, fr: dict, folder: Path, ref, min_score: float) 
     p = m.apply((ref - model.ref)[None])[0]  # the port centre's template point, matched
     row["pos_px"] = float(np.hypot(p[0] - fr["x"], p[1] - fr["y"]))
     row["score"] = float(m.score)
+    row["angle_hidden"] = m.angle_deg is None and m.key_score is not None
+    if m.key_score is not None:
+        row["key_score"] = float(m.key_score)
     if m.angle_deg is not None and fr.get("angle_deg") is not None:
         row["angle_deg"] = float(abs((m.angle_deg - fr["angle_deg"] + 180.0) % 360.0 - 180.0))
     row["matched"] = moment_errors(m.region.moments(2), truth)
@@ -139,6 +142,8 @@ def summary(rows: list[dict]) -> dict:
         "pos_px": stats(pos[np.isfinite(pos)]),
         "angle_deg": stats(ang),
         "angle_off": int(sum(a > ANGLE_OFF_DEG for a in ang)),
+        "angle_hidden": int(sum(r.get("angle_hidden", False) for r in rows)),
+        "key_score": stats([r["key_score"] for r in rows if "key_score" in r]),
         "ms": stats([r["ms"] for r in rows if "ms" in r]),
         "raw_empty": sum(r["raw"] is None for r in rows),
         "error_messages": sorted({r["error"] for r in rows if "error" in r})[:3],
@@ -186,7 +191,7 @@ def report(res: dict) -> None:
 
     print(
         f"{'regime':12s} {'source':9s} {'n':>3s} {'<=1px':>6s} {'miss':>4s} {'err':>3s} "
-        f"{'pos px med/p95/max':>18s} {'angle deg':>18s} {'>1deg':>5s} "
+        f"{'pos px med/p95/max':>18s} {'angle deg':>18s} {'>1deg':>5s} {'hid':>3s} "
         f"{'centroid px: matched | raw (closer %)':>40s} {'area %: matched | raw':>28s} "
         f"{'mu2 %: matched | raw':>28s}"
     )
@@ -202,8 +207,8 @@ def report(res: dict) -> None:
             print(
                 f"{regime:12s} {src:9s} {s['frames']:3d} {s['within_1px_pct']:6.1f} "
                 f"{s['missed']:4d} {s['errors']:3d} {f(s['pos_px']):>18s} "
-                f"{f(s['angle_deg']):>18s} {s['angle_off']:5d} {mom[0]:>40s} {mom[1]:>28s} "
-                f"{mom[2]:>28s}"
+                f"{f(s['angle_deg']):>18s} {s['angle_off']:5d} {s['angle_hidden']:3d} "
+                f"{mom[0]:>40s} {mom[1]:>28s} {mom[2]:>28s}"
             )
             for msg in s["error_messages"]:
                 print(f"{'':12s}   raised: {msg}")

@@ -140,3 +140,19 @@ def test_template_region_has_the_masks_moments(binary):
     assert abs(m[(0, 0)] / mm["m00"] - 1) < (5e-3 if binary else 2e-3)  # 0.34 / 0.10 %
     centroid = np.array([m[(1, 0)], m[(0, 1)]]) / m[(0, 0)] + model.ref
     np.testing.assert_allclose(centroid, [mm["m10"] / mm["m00"], mm["m01"] / mm["m00"]], atol=0.05)
+
+
+def test_a_hidden_key_leaves_the_angle_unobserved():
+    """The hinge under an occluder: the ring still gives the position, but the angle is
+    not seen (angle_deg None, key_score low), not a confident guess; visible: both."""
+    shape = hinged_ring()
+    model = model_of(shape, scale_range=WIDE)
+    pose = Pose(300.0, 250.0, 40.0, 1.05, 1.05)
+    cov = coverage(shape, pose, (640, 480))
+    (seen,) = model.find(np.round(255 * cov).astype(np.uint8))
+    assert seen.angle_deg is not None and seen.key_score > 0.95
+    block = coverage(type(shape)("b", (shape.contours[2],)), pose, (640, 480))
+    (hid,) = model.find(np.round(255 * (cov - block)).clip(0, 255).astype(np.uint8))
+    assert hid.angle_deg is None and hid.key_score < 0.5
+    centre = model.symmetry_centre[None]  # the ring's centre is seen either way
+    np.testing.assert_allclose(hid.apply(centre), seen.apply(centre), atol=0.1)

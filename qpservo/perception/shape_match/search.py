@@ -30,6 +30,7 @@ from qpservo.perception.shape_match.refine import (
 from qpservo.perception.shape_match.region import Region
 
 SAME_SIZE = 0.2  # candidates whose area scales differ by more (log ratio) are distinct
+KEY_SEEN = 0.75  # a weakly keyed match whose key points score less: no angle (key hidden)
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,11 @@ class Match:
     angle_deg is None, and (axis_angle_deg in (-45, 45], scale_x, scale_y) describe the
     matched ellipse (its axes, scale_x the one nearer to x). score: eq. 2 in [-1, 1]
     (1.0 = perfect). contour: the matched contours (K_i, 2) [px], outer boundaries
-    first; region: the same as a Region (the area between them, for exact moments)."""
+    first; region: the same as a Region (the area between them, for exact moments).
+    A weakly keyed template (a ring with a hinge or notch) whose key points score below
+    ``KEY_SEEN`` in this frame (``key_score``: the key hidden, e.g. under an occluder) has
+    angle_deg None too: the pose (axis_angle_deg, contour, region) is then the best guess,
+    its angle not seen. homography: the last refinement's (see ``apply``)."""
 
     x: float
     y: float
@@ -53,6 +58,7 @@ class Match:
     region: Region
     axis_angle_deg: float = 0.0
     homography: np.ndarray | None = None  # (3, 3): template points rel. ref -> image [px]
+    key_score: float | None = None  # weakly keyed templates: eq. 2 of the key points alone
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Template points (N, 2) relative to the model's ref [template px] -> image (N, 2)
@@ -308,15 +314,25 @@ def find_matches(
     if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
     homs: list[np.ndarray | None] = [None] * len(cands)
+    lp = model.levels[0]
     if perspective and not plan.fixed:
-        lp = model.levels[0]
         homs = [
             better_homography(pyr[0], lp.points, lp.normals, c, polarity, plan.sign) for c in cands
         ]
+    keys = [_key_score(pyr[0], lp, c, polarity) if model.rotation_weak else None for c in cands]
     return [
-        _match(model, c, s, offset, plan.fixed, h)
-        for c, s, h in zip(cands, scores, homs, strict=True)
+        _match(model, c, s, offset, plan.fixed, h, k)
+        for c, s, h, k in zip(cands, scores, homs, keys, strict=True)
     ]
+
+
+def _key_score(level, lp, pose: np.ndarray, polarity: str) -> float | None:
+    """Eq. 2 of a weakly keyed template's key points alone at pose: below ``KEY_SEEN`` the
+    key is hidden (an occluder over the port's hinge) and the match's angle is a guess."""
+    if not lp.key.any():
+        return None
+    q, m = carry(pose, lp.points[lp.key], lp.normals[lp.key])
+    return float(score(level, q, m, polarity))
 
 
 def _scale_neighbours(cands, ds: float, bounds) -> list[np.ndarray]:
@@ -348,7 +364,9 @@ def _final(cands, scores, max_matches: int, min_dist: float):
     return [out[i] for i in order], [sc[i] for i in order]
 
 
-def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, hom=None) -> Match:
+def _match(
+    model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, hom=None, key=None
+) -> Match:
     pose = pose.copy()
     pose[:2] += offset
     if hom is not None:
@@ -364,10 +382,11 @@ def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, h
     if np.linalg.det(np.diag(pose[3:5])) < 0:
         outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
     axes = float(np.degrees(np.angle(np.exp(1j * pose[2]))))
+    hidden = key is not None and key < KEY_SEEN
     return Match(
         float(pose[0]),
         float(pose[1]),
-        None if fixed else axes,
+        None if fixed or hidden else axes,
         float(pose[3]),
         float(pose[4]),
         s,
@@ -375,4 +394,5 @@ def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, h
         Region(tuple(outer), tuple(holes)),
         axes,
         hom,
+        key,
     )
