@@ -108,7 +108,8 @@ def better_homography(level: Level, pts, normals, pose: np.ndarray, polarity: st
     """The pose's homography refined, if it scores at least as well as the pose on this
     level (eq. 2, ``polarity``); else the pose's own. -> (3, 3)."""
     h0 = pose_homography(pose)
-    h = refine_homography(level, pts, normals, h0, sign=sign)
+    sub = slice(None, None, 2)  # every other point: the 8 parameters are well determined
+    h = refine_homography(level, pts[sub], normals[sub], h0, iterations=2, sign=sign)
     if not np.all(np.isfinite(h)):
         return h0
     q0, m0, _ = carry_homography(h0, pts, normals)
