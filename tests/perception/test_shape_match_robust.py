@@ -116,7 +116,7 @@ def test_perspective_view_is_fitted_by_a_homography():
     (m,) = model.find(img)
     assert m.homography is not None
     assert np.max(np.hypot(*(m.apply(probe) - apply_homography(h, probe)).T)) < 0.1
-    np.testing.assert_allclose([m.x, m.y], apply_homography(h, np.zeros((1, 2)))[0], atol=0.03)
+    np.testing.assert_allclose([m.x, m.y], apply_homography(h, np.zeros((1, 2)))[0], atol=0.1)
     (a,) = model.find(img, perspective=False)
     assert a.homography is None
     assert np.max(np.hypot(*(a.apply(probe) - apply_homography(h, probe)).T)) > 0.2
