@@ -157,3 +157,20 @@ def test_a_hidden_key_leaves_the_angle_unobserved():
     assert hid.angle_deg is None and hid.key_score < 0.5
     centre = model.symmetry_centre[None]  # the ring's centre is seen either way
     np.testing.assert_allclose(hid.apply(centre), seen.apply(centre), atol=0.1)
+
+
+def test_tracking_keeps_the_angle_while_the_key_is_hidden():
+    """Once the hinge is covered the angle is not seen, but tracking carries the last
+    pose's angle (its window), so the carried region stays put instead of turning to
+    whatever angle the ring alone happens to score best at."""
+    shape = hinged_ring()
+    model = model_of(shape, scale_range=WIDE)
+    pose = Pose(300.0, 250.0, 40.0, 1.05, 1.05)
+    cov = coverage(shape, pose, (640, 480))
+    (seen,) = model.find(np.round(255 * cov).astype(np.uint8))
+    block = coverage(type(shape)("b", (shape.contours[2],)), pose, (640, 480))
+    img = np.round(255 * (cov - block)).clip(0, 255).astype(np.uint8)
+    (hid,) = model.track(img, seen)
+    assert hid.angle_deg is None and abs(hid.axis_angle_deg - 40.0) < 1.0
+    (again,) = model.track(img, hid)  # and from the hidden-key match on
+    assert again.angle_deg is None and abs(again.axis_angle_deg - 40.0) < 1.0

@@ -10,7 +10,7 @@ ellipses R(axis angle) diag(scale_x, scale_y) (see Match).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -350,14 +350,21 @@ class ShapeModel:
     ) -> list[Match]:
         """Tracking: find() within +-window_px [px] of a previous Match's reference point,
         +-angle_window_deg [deg] and +-scale_window around its angle and scales, on at most
-        `levels` pyramid levels (the window is small). Other options as :meth:`find`."""
+        `levels` pyramid levels (the window is small). Other options as :meth:`find`.
+        A weakly keyed template whose key is hidden (the match's angle_deg None, its
+        key_score set) keeps the previous pose's angle until the key is seen again."""
         w = float(window_px)
         roi = (previous.x - w, previous.y - w, 2 * w + 1, 2 * w + 1)
-        if previous.angle_deg is None or not self.rotation_observable:
+        # a weakly keyed match whose key was hidden (angle_deg None, key_score set) still
+        # carries its pose's angle: tracking keeps to it, so the angle stays continuous
+        # while the key is covered instead of being guessed afresh over the whole circle
+        hidden_key = previous.angle_deg is None and previous.key_score is not None
+        a_prev = previous.axis_angle_deg if hidden_key else previous.angle_deg
+        if a_prev is None or not self.rotation_observable:
             arange = self.angle_range_deg
         else:
             aw = float(angle_window_deg)
-            arange = (previous.angle_deg - aw, previous.angle_deg + aw)
+            arange = (a_prev - aw, a_prev + aw)
         sw = float(scale_window)
         if self.rotation_observable:  # each axis around its own previous scale
             srange: tuple = tuple(
@@ -366,7 +373,14 @@ class ShapeModel:
         else:  # an ellipse's axes need not be the searched x/y axes: one range for both
             lo = min(previous.scale_x, previous.scale_y) - sw
             srange = (max(lo, 0.05), max(previous.scale_x, previous.scale_y) + sw)
-        return self.find(
-            image, roi=roi, angle_range_deg=arange, scale_range=srange,
-            levels=min(self.n_levels, int(levels)), **options,
-        )  # fmt: skip
+        opts: dict[str, Any] = {
+            "roi": roi, "scale_range": srange, "levels": min(self.n_levels, int(levels)),
+        }  # fmt: skip
+        found = self.find(image, angle_range_deg=arange, **opts, **options)
+        if a_prev is not None and found and found[0].angle_deg is None and self.rotation_weak:
+            # the key is hidden in this frame: the ring alone scores every angle of the
+            # window alike, so hold the last pose's angle (a zero-width angle range)
+            held = self.find(image, angle_range_deg=(a_prev, a_prev), **opts, **options)
+            if held and held[0].angle_deg is None:
+                return held
+        return found
