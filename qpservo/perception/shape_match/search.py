@@ -9,8 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpservo.perception.shape_match.coarse import coarse_candidates
+from qpservo.perception.shape_match.coarse import coarse_candidates, scale_step
 from qpservo.perception.shape_match.model import ShapeModel
+from qpservo.perception.shape_match.perspective import apply_homography, better_homography
 from qpservo.perception.shape_match.pyramid import (
     POLARITIES,
     ShapeMatchError,
@@ -28,6 +29,9 @@ from qpservo.perception.shape_match.refine import (
 )
 from qpservo.perception.shape_match.region import Region
 
+SAME_SIZE = 0.2  # candidates whose area scales differ by more (log ratio) are distinct
+KEY_SEEN = 0.75  # a weakly keyed match whose key points score less: no angle (key hidden)
+
 
 @dataclass(frozen=True)
 class Match:
@@ -38,7 +42,11 @@ class Match:
     angle_deg is None, and (axis_angle_deg in (-45, 45], scale_x, scale_y) describe the
     matched ellipse (its axes, scale_x the one nearer to x). score: eq. 2 in [-1, 1]
     (1.0 = perfect). contour: the matched contours (K_i, 2) [px], outer boundaries
-    first; region: the same as a Region (the area between them, for exact moments)."""
+    first; region: the same as a Region (the area between them, for exact moments).
+    A weakly keyed template (a ring with a hinge or notch) whose key points score below
+    ``KEY_SEEN`` in this frame (``key_score``: the key hidden, e.g. under an occluder) has
+    angle_deg None too: the pose (axis_angle_deg, contour, region) is then the best guess,
+    its angle not seen. homography: the last refinement's (see ``apply``)."""
 
     x: float
     y: float
@@ -49,6 +57,19 @@ class Match:
     contour: tuple[np.ndarray, ...]
     region: Region
     axis_angle_deg: float = 0.0
+    homography: np.ndarray | None = None  # (3, 3): template points rel. ref -> image [px]
+    key_score: float | None = None  # weakly keyed templates: eq. 2 of the key points alone
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Template points (N, 2) relative to the model's ref [template px] -> image (N, 2)
+        [px]: by the homography when the match has one (``perspective=True``), else by
+        (x, y) + R(axis_angle_deg) diag(scale_x, scale_y) p."""
+        p = np.asarray(points, float).reshape(-1, 2)
+        if self.homography is not None:
+            return apply_homography(self.homography, p)
+        a = np.radians(self.axis_angle_deg)
+        r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        return p @ (r @ np.diag([self.scale_x, self.scale_y])).T + [self.x, self.y]
 
 
 def _ranges(model: ShapeModel, angle_range_deg, scale_range):
@@ -87,11 +108,20 @@ def _crop(grey: np.ndarray, roi, margin: float):
     return grey[y0:y1, x0:x1], np.array([x0, y0], float), (x - x0, y - y0, rw, rh)
 
 
+def _size(c: np.ndarray) -> float:
+    """A candidate's area scale: sx sy for a pose (5,), |det a| for an affine fit (6,)."""
+    return float(abs(c[3] * c[4]) if len(c) == 5 else abs(c[2] * c[5] - c[3] * c[4]))
+
+
 def _same(a: np.ndarray, b: np.ndarray, min_dist: float) -> bool:
-    """Two candidates are one if their positions are within min_dist and (for poses, not
-    affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit at
-    the same position."""
+    """Two candidates are one if their positions are within min_dist, their sizes within
+    ``SAME_SIZE`` (a ring's hypotheses one scale step apart are kept apart: with polarity
+    "any" the template's outer edge on the ring's inner edge also fits) and (for poses,
+    not affine fits) their angles within 0.3 rad: a keyed ring's angle hypotheses all sit
+    at the same position."""
     if np.hypot(*(a[:2] - b[:2])) >= min_dist:
+        return False
+    if abs(np.log(max(_size(a), 1e-12) / max(_size(b), 1e-12))) > SAME_SIZE:
         return False
     return len(a) != 5 or abs(np.angle(np.exp(1j * (a[2] - b[2])))) < 0.3
 
@@ -158,11 +188,16 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
     A weakly keyed template's hypotheses are ranked by score + the score of its key
     points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
     if affine:
+        # a weakly keyed template's ellipse comes from its circular part (its key is not
+        # placed yet); a symmetric one's from all its points
+        sel = lp.round if model.rotation_weak and lp.round.sum() >= 16 else slice(None)
+        pts, nrm = lp.points[sel], lp.normals[sel]
         t, a = refine_affine(
-            level, lp.points, lp.normals, c[:2], c[2:].reshape(2, 2),
+            level, pts, nrm, c[:2], c[2:].reshape(2, 2),
             iterations=it, search_px=rad, sign=sign,
+            scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
         )  # fmt: skip
-        q, m = carry_affine(t, a, lp.points, lp.normals)
+        q, m = carry_affine(t, a, pts, nrm)
         s = float(score(level, q, m, polarity))
         return np.concatenate([t, a.ravel()]), s, s
     p, _ = refine_pose(
@@ -244,9 +279,12 @@ def find_matches(
     min_contrast: float | None = None,
     greediness: float = 0.5,
     levels: int | None = None,
+    perspective: bool = True,
 ) -> list[Match]:
     """See :meth:`ShapeModel.find`. levels: how many pyramid levels to use (default all
-    of the model's; tracking uses fewer, its window being small)."""
+    of the model's; tracking uses fewer, its window being small); perspective: refine a
+    template with an observable rotation by a homography at the end (see
+    :mod:`perspective`)."""
     if polarity not in POLARITIES:
         raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
     if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
@@ -266,6 +304,7 @@ def find_matches(
         model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
         floor=plan.floor,
     )  # fmt: skip
+    cands = _scale_neighbours(cands, scale_step(model, top), plan.bounds)
     if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
         cands = [_affine(c) for c in cands]
     scores: list[float] = []
@@ -274,7 +313,42 @@ def find_matches(
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
     if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
-    return [_match(model, c, s, offset, plan.fixed) for c, s in zip(cands, scores, strict=True)]
+    homs: list[np.ndarray | None] = [None] * len(cands)
+    lp = model.levels[0]
+    if perspective and not plan.fixed:
+        homs = [
+            better_homography(pyr[0], lp.points, lp.normals, c, polarity, plan.sign) for c in cands
+        ]
+    keys = [_key_score(pyr[0], lp, c, polarity) if model.rotation_weak else None for c in cands]
+    return [
+        _match(model, c, s, offset, plan.fixed, h, k)
+        for c, s, h, k in zip(cands, scores, homs, keys, strict=True)
+    ]
+
+
+def _key_score(level, lp, pose: np.ndarray, polarity: str) -> float | None:
+    """Eq. 2 of a weakly keyed template's key points alone at pose: below ``KEY_SEEN`` the
+    key is hidden (an occluder over the port's hinge) and the match's angle is a guess."""
+    if not lp.key.any():
+        return None
+    q, m = carry(pose, lp.points[lp.key], lp.normals[lp.key])
+    return float(score(level, q, m, polarity))
+
+
+def _scale_neighbours(cands, ds: float, bounds) -> list[np.ndarray]:
+    """Each coarse candidate and its neighbours one scale step smaller and larger (both
+    axes): on the top level a thin ring's inner and outer edges are a step or two apart,
+    so with polarity "any" the best-scoring scale cell can be one off, outside the
+    refinement's basin (the refuelling port at scale 1.14 found at 0.93); the levels below
+    keep whichever refines best."""
+    out = []
+    for c in cands:
+        out.append(c)
+        for f in (-ds, ds):
+            sc = c[3:5] + f
+            if np.all(sc >= bounds[0]) and np.all(sc <= bounds[1]):
+                out.append(np.concatenate([c[:3], sc]))
+    return out
 
 
 def _final(cands, scores, max_matches: int, min_dist: float):
@@ -290,25 +364,35 @@ def _final(cands, scores, max_matches: int, min_dist: float):
     return [out[i] for i in order], [sc[i] for i in order]
 
 
-def _match(model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool) -> Match:
+def _match(
+    model: ShapeModel, pose: np.ndarray, s: float, offset, fixed: bool, hom=None, key=None
+) -> Match:
     pose = pose.copy()
     pose[:2] += offset
+    if hom is not None:
+        shift = np.eye(3)
+        shift[:2, 2] = offset
+        hom = shift @ hom
+        pose[:2] = apply_homography(hom, np.zeros((1, 2)))[0]
     outer: list[np.ndarray] = []
     holes: list[np.ndarray] = []
     for poly, hole in model.contours:
-        q, _ = carry(pose, poly, np.ones_like(poly))
+        q = apply_homography(hom, poly) if hom is not None else carry(pose, poly, poly)[0]
         (holes if hole else outer).append(q)
     if np.linalg.det(np.diag(pose[3:5])) < 0:
         outer, holes = [o[::-1] for o in outer], [h[::-1] for h in holes]
     axes = float(np.degrees(np.angle(np.exp(1j * pose[2]))))
+    hidden = key is not None and key < KEY_SEEN
     return Match(
         float(pose[0]),
         float(pose[1]),
-        None if fixed else axes,
+        None if fixed or hidden else axes,
         float(pose[3]),
         float(pose[4]),
         s,
         (*outer, *holes),
         Region(tuple(outer), tuple(holes)),
         axes,
+        hom,
+        key,
     )
