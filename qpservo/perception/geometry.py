@@ -94,14 +94,7 @@ def refine_robust(resid, x0: np.ndarray, *, iters: int = 6, f_scale: float = 3.0
 def closed_polygon_vertices(contour: np.ndarray, n_sides: int) -> np.ndarray:
     """The n corners (in contour order) of a closed polygonal contour (M, 2), each the
     intersection of the lines fitted to its two edges; raises SemanticError."""
-    c32 = contour.astype(np.float32).reshape(-1, 1, 2)
-    peri = cv2.arcLength(c32, True)
-    approx = None
-    for frac in (0.01, 0.015, 0.02, 0.03, 0.04, 0.05, 0.07):
-        a = cv2.approxPolyDP(c32, frac * peri / n_sides * 2, True).reshape(-1, 2)
-        if len(a) == n_sides:
-            approx = a.astype(float)
-            break
+    approx = polygon_approx(contour, n_sides)
     if approx is None:
         raise SemanticError(f"hole opening is not a {n_sides}-gon in this view")
     lines = []
@@ -119,6 +112,66 @@ def closed_polygon_vertices(contour: np.ndarray, n_sides: int) -> np.ndarray:
         x = lines[i - 1].intersect(lines[i])
         verts.append(approx[i] if x is None or np.hypot(*(x - approx[i])) > 5 else x)
     return np.array(verts)
+
+
+POLYGON_TOLERANCES = (0.01, 0.015, 0.02, 0.03, 0.04, 0.05, 0.07)  # x perimeter / (n / 2)
+
+
+def polygon_approx(contour: np.ndarray, n_sides: int) -> np.ndarray | None:
+    """n contour points (n, 2) (in contour order) that are the corners of an n-gon the
+    closed contour (M, 2) [px] stays within ``eps`` of, for the smallest tolerance eps in
+    ``POLYGON_TOLERANCES`` (a fraction of the perimeter over n / 2) that has one; None when
+    none has.
+
+    At each eps: Douglas-Peucker's polygon when it has n vertices; else, when it has
+    more, its vertices thinned to n (each time the one whose removal leaves the smallest
+    deviation) if the contour is still within eps of the thinned polygon. Douglas-Peucker
+    is greedy: a corner cut off by a chamfer (a learned mask's) can cost it two vertices
+    at any eps; the thinning finds the n-gon within the same eps."""
+    c32 = contour.astype(np.float32).reshape(-1, 1, 2)
+    peri = cv2.arcLength(c32, True)
+    dps = [
+        cv2.approxPolyDP(c32, f * peri / n_sides * 2, True).reshape(-1, 2)
+        for f in POLYGON_TOLERANCES
+    ]
+    for a in dps:  # Douglas-Peucker alone first: its polygon whenever it has one
+        if len(a) == n_sides:
+            return a.astype(float)
+    c = contour.astype(np.float64)
+    for f, a in zip(POLYGON_TOLERANCES, dps, strict=True):
+        if len(a) > n_sides:
+            eps = f * peri / n_sides * 2
+            d = np.linalg.norm(c[None, :, :] - a[:, None, :].astype(np.float64), axis=2)
+            idx = sorted(set(np.argmin(d, axis=1).tolist()))
+            idx = _thin_polygon(c, idx, n_sides)
+            if (
+                len(idx) == n_sides
+                and max(_span_deviation(c, idx[i - 1], idx[i]) for i in range(n_sides)) <= eps
+            ):
+                return c[idx]
+    return None
+
+
+def _span_deviation(c: np.ndarray, i: int, j: int) -> float:
+    """Largest distance [px] of the closed contour's points c[i..j] (cyclic) from the
+    chord c[i] c[j]."""
+    k = np.arange(i, i + (j - i) % len(c) + 1) % len(c)
+    d = c[j] - c[i]
+    rel = c[k] - c[i]
+    length = float(np.hypot(*d))
+    if length < 1e-9:
+        return float(np.hypot(rel[:, 0], rel[:, 1]).max())
+    return float(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]).max() / length)
+
+
+def _thin_polygon(c: np.ndarray, idx: list[int], n: int) -> list[int]:
+    """Drop vertices (indices into the contour c, in order) until n are left, each time
+    the one whose neighbours' chord passes closest to the contour between them."""
+    idx = list(idx)
+    while len(idx) > n:
+        cost = [_span_deviation(c, idx[i - 1], idx[(i + 1) % len(idx)]) for i in range(len(idx))]
+        del idx[int(np.argmin(cost))]
+    return idx
 
 
 def diagonals_intersection(verts: np.ndarray) -> np.ndarray:

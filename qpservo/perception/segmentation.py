@@ -252,11 +252,18 @@ def segment_object(
 def segment(image: np.ndarray, settings: PerceptionSettings, *, view: str = "?") -> dict:
     """Both objects in one view -> {'peg': ObjectMask, 'hole': ObjectMask}."""
     _check_image(image, f"segment({view})")
-    raw: dict[str, np.ndarray | None] = dict.fromkeys(OBJECTS)
-    if settings.segmenter == "unet":
-        masks = unet_segmenter(settings.unet_model).segment(image)
-        raw = {n: masks[n].astype(np.uint8) * 255 for n in OBJECTS}
+    raw = learned_masks(image, settings) or dict.fromkeys(OBJECTS)
     return {n: segment_object(image, n, settings, view=view, raw=raw[n]) for n in OBJECTS}
+
+
+def learned_masks(image: np.ndarray, settings: PerceptionSettings) -> dict | None:
+    """{'peg', 'hole'} -> (H, W) uint8 {0, 255} raw masks of a whole frame from the learned
+    segmenter when ``settings.segmenter`` is ``unet`` (pass them to ``segment_object`` as
+    ``raw``, cropped alike when it segments a window); None for ``hsv``."""
+    if settings.segmenter != "unet":
+        return None
+    masks = unet_segmenter(settings.unet_model).segment(image)
+    return {n: masks[n].astype(np.uint8) * 255 for n in OBJECTS}
 
 
 @functools.lru_cache(maxsize=4)

@@ -26,7 +26,12 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from qpservo.perception.segmentation import SegmentationError, contours_of, segment_object
+from qpservo.perception.segmentation import (
+    SegmentationError,
+    contours_of,
+    learned_masks,
+    segment_object,
+)
 from qpservo.perception.semantic import (
     HolePlane,
     SemanticError,
@@ -136,24 +141,30 @@ def measure_semantic(
     plane: HolePlane | None = None,
     rim: np.ndarray | None = None,
     memo: dict | None = None,
+    raw: dict | None = None,
 ) -> np.ndarray:
     """The object's semantic point in one image, (2,) [px] (SegmentationError/SemanticError).
 
     With ``near`` and ``roi_half_px`` only a window around ``near`` is segmented (faster;
     the window must contain the whole object). ``memo``: a dict the caller keeps per view
-    and object between frames; the peg's bottom-face fit starts from the last one there."""
+    and object between frames; the peg's bottom-face fit starts from the last one there.
+    ``raw``: the learned segmenter's masks of the whole image (``learned_masks``), cropped
+    to the window; None: the HSV thresholds."""
     st = task.perception
     x0 = y0 = 0
     img = image
     if near is not None and roi_half_px:
         x0, y0, x1, y1 = _roi(near, image.shape, roi_half_px)
         img = np.ascontiguousarray(image[y0:y1, x0:x1])
+    rw = raw or {}
+    if img is not image:
+        rw = {n: np.ascontiguousarray(m[y0:y1, x0:x1]) for n, m in rw.items()}
     off = np.array([x0, y0], float)
     if obj == "peg":
-        m = segment_object(img, "peg", st)
+        m = segment_object(img, "peg", st, raw=rw.get("peg"))
         if m.mask[0].any() or m.mask[-1].any() or m.mask[:, 0].any() or m.mask[:, -1].any():
             if img is not image:  # touches the window: measure on the full image
-                return measure_semantic(image, obj, task, plane=plane, rim=rim, memo=memo)
+                return measure_semantic(image, obj, task, plane=plane, rim=rim, memo=memo, raw=raw)
         size = (image.shape[1], image.shape[0])
         _check_peg_bottom_visible(m.outer + off, rim)
         hint = memo.get("face") if memo is not None else None
@@ -163,9 +174,9 @@ def measure_semantic(
         if memo is not None:
             memo["face"] = geo.face
         return geo.points["peg_bottom_center"]
-    m = segment_object(img, "hole", st)
+    m = segment_object(img, "hole", st, raw=rw.get("hole"))
     try:
-        peg = segment_object(img, "peg", st).mask
+        peg = segment_object(img, "peg", st, raw=rw.get("peg")).mask
     except SegmentationError:
         peg = None
     pts = hole_points(
@@ -187,14 +198,20 @@ def _shifted_line(line: np.ndarray | None, off: np.ndarray) -> np.ndarray | None
 
 
 def start_plane(
-    task: Any, image: np.ndarray, rim: np.ndarray | None, outer: np.ndarray | None
+    task: Any,
+    image: np.ndarray,
+    rim: np.ndarray | None,
+    outer: np.ndarray | None,
+    *,
+    raw: dict | None = None,
 ) -> HolePlane | None:
     """The hole's plane in one view from the start frame's fixture rim and outer contour
-    (the peg masked out of the outer edge), or None when it cannot be measured."""
+    (the peg masked out of the outer edge), or None when it cannot be measured. ``raw``:
+    as ``measure_semantic``'s."""
     if rim is None:
         return None
     try:
-        peg = segment_object(image, "peg", task.perception).mask
+        peg = segment_object(image, "peg", task.perception, raw=(raw or {}).get("peg")).mask
     except SegmentationError:
         peg = None
     try:
@@ -239,27 +256,33 @@ class StereoTracker:
         }
         self.rims: dict[str, np.ndarray | None] = {}
         outers: dict[str, np.ndarray | None] = {}
+        # the learned segmenter's masks of the current frame per view (None: HSV)
+        self._raw = {v: learned_masks(images[v], self.settings) for v in VIEWS}
         for v in VIEWS:  # the opening's rim, while no peg is over it (static afterwards)
             try:
-                m = segment_object(images[v], "hole", self.settings)
+                raw = (self._raw[v] or {}).get("hole")
+                m = segment_object(images[v], "hole", self.settings, raw=raw)
                 self.rims[v] = m.inner[0] if m.inner else None
                 outers[v] = m.outer
             except SegmentationError:
                 self.rims[v] = outers[v] = None
         if planes is None:  # the opening's plane (see semantic.hole_plane)
-            planes = {v: start_plane(task, images[v], self.rims[v], outers[v]) for v in VIEWS}
+            planes = {
+                v: start_plane(task, images[v], self.rims[v], outers[v], raw=self._raw[v])
+                for v in VIEWS
+            }
         self.planes = planes
         self._memo: dict[str, dict[str, dict]] = {v: {o: {} for o in OBJECTS} for v in VIEWS}
         self.frames = 0
         self.losses = 0
         self.last: dict[str, dict[str, TrackState]] = {}
         self._roi_half = {
-            v: {o: self._roi_size(images[v], o, self.uv[v][o]) for o in OBJECTS} for v in VIEWS
+            v: {o: self._roi_size(images[v], o, self.uv[v][o], v) for o in OBJECTS} for v in VIEWS
         }
 
-    def _roi_size(self, image: np.ndarray, obj: str, uv: np.ndarray) -> int:
+    def _roi_size(self, image: np.ndarray, obj: str, uv: np.ndarray, view: str) -> int:
         try:
-            m = segment_object(image, obj, self.settings)
+            m = segment_object(image, obj, self.settings, raw=(self._raw[view] or {}).get(obj))
         except SegmentationError:
             return max(image.shape[:2])
         c, _ = contours_of(m.mask)
@@ -273,6 +296,7 @@ class StereoTracker:
         out: dict[str, dict[str, TrackState]] = {}
         for v in VIEWS:
             gray = to_gray(images[v])
+            self._raw[v] = learned_masks(images[v], self.settings)
             out[v] = {o: self._update_one(v, o, images[v], gray) for o in OBJECTS}
             self.prev[v] = gray
         self.frames += 1
@@ -321,6 +345,7 @@ class StereoTracker:
             plane=self.planes.get(v),
             rim=self.rims.get(v),
             memo=self._memo[v][o],
+            raw=self._raw.get(v),
         )
 
     def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
