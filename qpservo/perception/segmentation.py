@@ -226,8 +226,7 @@ def segment_object(
     if raw is None:
         ranges = settings.peg_hsv if name == "peg" else settings.hole_hsv
         raw = hsv_mask(image, ranges)
-    raw = clean_mask(raw, kernel_px=settings.morph_kernel_px)
-    mask, area = largest_component(raw)
+    mask, area, off = _largest_clean_component(raw, kernel_px=settings.morph_kernel_px)
     if area < settings.min_area_px:
         what = "perception.unet_model" if settings.segmenter == "unet" else f"perception.{name}_hsv"
         raise SegmentationError(
@@ -236,6 +235,10 @@ def segment_object(
             f"file and that the object is in view"
         )
     outer, inner = contours_of(mask)
+    outer, inner = outer + off, [c + off for c in inner]
+    full = np.zeros(raw.shape, bool)
+    full[off[1] : off[1] + mask.shape[0], off[0] : off[0] + mask.shape[1]] = mask
+    mask = full
     # sub-pixel where the semantic points need it: the peg's outline, the opening's rim
     sub = settings.subpixel_contours
     if sub:  # the peg's outline; the fixture's (its far top edge gives the horizon)
@@ -247,6 +250,19 @@ def segment_object(
     else:
         inner = [_on_edge(c, -1.0) for c in inner]
     return ObjectMask(name=name, mask=mask, outer=outer, inner=inner, area_px=area)
+
+
+def _largest_clean_component(raw: np.ndarray, *, kernel_px: int) -> tuple:
+    """``clean_mask`` then ``largest_component`` of a {0, 255} mask (H, W), done in the box
+    around its pixels (with a margin of zeros the clean-up cannot reach across, the
+    result is the whole frame's) -> (the component's (h, w) bool mask in the box, its
+    area, the box's corner (u, v) (2,) int)."""
+    x, y, w, h = cv2.boundingRect(raw)
+    m = kernel_px + 2
+    y0, x0 = max(y - m, 0), max(x - m, 0)
+    box = np.ascontiguousarray(raw[y0 : y + h + m, x0 : x + w + m])
+    mask, area = largest_component(clean_mask(box, kernel_px=kernel_px))
+    return mask, area, np.array([x0, y0])
 
 
 def segment(image: np.ndarray, settings: PerceptionSettings, *, view: str = "?") -> dict:

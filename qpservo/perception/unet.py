@@ -161,7 +161,35 @@ class UNetSegmenter:
 
 def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(C, h, w) logits -> (H, W) uint8 arg-max class of the bilinearly resized logits.
-    size: (W, H). Ties go to the lower class (as ``np.argmax``)."""
+    size: (W, H). Ties go to the lower class (as ``np.argmax``).
+
+    Only the box around the network pixels that are not background is resized when the
+    frame is an integer multiple of the network's size: a bilinear sample is a convex
+    blend of its four neighbours, so where all four are background (class 0 larger than
+    every other) so is the blend, and the box (one network pixel wider all round, so
+    its edges see the same neighbours) gives the same values as the whole frame."""
+    c, h, w = logits.shape
+    big_w, big_h = size
+    k = big_w // w
+    low = np.argmax(logits, axis=0)
+    if k < 1 or big_w != k * w or big_h != k * h:
+        return _argmax_resized(logits, size)
+    rows, cols = np.nonzero(low)
+    lab = np.zeros((big_h, big_w), np.uint8)
+    if len(rows) == 0:
+        return lab
+    r0, r1 = max(int(rows.min()) - 2, 0), min(int(rows.max()) + 3, h)
+    c0, c1 = max(int(cols.min()) - 2, 0), min(int(cols.max()) + 3, w)
+    box = _argmax_resized(logits[:, r0:r1, c0:c1], ((c1 - c0) * k, (r1 - r0) * k))
+    # the box's outermost network pixel is only a neighbour: keep its interior
+    y0, y1 = (r0 + (r0 > 0)) * k, (r1 - (r1 < h)) * k
+    x0, x1 = (c0 + (c0 > 0)) * k, (c1 - (c1 < w)) * k
+    lab[y0:y1, x0:x1] = box[y0 - r0 * k : y1 - r0 * k, x0 - c0 * k : x1 - c0 * k]
+    return lab
+
+
+def _argmax_resized(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``argmax_upsampled`` of the whole array (C, h, w) -> (H, W) uint8."""
     hwc = np.ascontiguousarray(logits.transpose(1, 2, 0), np.float32)
     w, h = size
     chunks = [  # cv2.resize takes up to 4 channels at once

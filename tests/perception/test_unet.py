@@ -148,3 +148,26 @@ def test_perception_segmenter_setting(render):
         assert iou(unet[name].mask, lab == k) > 0.7
         assert unet[name].outer.shape[1] == 2 and hsv[name].area_px > 0
     assert Task.from_yaml("tasks/square.yaml").perception.segmenter == "hsv"
+
+
+def test_upsampling_the_objects_box_equals_upsampling_the_frame(seg, render):
+    """argmax_upsampled resizes only the box around the non-background network pixels;
+    the labels are the whole frame's (a shipped model's logits, and random ones with
+    objects at the frame's edges), at integer and non-integer scales."""
+    from qpservo.perception.unet import _argmax_resized, argmax_upsampled
+
+    img, _ = render
+    logits = [seg.logits(img)[0]]
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.normal(0, 1, (3, 120, 160)).astype(np.float32)
+        x[0] += 3
+        r, c = rng.integers(0, 120), rng.integers(0, 160)
+        x[1, max(r - 5, 0) : r + 5, max(c - 5, 0) : c + 5] += 6
+        x[2, :3] += rng.choice([0.0, 6.0])
+        x[1, :, -2:] += rng.choice([0.0, 6.0])
+        logits.append(x)
+    logits.append(np.stack([np.ones((120, 160)), np.zeros((120, 160)), np.zeros((120, 160))]))
+    for lg in logits:
+        for size in ((640, 480), (320, 240), (160, 120), (400, 300)):
+            np.testing.assert_array_equal(argmax_upsampled(lg, size), _argmax_resized(lg, size))
