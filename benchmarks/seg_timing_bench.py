@@ -22,6 +22,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -89,7 +90,7 @@ def start_frame(task: Task) -> np.ndarray:
         return w.capture()[0]
 
 
-def pieces(task: Task, frame: np.ndarray) -> dict:
+def pieces(task: Task, frame: np.ndarray) -> dict[str, Callable[[], object]]:
     """name -> zero-argument callable, in the order of the step."""
     model = MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"
     seg = UNetSegmenter(model)
@@ -103,7 +104,7 @@ def pieces(task: Task, frame: np.ndarray) -> dict:
     unet = task.perception.model_copy(update={"segmenter": "unet", "unet_model": str(model)})
     hsv = task.perception.model_copy(update={"segmenter": "hsv"})
     rng = np.random.default_rng(0)
-    out = {
+    out: dict[str, Callable[[], object]] = {
         f"resize {big_w}x{big_h} -> {w}x{h}": lambda: cv2.resize(
             frame, (w, h), interpolation=cv2.INTER_AREA
         ),
