@@ -151,12 +151,22 @@ class UNetSegmenter:
         masks = {n: lab == k for k, n in enumerate(self.info.classes) if k > 0}
         if not self.refine:
             return masks
-        return refine_masks(image_rgb, masks, band_px=self.band_px(lab.shape[1]))
+        w = lab.shape[1]
+        return refine_masks(image_rgb, masks, band_px=self.band_px(w), window_px=self.window_px(w))
 
     def band_px(self, image_width: int) -> int:
         """Half-width [px] of the refined boundary band for an image this wide: 3/4 of a
         network pixel, at least 2."""
         return max(2, round(0.75 * image_width / self.info.input_size[0]))
+
+    def window_px(self, image_width: int) -> int:
+        """Side [px] of the box the local object and background colours are averaged in:
+        3 network pixels + 1, at least the band's 2 band + 3 (7 at 320x240 for a 160x120
+        network, 13 at 640x480). Where the network's edge is a whole network pixel off
+        (a peg's lower edge against a dark background), a box spanning only the band
+        takes its "object" colour from the wrongly labelled pixels."""
+        scale = image_width / self.info.input_size[0]
+        return max(2 * self.band_px(image_width) + 3, round(3 * scale) + 1)
 
 
 def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -171,3 +171,18 @@ def test_upsampling_the_objects_box_equals_upsampling_the_frame(seg, render):
     for lg in logits:
         for size in ((640, 480), (320, 240), (160, 120), (400, 300)):
             np.testing.assert_array_equal(argmax_upsampled(lg, size), _argmax_resized(lg, size))
+
+
+def test_refinement_window_scales_with_the_network_pixel(seg, render):
+    """3 network pixels + 1 (never below the band's 2 band + 3): 7 px at 320x240, where the
+    held-out set is (the same masks as before the rule), 13 px at 640x480."""
+    from qpservo.perception.unet_refine import refine_masks
+
+    assert [seg.window_px(w) for w in (320, 640, 1280)] == [7, 13, 25]
+    img, _ = render  # 320x240
+    lab = seg.labels(img)
+    masks = {n: lab == k for k, n in enumerate(seg.info.classes) if k > 0}
+    old = refine_masks(img, masks, band_px=2, window_px=7)
+    new = seg.segment(img)
+    for n in masks:
+        np.testing.assert_array_equal(new[n], old[n])
