@@ -14,8 +14,15 @@ from qpservo.perception.geometry import (
     polygon_approx,
     unit_polygon,
 )
-from qpservo.perception.segmentation import contours_of, largest_component, segment
+from qpservo.perception.segmentation import (
+    contours_of,
+    largest_component,
+    segment,
+    segment_object,
+)
 from qpservo.perception.semantic import SemanticError, hole_plane, hole_points, plane_homography
+from qpservo.perception.unet import MODELS_DIR, UNetSegmenter
+from qpservo.perception.unet_refine import refine_masks
 from qpservo.task.spec import Task
 
 
@@ -29,10 +36,15 @@ def _views(shape: str, light: float):
         images = dict(zip(("left", "right"), w.capture(), strict=True))
         truth = dict(w.truth().hole_px)
     out = {}
-    for seg in ("hsv", "unet"):
-        st = task.perception.model_copy(update={"segmenter": seg})
+    net = UNetSegmenter(MODELS_DIR / "unet_stereo.onnx", refine=False)
+    for seg in ("hsv", "unet", "unet_w9"):
+        st = task.perception.model_copy(update={"segmenter": seg.split("_")[0]})
         for v, im in images.items():
-            m = segment(im, st, view=v)
+            if seg == "unet_w9":  # the refinement's colour window before issue 15c (9 px)
+                ref = refine_masks(im, net.segment(im), band_px=3, window_px=9)
+                m = {n: segment_object(im, n, st, raw=ref[n].astype(np.uint8) * 255) for n in ref}
+            else:
+                m = segment(im, st, view=v)
             both, _ = largest_component(((m["hole"].mask | m["peg"].mask) * 255).astype(np.uint8))
             out[seg, v] = (contours_of(both)[1][0], m)
     return out, truth
@@ -62,7 +74,7 @@ def _dp_only(rim: np.ndarray, n: int) -> np.ndarray | None:
 def test_learned_hexagon_opening_passes_where_hsv_does(hexagon):
     views, truth = hexagon
     for (seg, v), (rim, masks) in views.items():
-        verts = closed_polygon_vertices(rim, 6)  # raised "not a 6-gon" for unet/left
+        verts = closed_polygon_vertices(rim, 6)  # raised "not a 6-gon" for unet_w9/left
         assert verts.shape == (6, 2)
         plane = hole_plane(
             masks["hole"].inner[0], "hexagon", outer=masks["hole"].outer, occluder=masks["peg"].mask
@@ -81,9 +93,9 @@ def test_learned_hexagon_opening_passes_where_hsv_does(hexagon):
 def test_the_thinning_finds_the_corners_douglas_peucker_misses(hexagon):
     views, _ = hexagon
     missed = [k for k, (rim, _) in views.items() if _dp_only(rim, 6) is None]
-    # this view's learned rim has a corner cut off by a chamfer: Douglas-Peucker gives 7-8
-    # vertices at every tolerance
-    assert ("unet", "left") in missed
+    # this view's learned rim (the window of 9 px) has a corner cut off by a chamfer:
+    # Douglas-Peucker gives 7-8 vertices at every tolerance
+    assert ("unet_w9", "left") in missed
     for k, (rim, _) in views.items():
         a = polygon_approx(rim, 6)
         assert a is not None and len(a) == 6
