@@ -79,6 +79,7 @@ def episode(task_name: str, light: float, segmenter: str, trial: int, probe: _Pr
         "segmenter": segmenter,
         "success": r.get("success"),
         "status": r.get("status"),
+        "stop_reason": r.get("stop_reason"),
         "ticks": r.get("ticks"),
         "track_px_median": float(np.median(d)) if len(d) else None,
         "track_px_p90": float(np.percentile(d, 90)) if len(d) else None,
@@ -111,6 +112,8 @@ def main() -> int:
                 line = f"{name:<9} {light:>5} {seg:<5} {ok:>3} {r['ticks']:>5}  {cell}"
                 if str(r["status"]).startswith("error"):
                     line += f"  ({r['status']})"
+                elif not r["success"] and r.get("stop_reason"):
+                    line += f"  ({r['stop_reason']})"
                 print(line, flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
