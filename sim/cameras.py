@@ -1,6 +1,10 @@
 """The two fixed cameras of the simulated cell: rendering, segmentation, true projections.
 
-Rendering is offscreen (``MUJOCO_GL=egl``); one renderer per image size and kind is kept.
+Rendering is offscreen (``MUJOCO_GL=egl``); one renderer per image size and kind is kept,
+each with an offscreen framebuffer of exactly its image size. (The model's own
+``offwidth``/``offheight``, at least 800x600, would make every 640x480 render clear, shade and
+resolve its 4x multisampled buffer over 1.56x the pixels, 6.25x at 320x240; the pixels of the
+image's viewport are the same either way: ``tests/sim/test_render.py``.)
 The true projection matrices are for scoring and for the calibrated baseline only; the
 adaptive controller starts from :meth:`Cameras.initial_camera_guess`.
 """
@@ -43,8 +47,9 @@ class Cameras:
         if r is None:
             vis = self.model.vis.global_
             size = vis.offwidth, vis.offheight
-            # a renderer's framebuffer is sized from the model when it is made
-            vis.offwidth, vis.offheight = max(w, size[0]), max(h, size[1])
+            # a renderer's framebuffer is sized from the model when it is made: exactly the
+            # image (a larger buffer costs per pixel of the buffer, not of the image)
+            vis.offwidth, vis.offheight = w, h
             try:
                 r = mujoco.Renderer(self.model, height=h, width=w)
             finally:

@@ -74,3 +74,34 @@ def test_supersampled_segmentation_is_the_same_view_at_finer_pixels(world):
         assert np.hypot(*(c4 - [us1.mean(), vs1.mean()])) < 0.3, name
     with pytest.raises(ValueError, match="supersample"):
         world.segmentation("left", supersample=0)
+
+
+def test_an_image_sized_framebuffer_renders_the_pixels_of_the_model_sized_one():
+    """The cameras render into a framebuffer of exactly the image size (cheaper); the image is
+    the one MuJoCo renders into the model's larger (800x600) offscreen buffer, pixel for
+    pixel, with the scene's 4x multisampling, at two sizes."""
+    import mujoco
+
+    for size in ((320, 240), (640, 480)):
+        w = open_world("tasks/cylinder.yaml", seed=3, trial=2, image_size=size)
+        try:
+            vis = w.model.vis.global_
+            assert (vis.offwidth, vis.offheight) == (800, 600)
+            assert w.model.vis.quality.offsamples == 4
+            ours = w.cameras.render("left")
+            ctx = w.cameras._renderers["rgb"]._mjr_context
+            assert (ctx.offWidth, ctx.offHeight) == size
+            r = mujoco.Renderer(w.model, height=size[1], width=size[0])
+            try:
+                r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+                r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+                r.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+                r.update_scene(w.data, camera="left", scene_option=w.cameras._vopt)
+                big = r.render()
+            finally:
+                r.close()
+            assert ours.shape == (size[1], size[0], 3)
+            assert (ours > 0).any()
+            np.testing.assert_array_equal(ours, big)
+        finally:
+            w.close()
