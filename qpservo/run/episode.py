@@ -67,8 +67,12 @@ class Episode:
     ``tracker_factory(task, selection, images) -> tracker`` with
     ``tracker.update(images) -> {side: (2,) or None}`` (None: lost this frame).
     ``progress``: called with a one-line status at most every ``limits.progress_every_s``.
-    ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames.
+    ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames; called after
+    every tick, the release phase's included.
     ``phase_hook(name, t)``: called when a phase begins (e.g. to time injected faults).
+    ``every_frame``: capture a stereo pair after every tick even when nothing uses it. By
+    default a tick whose images no one reads (the peg point dead-reckoned inside the hole,
+    no ``frame_hook``) is not rendered; the last frame is captured at the end instead.
     """
 
     def __init__(
@@ -89,6 +93,7 @@ class Episode:
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
         phase_hook: Callable[[str, float], None] | None = None,
+        every_frame: bool = False,
     ) -> None:
         self.task = task
         self.robot, self.camera, self.clock = robot, camera, clock
@@ -116,6 +121,9 @@ class Episode:
         self.progress = progress
         self.frame_hook = frame_hook
         self.phase_hook = phase_hook
+        self.every_frame = every_frame
+        self.frames_skipped = 0  # ticks whose images were not rendered (nothing read them)
+        self._frame_stale = False  # last_images is older than the last tick
         self.metrics = EpisodeMetrics()
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
@@ -339,6 +347,10 @@ class Episode:
                 if t - released_at >= lim.release_wait_s:
                     break
                 t = self._tick()
+                if self.frame_hook is not None:
+                    images = self._next_frame(t, y_peg, goal)
+                else:  # (a wrapped world keeps its frame stream: no capture at the end)
+                    self._frame_stale = not self.every_frame
                 continue
             qd, rec = self.servo.tick(
                 q,
@@ -366,10 +378,21 @@ class Episode:
                 t_progress = t
                 self.progress(_progress_line(t, spec.name, rec))
             t = self._tick()
-            images = self._capture()
-            self.last_images = images
-            if self.frame_hook is not None:
-                self.frame_hook(t, images, y_peg, self.y_hole, goal)
+            images = self._next_frame(t, y_peg, goal)
+
+    def _next_frame(self, t: float, y_peg: Mapping[str, np.ndarray], goal: Any) -> Any:
+        """The images after a tick, for the next measurement and the frame hook; not
+        rendered when neither reads them (the previous images are returned, unread)."""
+        assert self.measurement is not None and self.last_images is not None
+        if self.frame_hook is None and self.measurement.dead_reckoning and not self.every_frame:
+            self.frames_skipped += 1
+            self._frame_stale = True
+            return self.last_images
+        images = self.last_images = self._capture()
+        self._frame_stale = False
+        if self.frame_hook is not None:
+            self.frame_hook(t, images, y_peg, self.y_hole, goal)
+        return images
 
     def _command(self, qd: np.ndarray) -> None:
         """A fresh motion command (feeds the watchdog)."""
@@ -450,6 +473,11 @@ class Episode:
             return {"reason": reason, "error": f"{type(exc).__name__}: {exc}"}
 
     def _finish(self, status: str, reason: str) -> dict:
+        if self._frame_stale:  # the pictures' last frame: the scene as the episode ends
+            try:
+                self.last_images = self._capture()
+            except Exception:  # a lost camera must not hide the run's outcome
+                pass
         moved = self.hole_monitor.events if self.hole_monitor is not None else []
         if moved and status != "ok":
             reason = f"{reason} ({self.hole_monitor.summary()})"  # type: ignore[union-attr]
@@ -470,6 +498,7 @@ class Episode:
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             "reach_relaxed_ticks": self.reach_relaxed_ticks,
+            "frames_skipped": self.frames_skipped,
             **self.guard.fields(),
             **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,

@@ -29,6 +29,7 @@ from qpservo.interfaces import CameraGuess, Scoring
 from qpservo.model.camera import SIDES
 from qpservo.model.kinematics import RobotModel
 from qpservo.run.episode import Episode, LoopLimits
+from qpservo.run.peg_tracker import EpisodeTracker
 from qpservo.run.pictures import annotated_pair, write_pictures
 from qpservo.run.report import ReportWriter
 from qpservo.task.spec import Task
@@ -54,45 +55,9 @@ class EpisodeOptions:
     viewer: str | None = None  # "rerun" (live) or "rerun:FILE.rrd" (qpservo.run.viewer)
 
 
-class _PegTracker:
-    """The episode's view of ``perception.tracking.StereoTracker``: the peg point per view,
-    None for a view where the track is lost this frame. The hole point as measured this
-    frame (``hole``: ``{side: (2,)}``, only the views where it was measured again, not
-    held) is kept for the camera-motion check (:mod:`qpservo.run.hole`)."""
-
-    def __init__(self, task: Any, selection: Any, images: Any) -> None:
-        from qpservo.perception.tracking import StereoTracker
-
-        self.tracker = StereoTracker(task, selection, images)
-        self.hole: dict[str, np.ndarray] = {}
-
-    def camera_moved(self, side: str, shift_px: np.ndarray) -> None:
-        """A camera moved by about ``shift_px`` (2,) at the hole: what the tracker keeps of
-        the static hole (its rim, its plane's homography) is translated with it."""
-        from dataclasses import replace
-
-        rim = self.tracker.rims.get(side)
-        if rim is not None:
-            self.tracker.rims[side] = rim + shift_px
-        plane = self.tracker.planes.get(side)
-        if plane is not None and plane.homography is not None:
-            T = np.eye(3)
-            T[:2, 2] = shift_px
-            hz = plane.horizon
-            hz = None if hz is None else np.linalg.inv(T).T @ hz
-            self.tracker.planes[side] = replace(plane, homography=T @ plane.homography, horizon=hz)
-
-    def update(self, images: Any) -> dict[str, np.ndarray | None]:
-        states = self.tracker.update(images)
-        measured = [s for s in SIDES if states[s]["hole"].status == "reanchored"]
-        self.hole = {s: states[s]["hole"].uv.copy() for s in measured}
-        return {
-            s: None if states[s]["peg"].status == "lost" else states[s]["peg"].uv for s in SIDES
-        }
-
-
-def make_tracker(task: Any, selection: Any, images: Any) -> _PegTracker:
-    return _PegTracker(task, selection, images)
+def make_tracker(task: Any, selection: Any, images: Any) -> EpisodeTracker:
+    """The loop's tracker: the peg every frame, the static hole on a schedule."""
+    return EpisodeTracker(task, selection, images)
 
 
 #: backends that live in qpservo itself, found even when the installed package metadata
@@ -210,7 +175,9 @@ def run_episode(
     )
     try:
         w = world if wrap is None else wrap(world)
-        return _run_in(w, spec, report, out_dir, options, on_frame=on_frame)
+        return _run_in(
+            w, spec, report, out_dir, options, on_frame=on_frame, every_frame=wrap is not None
+        )
     finally:
         world.close()
 
@@ -227,8 +194,10 @@ def _run_in(
     options: EpisodeOptions,
     *,
     on_frame: Callable[..., None] | None = None,
+    every_frame: bool = False,
 ) -> dict:
-    """Build the controller and the loop in an open world, run, write the pictures."""
+    """Build the controller and the loop in an open world, run, write the pictures.
+    ``every_frame``: render every tick (a wrapped world's injected faults count frames)."""
     settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
     if settings.joint_acceleration_rad_s2 is None:  # the robot's speedj acceleration
         a_max = task.scene.accel_limit_rad_s2
@@ -261,7 +230,9 @@ def _run_in(
         seed=options.seed,
         limits=LoopLimits(max_time_s=options.max_time_s),
         progress=_progress_printer() if options.progress else None,
-        frame_hook=frame_hook,
+        # no hook when nothing reads the frames: the loop then skips the renders it need not
+        frame_hook=frame_hook if on_frame or options.video or viewer else None,
+        every_frame=every_frame,
         phase_hook=getattr(world, "phase_started", None),
     )
     try:
