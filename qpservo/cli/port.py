@@ -6,8 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 
 
@@ -109,14 +108,11 @@ def cmd_bench_port(args: argparse.Namespace, paths: list[str]) -> int:
         )
         (out / "bench.md").write_text(markdown_port_table(rows), encoding="utf-8")
 
-    if args.workers <= 1:
+    if args.workers <= 1 and getattr(args, "executor", "pool") == "pool":
         for job in jobs:
             done(job, _job(job))
     else:
-        with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context("spawn")) as pool:
-            futs = {pool.submit(_job, j): j for j in jobs}
-            for f in as_completed(futs):
-                done(futs[f], f.result())
+        _run_pooled(args, jobs, done)
     print(file=sys.stderr)
     print(markdown_port_table(aggregate_port(results)))
     wall = time.perf_counter() - t0
@@ -124,8 +120,29 @@ def cmd_bench_port(args: argparse.Namespace, paths: list[str]) -> int:
     return 0
 
 
+def _run_pooled(args: argparse.Namespace, jobs: list[dict], done) -> None:
+    """Every job on the bench's executor (``--executor pool|ray``, ``qpservo.cli.run``),
+    ``done(job, report)`` as each finishes; an episode whose worker was lost twice is
+    reported as ``lost`` (:func:`qpservo.run.ray_pool.outcome`)."""
+    from qpservo.cli.run import _executor
+    from qpservo.run.ray_pool import outcome
+
+    with _executor(args) as pool:
+        futs = {pool.submit(_job, j): j for j in jobs}
+        for f in as_completed(futs):
+            done(futs[f], outcome(f))
+
+
 def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     """Regime x chain x seed per task: bench.md, bench.json, episodes.json, bench.png."""
+    if getattr(args, "executor", "pool") != "pool":
+        print(
+            "qpservo bench: --lighting/--chains runs its episodes one at a time on this "
+            "machine; --executor ray is not supported there (drop --lighting/--chains, or "
+            "--executor)",
+            file=sys.stderr,
+        )
+        return 2
     from qpservo.run.port_lighting_bench import (
         aggregate_lighting,
         chain_overrides,

@@ -39,3 +39,13 @@ def sleep_job(seconds: float) -> float:
 
     time.sleep(seconds)
     return seconds
+
+
+def port_job(job: dict) -> dict:
+    """An eye-in-hand bench job's stand-in: a report drawn from ``job["seed"]`` that names
+    the process it ran in (``pid``) and whether that is a Ray worker (``in_ray``)."""
+    import sys
+
+    ray = sys.modules.get("ray")
+    in_ray = ray is not None and ray.is_initialized()
+    return {**seeded_job({"seed": job["seed"]}), "pid": os.getpid(), "in_ray": in_ray}
