@@ -2,6 +2,10 @@
 which episodes differ in any report field other than wall-clock timings.
 
     python benchmarks/compare_benches.py runs/bench-pool runs/bench-ray [--json PATH]
+        [--ignore FIELD ...]
+
+``--ignore``: report fields one side does not have (e.g. ``frames_skipped``, new on a
+branch) or that are known to differ; listed in the output.
 """
 
 from __future__ import annotations
@@ -14,13 +18,13 @@ from pathlib import Path
 WALL = ("wall", "time_split_s", "_ms", "tick_", "render", "qp_", "perception_s", "clock", "loop_s")
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
+def _flat(d: dict, prefix: str = "", ignore: tuple[str, ...] = ()) -> dict:
     out: dict = {}
     for k, v in d.items():
         name = prefix + k
-        if any(w in name for w in WALL):
+        if any(w in name for w in WALL) or name in ignore:
             continue
-        out.update(_flat(v, name + ".") if isinstance(v, dict) else {name: v})
+        out.update(_flat(v, name + ".", ignore) if isinstance(v, dict) else {name: v})
     return out
 
 
@@ -35,11 +39,15 @@ def main() -> None:
     ap.add_argument("a")
     ap.add_argument("b")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--ignore", nargs="*", default=[], help="report fields left out")
     args = ap.parse_args()
+    ignore = tuple(args.ignore)
+    if ignore:
+        print(f"fields left out: {', '.join(ignore)}")
     A, B = _episodes(args.a), _episodes(args.b)
     rows = []
     for key in sorted(set(A) | set(B), key=str):
-        fa, fb = _flat(A.get(key, {})), _flat(B.get(key, {}))
+        fa, fb = _flat(A.get(key, {}), ignore=ignore), _flat(B.get(key, {}), ignore=ignore)
         diff = sorted(x for x in set(fa) | set(fb) if fa.get(x) != fb.get(x))
         rows.append({"episode": list(key), "status": [A.get(key, {}).get("status"),
                      B.get(key, {}).get("status")], "differing": diff})  # fmt: skip
