@@ -20,6 +20,7 @@ held when it cannot be measured or tracked.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -227,8 +228,12 @@ class StereoTracker:
     images the selection was made on; ``update(images)`` -> {view: {obj: TrackState}};
     ``points()`` -> {view: (4,) [u_peg, v_peg, u_hole, v_hole]}. ``mode`` defaults to
     ``task.perception.tracking``; ``planes`` ({view: HolePlane}) default to the hole
-    opening's plane in the first images (``semantic.hole_plane``).
+    opening's plane in the first images (``semantic.hole_plane``). ``hole_gate(view,
+    held_uv, lk_prediction_or_None) -> bool``, when set: whether this frame re-measures the
+    static hole in re-anchor mode (False: held at ``held_uv``, its LK step still run).
     """
+
+    hole_gate: Callable[[str, np.ndarray, np.ndarray | None], bool] | None = None
 
     def __init__(
         self,
@@ -363,6 +368,11 @@ class StereoTracker:
     def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
         pred, state = self._lk_step(v, o, gray)
         if self.mode == "reanchor":
+            gate = self.hole_gate
+            if o == "hole" and gate is not None and not gate(v, self.uv[v][o].copy(), pred):
+                held, fb, n = self.uv[v][o].copy(), state.fb_error_px, state.n_support
+                msg = "static hole: not re-measured this frame (hole_gate), held"
+                return TrackState(v, o, held, "held", fb, n, msg)
             return self._reanchor(v, o, image, pred, state)
         return self._plain_lk(v, o, image, pred, state)
 

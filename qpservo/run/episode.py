@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -25,12 +24,14 @@ from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
 from qpservo.model.camera import SIDES, BehindCamera, relative_error
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
+from qpservo.run.capture import FrameStream
 from qpservo.run.hole import CameraMotion, CameraWatch
 from qpservo.run.identification import IDENTIFICATION, IdentificationPhase
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.limits import LoopLimits
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
 from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
+from qpservo.run.peg_tracker import with_measured_yaw
 from qpservo.run.phase_log import PhaseLog
 from qpservo.run.report import ReportWriter
 from qpservo.run.safety import (
@@ -52,8 +53,10 @@ class Episode:
     ``tracker_factory(task, selection, images) -> tracker`` with
     ``tracker.update(images) -> {side: (2,) or None}`` (None: lost this frame).
     ``progress``: called with a one-line status at most every ``limits.progress_every_s``.
-    ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames.
+    ``frame_hook(t, images, y_peg, y_hole, goal)``: e.g. collects video frames; called after
+    every tick, the release phase's included.
     ``phase_hook(name, t)``: called when a phase begins (e.g. to time injected faults).
+    ``every_frame``: render after every tick, even when no one reads it (:mod:`.capture`).
     """
 
     def __init__(
@@ -74,6 +77,7 @@ class Episode:
         progress: Callable[[str], None] | None = None,
         frame_hook: Callable[..., None] | None = None,
         phase_hook: Callable[[str, float], None] | None = None,
+        every_frame: bool = False,
     ) -> None:
         self.task, self.servo, self.selector = task, servo, selector
         self.robot, self.camera, self.clock = robot, camera, clock
@@ -97,13 +101,12 @@ class Episode:
         )
         self.progress, self.frame_hook, self.phase_hook = progress, frame_hook, phase_hook
         self.metrics = EpisodeMetrics()
+        self.frames = FrameStream(camera, self.metrics.log.render_s, every_frame=every_frame)
         self.phase_log = PhaseLog(
             self.report, estimate_error=self._estimate_error if scoring is not None else None
         )
         self.selection: Any = None
         self.machine: PhaseMachine | None = None
-        self.first_images: dict[str, np.ndarray] | None = None
-        self.last_images: dict[str, np.ndarray] | None = None
         self.y_hole: dict[str, np.ndarray] = {}
         self.compiled: dict[str, Any] = {}
         self.measurement: PegMeasurement | None = None
@@ -135,11 +138,13 @@ class Episode:
         return {s: self.selection.point("peg", s) for s in SIDES} if self.selection else {}
 
     # ------------------------------------------------------------------ set-up
-    def _capture(self) -> dict[str, np.ndarray]:
-        t0 = time.perf_counter()
-        left, right = self.camera.capture()
-        self.log.render_s.append(time.perf_counter() - t0)
-        return {"left": left, "right": right}
+    @property
+    def first_images(self) -> dict[str, np.ndarray] | None:
+        return self.frames.first
+
+    @property
+    def last_images(self) -> dict[str, np.ndarray] | None:
+        return self.frames.last
 
     def _select(self, images: Mapping[str, np.ndarray]) -> None:
         sel = self.selector.select(self.task, images, seed=self.seed)
@@ -190,7 +195,10 @@ class Episode:
         self._phase_log(t)
         if self.machine.failed:
             self._abort(self.machine.failed)
-        return self._with_yaw(goal, self.machine.phase), self.machine.phase
+        spec = self.machine.phase
+        yaw_on = self.servo.settings.yaw_servo
+        tracker = getattr(self.measurement, "tracker", None)
+        return with_measured_yaw(goal, spec.kind, tracker, enabled=yaw_on), spec
 
     def _true_projections(self) -> dict[str, np.ndarray] | None:
         """The true cameras now (scoring only; the loop never reads them), or None."""
@@ -199,26 +207,11 @@ class Episode:
             return None
         return {s: true_projection(s) for s in SIDES}
 
-    def _with_yaw(self, goal: Any, spec: PhaseSpec) -> Any:
-        """The goal with this frame's measured yaw (``controller.yaw_servo``, a polygonal
-        peg, a servoed phase whose goal does not hold the yaw), else unchanged."""
-        tracker = getattr(self.measurement, "tracker", None)
-        yaw_of = getattr(tracker, "relative_yaw", None)
-        if (
-            yaw_of is None
-            or goal.hold_yaw
-            or spec.kind not in ("approach", "alignment", "insertion")
-            or not self.servo.settings.yaw_servo
-        ):
-            return goal
-        yaw = yaw_of()
-        return goal if yaw is None else replace(goal, yaw_rad=yaw)
-
     def _estimate_error(self) -> dict[str, float]:
         """The camera estimates' relative error now, per view (needs ground truth)."""
-        assert self.scoring is not None
-        est = self.servo.estimates()
-        return {s: relative_error(est[s], self.scoring.true_projection(s)) for s in SIDES}
+        est, true = self.servo.estimates(), self._true_projections()
+        assert true is not None
+        return {s: relative_error(est[s], true[s]) for s in SIDES}
 
     def _last_event(self) -> str | None:
         assert self.machine is not None
@@ -256,8 +249,7 @@ class Episode:
         self.robot.set_gripper(True)
         if self.scoring is not None:
             self.report.update(estimate_error_initial=self._estimate_error())
-        images = self._capture()
-        self.first_images = self.last_images = images
+        images = self.frames.capture()
         self._select(images)
         self.report.flush()
         tracker = self.tracker_factory(self.task, self.selection, images)
@@ -303,7 +295,7 @@ class Episode:
             if released_at is None and self.measurement.blind:
                 self.blind.hold(t, list(self.measurement.blind))  # decelerate, wait for views
                 t = self._tick()
-                images = self.last_images = self._capture()
+                images = self.frames.capture()
                 continue
             self.blind.end(t)
             goal, spec = self._goal(t, p, y_peg)
@@ -312,13 +304,24 @@ class Episode:
                 if t - released_at >= lim.release_wait_s:
                     break
                 t = self._tick()
+                if self.frame_hook is not None:
+                    images = self._next_frame(t, y_peg, goal)
+                else:
+                    self.frames.unread_tick()
                 continue
             self._servo_tick(t, q, qd_ref, y_peg, goal, spec, t_tick0)
             t = self._tick()
-            images = self._capture()
-            self.last_images = images
-            if self.frame_hook is not None:
-                self.frame_hook(t, images, y_peg, self.y_hole, goal)
+            images = self._next_frame(t, y_peg, goal)
+
+    def _next_frame(self, t: float, y_peg: Mapping[str, np.ndarray], goal: Any) -> Any:
+        """The images after a tick, for the next measurement and the frame hook (not
+        rendered when neither reads them: :mod:`.capture`)."""
+        assert self.measurement is not None
+        hook = self.frame_hook
+        images = self.frames.next(hook is not None or not self.measurement.dead_reckoning)
+        if hook is not None:
+            hook(t, images, y_peg, self.y_hole, goal)
+        return images
 
     def _release(self, t: float, released_at: float | None) -> float:
         """A release tick: the arm held still, the gripper opened at the first; returns
@@ -411,6 +414,7 @@ class Episode:
 
     # ------------------------------------------------------------------ report
     def _finish(self, status: str, reason: str) -> dict:
+        self.frames.refresh_at_end()  # the pictures' last frame: the scene at the end
         moved = self.cameras.events if self.cameras is not None else []
         if moved and status != "ok":
             reason = f"{reason} ({self.cameras.summary()})"  # type: ignore[union-attr]
@@ -429,6 +433,7 @@ class Episode:
             "lost_frames": self.measurement.lost_frames if self.measurement else 0,
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             "reach_relaxed_ticks": self.reach_relaxed_ticks,
+            "frames_skipped": self.frames.skipped,
             **self.guard.fields(),
             **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,
