@@ -130,7 +130,7 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         aggregate_lighting,
         chain_overrides,
         markdown_lighting_table,
-        parse_chains,
+        parse_chain_reps,
         parse_lighting,
         plot_lighting_bench,
     )
@@ -139,11 +139,11 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     try:
         names = parse_lighting(args.lighting)
         regimes: list[str | None] = list(names) if names else [None]
-        chains = parse_chains(args.chains) if args.chains else default_chains()
+        chains = parse_chain_reps(args.chains or ",".join(default_chains()), args.reps)
     except ValueError as exc:
         print(f"qpservo bench: {exc}", file=sys.stderr)
         return 2
-    if any(c.startswith("unet") for c in chains) and "unet+mask" not in default_chains():
+    if any(c.startswith("unet") for c, _ in chains) and "unet+mask" not in default_chains():
         print(
             "qpservo bench: the unet chains need a port model (qpservo/models/unet_port.onnx "
             "is not shipped yet; train one with qpservo train-seg on a port dataset)",
@@ -155,9 +155,9 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     jobs = []
     for p in paths:
         for g in regimes:
-            for c in chains:
+            for c, reps in chains:
                 light = (("scene.lighting", g),) if g else ()
-                for s in range(args.reps):
+                for s in range(reps):
                     jobs.append(
                         {
                             "task": p,
@@ -192,16 +192,28 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         )  # fmt: skip
         (out / "bench.md").write_text(markdown_lighting_table(rows), encoding="utf-8")
 
-    for job in jobs:  # one at a time: each episode renders and matches on the CPU
-        done(job, _job(job))
+    _run_jobs(jobs, done, args.workers)
     print(file=sys.stderr)
     rows = aggregate_lighting(results)
     stems = ", ".join(sorted({Path(p).stem for p in paths}))
+    counts = ", ".join(f"{c} {n}" for c, n in chains)
     plot_lighting_bench(
-        out / "bench.png", rows, title=f"{stems}: {args.reps} seeded episodes per regime x chain"
+        out / "bench.png", rows, title=f"{stems}: seeded episodes per regime ({counts})"
     )
     print(markdown_lighting_table(rows))
     wall = time.perf_counter() - t0
     print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
           "bench.png")  # fmt: skip
     return 0
+
+
+def _run_jobs(jobs: list[dict], done, workers: int) -> None:
+    """Each job through :func:`_job`, one at a time, or over ``workers`` processes."""
+    if workers <= 1:
+        for job in jobs:
+            done(job, _job(job))
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futs = {pool.submit(_job, j): j for j in jobs}
+        for f in as_completed(futs):
+            done(futs[f], f.result())

@@ -41,6 +41,9 @@ from qpservo.perception.port_segmentation import (
 from qpservo.perception.region_observation import fit_plane, normalised, observe_region
 from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
 
+#: a periodic cold search replaces a good track only when it scores this much better
+VERIFY_MARGIN = 0.005
+
 STATUSES = ("mask", "cold", "tracked", "reacquired", "rejected", "lost")
 
 
@@ -85,6 +88,20 @@ def region_raster(outer, holes, shape: tuple[int, int]) -> np.ndarray:
     return img.astype(bool)
 
 
+def port_probability(segmenter: Any, rgb: np.ndarray, name: str = "port_top") -> np.ndarray:
+    """(H, W) float in [0, 1]: a U-Net's probability of class ``name`` per pixel, the
+    softmax of its logits resized bilinearly to the image (as ``argmax_upsampled``
+    does for the hard labels, so ``prob >= 0.5`` is the unrefined hard mask of a
+    two-class model). Unlike the hard mask, it moves continuously with the image: a
+    sub-pixel turn of the small hinge changes it."""
+    logits = np.asarray(segmenter.logits(rgb), np.float32)[0]  # (C, h, w)
+    k = list(segmenter.info.classes).index(name)
+    h, w = np.asarray(rgb).shape[:2]
+    up = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in logits])
+    e = np.exp(up - up.max(axis=0))
+    return np.asarray(e[k] / e.sum(axis=0), float)
+
+
 def match_observation(m: Match, depth: np.ndarray | None, K: np.ndarray, shape):
     """(RegionObservation, region raster) of a match: exact moments of the matched
     region in normalised coordinates, its extreme points, the plane fitted to the depth
@@ -100,26 +117,53 @@ def match_observation(m: Match, depth: np.ndarray | None, K: np.ndarray, shape):
 class PortChain:
     """Segmentation -> (template match) -> region O, per frame (module docstring)."""
 
-    def __init__(self, segmenter: Segmenter, *, features: str = "mask", match: Any = None):
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        *,
+        features: str = "mask",
+        match: Any = None,
+        soft: bool = False,
+        exposure: str = "fixed",
+    ):
         if features not in ("mask", "matched"):
             raise ValueError(f"perception.features must be 'mask' or 'matched', got {features!r}")
         self.segmenter, self.features = segmenter, features
+        # the network's probability as the soft mask (matched features of a U-Net only)
+        self.soft = bool(soft) and features == "matched" and hasattr(segmenter, "logits")
         if match is None:
             from qpservo.task.eye_in_hand import MatchSettings
 
             match = MatchSettings()
         self.match = match
+        if exposure not in ("fixed", "taught"):
+            raise ValueError(f"perception.exposure must be 'fixed' or 'taught', got {exposure!r}")
+        self.exposure = exposure
+        self._bright: float | None = None  # the taught view's 99th-percentile brightness
+        self._since_verify = 0
         self.model: ShapeModel | None = None
         self._last: Match | None = None
 
     @classmethod
     def from_task(cls, task: Any) -> PortChain:
         p = task.perception
-        return cls(make_segmenter(task), features=p.features, match=p.match)
+        return cls(
+            make_segmenter(task),
+            features=p.features,
+            match=p.match,
+            soft=p.soft,
+            exposure=p.exposure,
+        )
 
     # ---------------------------------------------------------------- segmentation
     def _segment(self, rgb: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """(hard mask, soft weights or None, reason): the segmenter's port pixels."""
+        if self.soft:
+            prob = port_probability(self.segmenter, rgb)
+            mask = prob >= 0.5
+            if not mask.any():
+                return None, None, "the segmenter found no port pixels"
+            return mask, prob, ""
         try:
             masks = self.segmenter.segment(rgb)
         except SegmentationFailed as exc:
@@ -137,6 +181,7 @@ class PortChain:
     def teach(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
         """The taught view through the chain (matched: builds the template first);
         raises ``SegmentationFailed`` when the taught view has no port."""
+        self._bright = float(np.percentile(rgb, 99))
         mask, soft, why = self._segment(rgb)
         if mask is None:
             raise SegmentationFailed(f"the taught view: {why}")
@@ -159,6 +204,7 @@ class PortChain:
     def observe(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
         """One frame (see :class:`ChainFrame`)."""
         K = np.asarray(K, float)
+        rgb = self._expose(rgb)
         mask, soft, why = self._segment(rgb)
         if self.features == "matched" and self.match.on == "image":
             return self._matched(mask, rgb, depth, K)
@@ -172,6 +218,16 @@ class PortChain:
             return ChainFrame("mask", mask, obs, region=mask)
         img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
         return self._matched(mask, img, depth, K)
+
+    def _expose(self, rgb: np.ndarray) -> np.ndarray:
+        """``exposure: taught``: an under-exposed frame scaled so its 99th-percentile
+        brightness is the taught view's (gain clipped to [1, 8], applied past 1.05)."""
+        if self.exposure != "taught" or self._bright is None:
+            return rgb
+        gain = min(8.0, self._bright / max(float(np.percentile(rgb, 99)), 1.0))
+        if gain <= 1.05:
+            return rgb
+        return np.clip(rgb.astype(np.float32) * gain, 0, 255).astype(np.uint8)
 
     def _roi(self, mask: np.ndarray | None):
         """Matching the image: the cold search's ROI from the mask's box (None: all)."""
@@ -191,9 +247,14 @@ class PortChain:
             if self._last is not None:
                 found = self.model.track(img, self._last, window_px=s.window_px, **opts)
                 best, status = (found[0], "tracked") if found else (None, "reacquired")
-            if best is None or best.score < s.reacquire_score:  # weak or no track: search
+            self._since_verify += 1
+            verify = s.verify_every > 0 and self._since_verify >= s.verify_every
+            weak = best is None or best.score < s.reacquire_score
+            if weak or verify:  # weak or no track, or a periodic check: search
+                self._since_verify = 0
                 found = self.model.find(img, roi=self._roi(mask), **opts)
-                if found and (best is None or found[0].score > best.score):
+                margin = 0.0 if weak else VERIFY_MARGIN  # a good track is left for a clearly better
+                if found and (best is None or found[0].score > best.score + margin):
                     best, status = found[0], "cold" if self._last is None else "reacquired"
         except (np.linalg.LinAlgError, ShapeMatchError) as exc:  # a degenerate refinement
             return ChainFrame("rejected", mask, None, reason=f"the matcher failed: {exc}")

@@ -46,6 +46,8 @@ class PortLog:
     status: list[str] = field(default_factory=list)
     perception: list[str] = field(default_factory=list)  # the chain's status per frame
     score: list[float] = field(default_factory=list)  # the match's score (NaN: none)
+    cam_pos: list[np.ndarray] = field(default_factory=list)  # truth camera position [m]
+    qd_ratio: list[float] = field(default_factory=list)  # max |qd_i| / qd_max_i measured
 
 
 def teach(world: Any, chain: PortChain, K: np.ndarray, z_star: float, alpha_tol: float):
@@ -115,6 +117,8 @@ class PortEpisode:
             reason = self._loop(K)
         except (SegmentationFailed, PortLost) as exc:
             reason, status = f"port lost: {exc}", "failed"
+        except DepthDisagrees as exc:
+            reason, status = str(exc), "failed"
         except KeyboardInterrupt:
             reason, status = "interrupted", "interrupted"
             raise
@@ -123,7 +127,7 @@ class PortEpisode:
             raise
         finally:
             self.robot.command_joint_velocity(np.zeros(self.robot.dof))  # first, always
-            self._score(time.perf_counter() - t_wall)
+            self._score(time.perf_counter() - t_wall, stopped=status != "ok")
             self.result = self.report.finish(status, reason)
         return self.result
 
@@ -166,11 +170,29 @@ class PortEpisode:
             ok = all(abs(v) <= SETTLED[k] for k, v in rec.errors.items())
             settled_since = (settled_since if settled_since is not None else t) if ok else None
             if settled_since is not None and t - settled_since >= s.dwell_s:
+                self._check_depth(frame)
                 return "converged: feature errors settled"
             if rec.status == "failed":
                 return f"QP failed: {rec.solver_status}"
             if self.clock.tick() > s.max_time_s:
                 return f"timeout ({s.max_time_s} s)"
+
+    def _check_depth(self, frame: ChainFrame) -> None:
+        """At convergence: the depth image's distance to the port plane against the
+        taught one; raises ``DepthDisagrees`` past ``perception.max_depth_disagreement_mm``
+        (the moments settled where the image's edge is not the port's: blur, defocus)."""
+        tol = getattr(getattr(self.task, "perception", None), "max_depth_disagreement_mm", None)
+        taught = self.desired_frame.observation if self.desired_frame is not None else None
+        if tol is None or taught is None or frame.observation is None:
+            return
+        dz = depth_disagreement_mm(frame.observation, taught)
+        self.report.update(depth_disagreement_mm=dz)
+        if dz is not None and abs(dz) > tol:
+            raise DepthDisagrees(
+                f"safe stop: the image features settled but the depth image puts the port "
+                f"{dz:+.2f} mm from the taught distance (bound {tol} mm): the image does not "
+                "resolve the port's edge (blur, defocus?)"
+            )
 
     def _record_lost(self, t: float, frame: ChainFrame, perception_s: float, rgb) -> None:
         L = self.log
@@ -184,8 +206,7 @@ class PortEpisode:
         L.status.append("no region")
         L.perception.append(frame.status)
         L.score.append(np.nan if frame.score is None else frame.score)
-        if self.scoring is not None:
-            L.pose.append(self.scoring.truth().error)
+        self._record_safety()
         if self.frame_hook is not None:
             self.frame_hook(t, rgb, frame, self.desired[1] if self.desired else None)
 
@@ -204,10 +225,25 @@ class PortEpisode:
         L.qp_s.append(rec.solve_time_s)
         L.perception_s.append(perception_s)
         L.status.append(rec.status)
-        if self.scoring is not None:
-            L.pose.append(self.scoring.truth().error)
+        self._record_safety()
 
-    def _score(self, wall_s: float) -> None:
+    def _record_safety(self) -> None:
+        """Truth pose error, camera position and the measured joint speeds (the safety
+        bounds' evidence; truth is read for scoring only)."""
+        L = self.log
+        if self.scoring is not None:
+            tr = self.scoring.truth()
+            L.pose.append(tr.error)
+            T = getattr(tr, "T_wc", None)
+            if T is not None:
+                L.cam_pos.append(np.asarray(T, float)[:3, 3].copy())
+        speeds = getattr(self.robot, "joint_velocities", None)  # not every Robot says
+        if speeds is not None:
+            qd_max = np.asarray(getattr(self.servo.camera, "qd_max", np.inf), float)
+            L.qd_ratio.append(float(np.max(np.abs(np.asarray(speeds(), float)) / qd_max)))
+
+    def _score(self, wall_s: float, *, stopped: bool = False) -> None:
+        """The report's scores; a stopped run (safe stop, crash) is never a success."""
         L, s = self.log, self.task.success
         obs_alpha = bool(self.goal is not None and self.goal.alpha_observable)
         final: dict[str, Any] = {}
@@ -230,7 +266,7 @@ class PortEpisode:
                 ]
             )
             conv_t = settle_time(ok, np.asarray(L.t))
-            success = bool(ok[-1]) and conv_t is not None and conv_t <= s.max_time_s
+            success = not stopped and bool(ok[-1]) and conv_t is not None and conv_t <= s.max_time_s
         errs = {k: np.asarray(v, float) for k, v in L.errors.items()}
         self.report.update(
             success=success,
@@ -253,6 +289,7 @@ class PortEpisode:
                 "max_lost_run": _longest_run(L.perception),
                 "score_min": _nanmin(L.score),
             },
+            safety=self._safety(),
             tick_ms=percentiles_ms(L.tick_s),
             qp_ms=percentiles_ms(L.qp_s),
             perception_ms=percentiles_ms(L.perception_s),
@@ -260,9 +297,51 @@ class PortEpisode:
             wall_time_s=wall_s,
         )
 
+    def _safety(self) -> dict[str, Any]:
+        """Peak camera speed (from the true poses, over each control period) against
+        ``controller.max_speed_m_s`` and the peak measured joint speed over its bound;
+        ``contact_force_N`` when the world senses force (the wrist camera never touches)."""
+        L, dt = self.log, self.clock.control_period_s
+        bound = float(self.task.controller.max_speed_m_s)
+        p = np.asarray(L.cam_pos, float).reshape(-1, 3)
+        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt if len(p) > 1 else np.zeros(0)
+        peak = float(v.max()) if v.size else 0.0
+        jr = float(max(L.qd_ratio)) if L.qd_ratio else 0.0
+        force = getattr(self.robot, "contact_force_N", None)
+        return {
+            "peak_camera_speed_m_s": peak,
+            "camera_speed_bound_m_s": bound,
+            "peak_joint_speed_ratio": jr,
+            "contact_force_N": float(force()) if callable(force) else None,
+            # 5 % over the bound: one period's finite difference of a servoed arm's motion
+            "within_bounds": bool(peak <= 1.05 * bound and jr <= 1.0 + 1e-6),
+        }
+
 
 class PortLost(RuntimeError):
     """Too many frames in a row without the port (the episode's safe stop)."""
+
+
+class DepthDisagrees(RuntimeError):
+    """The image features settled at a distance the depth image contradicts (a safe
+    stop: the chain cannot see through this image)."""
+
+
+def plane_distance_m(obs: Any) -> float | None:
+    """Distance [m] along the ray through the region's centroid to its fitted plane
+    ``1/Z = A x + B y + C`` (Z at the centroid), None without a plane."""
+    if obs.plane is None:
+        return None
+    A, B, C = obs.plane
+    inv = A * obs.moments.xg + B * obs.moments.yg + C
+    return 1.0 / inv if inv > 0 else None
+
+
+def depth_disagreement_mm(obs: Any, taught: Any) -> float | None:
+    """(Z now - Z taught) [mm] of :func:`plane_distance_m`: how far the depth image puts
+    the port from where it was taught once the image features say it is there."""
+    z, z0 = plane_distance_m(obs), plane_distance_m(taught)
+    return None if z is None or z0 is None else 1e3 * (z - z0)
 
 
 def _region(frame: ChainFrame) -> np.ndarray:

@@ -45,12 +45,24 @@ def parse_lighting(text: str | None) -> list[str] | None:
 
 
 def parse_chains(text: str) -> list[str]:
-    """Comma-separated chains (``segmenter+features``), each one of ``CHAINS``."""
-    names = [x.strip() for x in text.split(",") if x.strip()]
-    bad = [n for n in names if n not in CHAINS]
-    if bad or not names:
-        raise ValueError(f"--chains: unknown chain(s) {bad}; some of {CHAINS}")
-    return names
+    """Comma-separated chains (``segmenter+features``), each one of ``CHAINS``; a chain
+    may carry its own episode count (``unet+matched@30``, see :func:`parse_chain_reps`)."""
+    return [c for c, _ in parse_chain_reps(text, 1)]
+
+
+def parse_chain_reps(text: str, reps: int) -> list[tuple[str, int]]:
+    """``chain[@N],...`` -> [(chain, episodes per regime)], N defaulting to ``reps``."""
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        name, at, n = item.partition("@")
+        if name not in CHAINS:
+            raise ValueError(f"--chains: unknown chain {name!r}; one of {CHAINS}")
+        if at and not (n.isdigit() and int(n) > 0):
+            raise ValueError(f"--chains: {item!r}: the count after @ must be a positive integer")
+        out.append((name, int(n) if at else int(reps)))
+    if not out:
+        raise ValueError(f"--chains: no chain given; some of {CHAINS}")
+    return out
 
 
 def chain_overrides(chain: str) -> tuple[tuple[str, str], ...]:
@@ -113,9 +125,23 @@ def aggregate_lighting(results: Sequence[tuple[str, str, str, int, dict]]) -> li
                 ),
                 "stop_reasons": sorted({_short(r.get("stop_reason")) for r in reps}),
                 "crashed": sum(r.get("status") == "crashed" for r in reps),
+                "safety": _safety(reps),
             }
         )
     return rows
+
+
+def _safety(reps: Sequence[dict]) -> dict:
+    """The cell's peak camera speed and joint-speed ratio over its episodes, and how
+    many episodes kept every safety bound (``report.safety.within_bounds``)."""
+    saf = [r["safety"] for r in reps if r.get("safety")]
+    return {
+        "peak_camera_speed_m_s": max((x["peak_camera_speed_m_s"] for x in saf), default=None),
+        "camera_speed_bound_m_s": saf[0]["camera_speed_bound_m_s"] if saf else None,
+        "peak_joint_speed_ratio": max((x["peak_joint_speed_ratio"] for x in saf), default=None),
+        "within_bounds": sum(bool(x["within_bounds"]) for x in saf),
+        "measured": len(saf),
+    }
 
 
 def _short(reason) -> str:
@@ -126,8 +152,9 @@ def _short(reason) -> str:
 def markdown_lighting_table(rows: Sequence[dict]) -> str:
     out = [
         "| regime | chain | episodes | success | lateral mean / max [mm] | depth mean / max [mm] "
-        "| yaw mean / max [deg] | t_conv median / max [s] | lost+rejected frames | safe stops |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| yaw mean / max [deg] | t_conv median / max [s] | lost+rejected frames | safe stops "
+        "| peak speed [m/s] (bound) | within safety bounds |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ct = r["convergence_time_s"]
@@ -137,9 +164,20 @@ def markdown_lighting_table(rows: Sequence[dict]) -> str:
             f"| {_f(r['depth_mm'][0], 3)} / {_f(r['depth_mm'][1], 3)} "
             f"| {_f(r['yaw_deg'][0], 3)} / {_f(r['yaw_deg'][1], 3)} "
             f"| {_f(ct[0])} / {_f(ct[1])} "
-            f"| {r['lost_or_rejected_frames']} / {r['frames']} | {r['safe_stops']} |"
+            f"| {r['lost_or_rejected_frames']} / {r['frames']} | {r['safe_stops']} "
+            f"| {_speed(r.get('safety'))} | {_within(r.get('safety'))} |"
         )
     return "\n".join(out) + "\n"
+
+
+def _speed(saf: dict | None) -> str:
+    if not saf or saf.get("peak_camera_speed_m_s") is None:
+        return "–"
+    return f"{saf['peak_camera_speed_m_s']:.3f} ({saf['camera_speed_bound_m_s']:.2f})"
+
+
+def _within(saf: dict | None) -> str:
+    return f"{saf['within_bounds']}/{saf['measured']}" if saf and saf.get("measured") else "–"
 
 
 def worst_ratio(row: dict, bounds: dict[str, float]) -> float:

@@ -113,6 +113,12 @@ class MatchSettings(Section):
         (0.6, 1.7), description="cold search: scale against the taught view (depth 10-25 cm)"
     )
     window_px: float = Field(24.0, gt=0, description="tracking: +- this around the last match")
+    verify_every: int = Field(
+        10,
+        ge=0,
+        description="every this many tracked frames, a cold search too; the better-scoring "
+        "match is kept (a track locked on a wrong angle is left); 0: never",
+    )
     polarity: Literal["same", "global", "any"] = "any"
     on: Literal["mask", "image"] = Field(
         "mask",
@@ -134,7 +140,26 @@ class PortPerceptionSettings(Section):
         None, description="segmenter unet: an .onnx path instead of the shipped port model"
     )
     features: Literal["mask", "matched"] = "mask"
+    soft: bool = Field(
+        True,
+        description="segmenter unet, features matched: match the template to the network's "
+        "per-pixel port probability (its logits upsampled, softmax), not its hard mask "
+        "(a hard mask moves in whole pixels: the small hinge's angle sticks)",
+    )
+    exposure: Literal["fixed", "taught"] = Field(
+        "taught",
+        description="taught: an under-exposed frame is brightened (a camera's auto gain) so "
+        "its 99th-percentile brightness is the taught view's (gain in [1, 8], applied past "
+        "1.05); fixed: frames as captured",
+    )
     match: MatchSettings = MatchSettings()
+    max_depth_disagreement_mm: float | None = Field(
+        0.6,
+        gt=0,
+        description="when the features settle, the depth image's distance to the port "
+        "plane must agree with the taught one within this [mm], else a safe stop (the "
+        "image cannot resolve the port's edge: blur, defocus); None: no check",
+    )
     max_lost_frames: int = Field(
         15, ge=0, description="consecutive frames without a region before a safe stop"
     )

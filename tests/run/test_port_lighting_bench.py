@@ -83,12 +83,20 @@ def test_aggregate_table_and_figure(tmp_path):
 
 
 def test_bench_cli_dark_threshold_ends_in_safe_stops(tmp_path):
+    """Without the auto gain (``perception.exposure: fixed``) the threshold sees nothing
+    in the dark: the episode is a safe stop with the reason, not a success."""
+    import yaml
+
     from qpservo.cli.main import main
 
+    data = yaml.safe_load(open("tasks/refuel_port.yaml"))
+    data["perception"]["exposure"] = "fixed"
+    task = tmp_path / "refuel_port.yaml"
+    task.write_text(yaml.safe_dump(data))
     out = tmp_path / "bench"
     code = main(
-        ["bench", "tasks/refuel_port.yaml", "--lighting", "dark", "--chains", "threshold+mask",
-         "--reps", "1", "--image-size", "160x120", "--out", str(out)]
+        ["bench", str(task), "--lighting", "dark", "--chains", "threshold+mask",
+         "--reps", "1", "--image-size", "160x120", "--out", str(out), "--workers", "1"]
     )  # fmt: skip
     assert code == 0
     (row,) = json.loads((out / "bench.json").read_text())
