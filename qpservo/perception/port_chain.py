@@ -38,6 +38,7 @@ from qpservo.perception.port_segmentation import (
     SegmentationFailed,
     Segmenter,
 )
+from qpservo.perception.port_soft import SoftAngle, port_masks
 from qpservo.perception.region_observation import fit_plane, normalised, observe_region
 from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
 
@@ -88,20 +89,6 @@ def region_raster(outer, holes, shape: tuple[int, int]) -> np.ndarray:
     return img.astype(bool)
 
 
-def port_probability(segmenter: Any, rgb: np.ndarray, name: str = "port_top") -> np.ndarray:
-    """(H, W) float in [0, 1]: a U-Net's probability of class ``name`` per pixel, the
-    softmax of its logits resized bilinearly to the image (as ``argmax_upsampled``
-    does for the hard labels, so ``prob >= 0.5`` is the unrefined hard mask of a
-    two-class model). Unlike the hard mask, it moves continuously with the image: a
-    sub-pixel turn of the small hinge changes it."""
-    logits = np.asarray(segmenter.logits(rgb), np.float32)[0]  # (C, h, w)
-    k = list(segmenter.info.classes).index(name)
-    h, w = np.asarray(rgb).shape[:2]
-    up = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in logits])
-    e = np.exp(up - up.max(axis=0))
-    return np.asarray(e[k] / e.sum(axis=0), float)
-
-
 def match_observation(m: Match, depth: np.ndarray | None, K: np.ndarray, shape):
     """(RegionObservation, region raster) of a match: exact moments of the matched
     region in normalised coordinates, its extreme points, the plane fitted to the depth
@@ -141,6 +128,7 @@ class PortChain:
         self.exposure = exposure
         self._bright: float | None = None  # the taught view's 99th-percentile brightness
         self._since_verify = 0
+        self._soft_angle: SoftAngle | None = None
         self.model: ShapeModel | None = None
         self._last: Match | None = None
 
@@ -158,9 +146,8 @@ class PortChain:
     # ---------------------------------------------------------------- segmentation
     def _segment(self, rgb: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """(hard mask, soft weights or None, reason): the segmenter's port pixels."""
-        if self.soft:
-            prob = port_probability(self.segmenter, rgb)
-            mask = prob >= 0.5
+        if self.soft:  # the hard mask and the probability, from one forward pass
+            mask, prob = port_masks(self.segmenter, rgb)
             if not mask.any():
                 return None, None, "the segmenter found no port pixels"
             return mask, prob, ""
@@ -185,8 +172,9 @@ class PortChain:
         mask, soft, why = self._segment(rgb)
         if mask is None:
             raise SegmentationFailed(f"the taught view: {why}")
+        self._soft_angle = None
         if self.features == "matched":
-            cov = soft if soft is not None else mask
+            cov = soft if soft is not None and not self.soft else mask
             sr = tuple(self.match.scale_range)
             self.model = (
                 ShapeModel.from_image(rgb, cov, scale_range=sr)
@@ -197,6 +185,10 @@ class PortChain:
         frame = self.observe(rgb, depth, K)
         if frame.observation is None:
             raise SegmentationFailed(f"the taught view: {frame.reason}")
+        if self.soft and self._last is not None and soft is not None:
+            m = self.match
+            opts = {"min_score": m.min_score, "polarity": m.polarity}
+            self._soft_angle = SoftAngle(soft, self._last, scale_range=m.scale_range, options=opts)
         self._last = None  # the episode's first frame is a cold search
         return frame
 
@@ -216,8 +208,9 @@ class PortChain:
             except ValueError as exc:
                 return ChainFrame("lost", mask, None, reason=str(exc))
             return ChainFrame("mask", mask, obs, region=mask)
-        img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
-        return self._matched(mask, img, depth, K)
+        cov = mask if self.soft or soft is None else soft
+        img = np.round(255.0 * cov).astype(np.uint8)
+        return self._matched(mask, img, depth, K, prob=soft if self.soft else None)
 
     def _expose(self, rgb: np.ndarray) -> np.ndarray:
         """``exposure: taught``: an under-exposed frame scaled so its 99th-percentile
@@ -238,7 +231,7 @@ class PortChain:
         x0, y0 = cols.min() - pad, rows.min() - pad
         return (float(x0), float(y0), float(cols.max() + pad - x0), float(rows.max() + pad - y0))
 
-    def _matched(self, mask, img, depth, K) -> ChainFrame:
+    def _matched(self, mask, img, depth, K, *, prob=None) -> ChainFrame:
         assert self.model is not None, "teach() first: the template comes from the taught view"
         s = self.match
         opts = {"min_score": s.min_score, "polarity": s.polarity}
@@ -262,9 +255,15 @@ class PortChain:
             return ChainFrame(
                 "rejected", mask, None, reason=f"no match scoring >= {s.min_score:.2f}"
             )
+        seen = best
+        if prob is not None and self._soft_angle is not None:  # the angle from the probability
+            try:
+                seen, _ = self._soft_angle.correct(best, prob)
+            except (np.linalg.LinAlgError, ShapeMatchError):
+                seen = best
         try:
-            obs, raster = match_observation(best, depth, K, img.shape[:2])
+            obs, raster = match_observation(seen, depth, K, img.shape[:2])
         except ValueError as exc:
             return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
-        self._last = best
-        return ChainFrame(status, mask, obs, best.contour, best.score, region=raster)
+        self._last = best  # the hard match: the next frame's track starts there
+        return ChainFrame(status, mask, obs, seen.contour, best.score, region=raster)

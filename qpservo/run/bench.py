@@ -40,6 +40,8 @@ class Job:
     seed: int
     selector: str = "geometric"
     out_dir: str | None = None
+    regime: str | None = None  # the lighting bench's preset (qpservo.run.bench_lighting)
+    segmenter: str | None = None  # ... and perception.segmenter
 
 
 def episode_seed(pair: str, trial: int, rep: int) -> int:

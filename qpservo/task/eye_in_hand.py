@@ -142,9 +142,10 @@ class PortPerceptionSettings(Section):
     features: Literal["mask", "matched"] = "mask"
     soft: bool = Field(
         True,
-        description="segmenter unet, features matched: match the template to the network's "
-        "per-pixel port probability (its logits upsampled, softmax), not its hard mask "
-        "(a hard mask moves in whole pixels: the small hinge's angle sticks)",
+        description="segmenter unet, features matched: the angle from a template tracked on "
+        "the network's per-pixel probability (a hard mask moves in whole pixels: the small "
+        "hinge's angle sticks), position and scale from the hard mask's match "
+        "(qpservo.perception.port_soft)",
     )
     exposure: Literal["fixed", "taught"] = Field(
         "taught",
@@ -154,11 +155,12 @@ class PortPerceptionSettings(Section):
     )
     match: MatchSettings = MatchSettings()
     max_depth_disagreement_mm: float | None = Field(
-        0.6,
+        1.0,
         gt=0,
         description="when the features settle, the depth image's distance to the port "
-        "plane must agree with the taught one within this [mm], else a safe stop (the "
-        "image cannot resolve the port's edge: blur, defocus); None: no check",
+        "plane must agree with the taught one within this [mm] (the success bound on "
+        "depth), else a safe stop (the image cannot resolve the port's edge: blur, "
+        "defocus); None: no check",
     )
     max_lost_frames: int = Field(
         15, ge=0, description="consecutive frames without a region before a safe stop"
