@@ -77,6 +77,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
         "when a port model is shipped)",
     )
+    bench.add_argument(
+        "--segmenters",
+        default="hsv,unet",
+        help="peg-in-hole tasks with --lighting: perception.segmenter values to bench side "
+        "by side (comma-separated: hsv, unet)",
+    )
     bench.add_argument("--out", default="runs/bench")
     bench.set_defaults(func=_cmd_bench)
 
@@ -275,14 +281,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from qpservo.cli.port import cmd_bench_port
 
         return cmd_bench_port(args, paths)
-    if args.lighting is not None or args.chains is not None:
+    if args.chains is not None:
         print(
-            "qpservo bench: --lighting and --chains are for eye-in-hand tasks for now; a "
-            "peg-in-hole task takes its preset from the task file (scene.lighting: dark)",
+            "qpservo bench: --chains is for eye-in-hand tasks; a peg-in-hole bench compares "
+            "segmenters (--segmenters hsv,unet) under --lighting",
             file=sys.stderr,
         )
         return 2
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if args.lighting is not None:
+        return _cmd_bench_lighting(args, paths, controllers)
     jobs = plan_jobs(
         [(Path(p).stem, p) for p in paths],
         trials=args.trials,
@@ -311,6 +319,54 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         f"written {out}/bench.json, bench.md, episodes.json"
     )
     return 0
+
+
+def _cmd_bench_lighting(args: argparse.Namespace, paths: list[str], controllers) -> int:
+    """Peg-in-hole tasks x lighting regime x segmenter (``qpservo.run.bench_lighting``)."""
+    from qpservo.run.bench_lighting import (
+        aggregate_stereo_lighting,
+        markdown_stereo_lighting,
+        parse_segmenters,
+        plan_lighting_jobs,
+    )
+    from qpservo.run.port_lighting_bench import parse_lighting
+    from qpservo.task.spec import TaskError
+
+    try:
+        regimes = parse_lighting(args.lighting) or []
+        segs = parse_segmenters(args.segmenters)
+        jobs = plan_lighting_jobs(
+            paths, regimes, segs, trials=args.trials, reps=args.reps,
+            controllers=controllers, selector=args.selector or "geometric", out_dir=args.out,
+        )  # fmt: skip
+    except (ValueError, TaskError) as exc:
+        print(f"qpservo bench: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    results = _run_jobs(jobs, args, out, save=_save_lighting_bench)
+    print(markdown_stereo_lighting(aggregate_stereo_lighting(results)))
+    print(
+        f"{len(jobs)} episodes in {(time.perf_counter() - t0) / 60:.1f} min with "
+        f"{args.workers} workers; written {out}/bench.json, bench.md, episodes.json"
+    )
+    return 0
+
+
+def _save_lighting_bench(out: Path, results: list[tuple[Any, dict]]) -> None:
+    """The lighting bench's bench.json (rows per pair x regime x segmenter x controller),
+    episodes.json and bench.md of the episodes finished so far."""
+    from qpservo.run.bench import job_dict
+    from qpservo.run.bench_lighting import aggregate_stereo_lighting, markdown_stereo_lighting
+    from qpservo.run.report import write_json_atomic
+
+    rows = aggregate_stereo_lighting(results)
+    write_json_atomic(out / "bench.json", rows)
+    write_json_atomic(
+        out / "episodes.json", [{"job": job_dict(j), "report": r} for j, r in results]
+    )
+    (out / "bench.md").write_text(markdown_stereo_lighting(rows), encoding="utf-8")
 
 
 def _save_bench(out: Path, results: list[tuple[Any, dict]]) -> None:
@@ -342,8 +398,12 @@ def _job_options(job: Any, args: argparse.Namespace) -> dict[str, Any]:
     )
 
 
-def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tuple[Any, dict]]:
-    """Every job in a process pool, results saved as they finish (a progress bar)."""
+def _run_jobs(
+    jobs: list[Any], args: argparse.Namespace, out: Path, *, save: Any = None
+) -> list[tuple[Any, dict]]:
+    """Every job in a process pool, results saved as they finish (``save(out, results)``,
+    default :func:`_save_bench`; a progress bar)."""
+    save = save or _save_bench
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from qpservo.run.bench import job_dict
@@ -366,7 +426,7 @@ def _run_jobs(jobs: list[Any], args: argparse.Namespace, out: Path) -> list[tupl
             results.append((job, outcome(fut)))
             ok = sum(bool(r.get("success")) for _, r in results)
             bar.update(task_id, advance=1, description=f"episodes ({ok} ok)")
-            _save_bench(out, results)
+            save(out, results)
     return results
 
 

@@ -114,6 +114,9 @@ def test_one_short_mujoco_episode_through_the_cli(tmp_path):
     assert set(rep["final_feature_errors"]) == {"x_n", "y_n", "a_n", "alpha", "t_x", "t_y"}
     assert rep["convergence_time_s"] < 10.0 and rep["infeasible_ticks"] == 0
     assert (out / "error.png").stat().st_size > 0 and (out / "snapshots.png").stat().st_size > 0
+    s = rep["safety"]  # measured from the true poses and the simulated joints
+    assert 0.02 < s["peak_camera_speed_m_s"] <= 1.05 * s["camera_speed_bound_m_s"]
+    assert 0.0 < s["peak_joint_speed_ratio"] <= 1.0 and s["within_bounds"] is True
 
 
 def test_rejected_matches_are_counted_then_a_safe_stop():
@@ -139,3 +142,56 @@ def test_rejected_matches_are_counted_then_a_safe_stop():
     assert p["frames"]["rejected"] == 6 and p["max_lost_run"] == 6
     assert np.linalg.norm(w.commands[1]) > 0  # it was moving
     assert all(not np.any(c) for c in w.commands[3:])  # zero on every rejected frame
+
+
+class _DepthWorld(FakeWorld):
+    """The taught image every frame, the depth image at ``z`` [m] (taught at 0.15 m)."""
+
+    def __init__(self, z):
+        super().__init__([])
+        self.z = z
+
+    def capture_rgbd(self):
+        return _ring_image(), np.full((240, 320), self.z)
+
+
+@pytest.mark.parametrize("z, ok", [(0.15, True), (0.1515, False)])
+def test_settled_features_the_depth_image_contradicts_end_in_a_safe_stop(z, ok):
+    """The image features settle at once (the taught image); the depth image then puts
+    the port 0 mm / 1.5 mm from the taught distance: converged / a safe stop saying so,
+    never a success, zero velocity last."""
+    w = _DepthWorld(z)
+    rep = _episode(w, None, max_time_s=2.0).run()
+    assert rep["depth_disagreement_mm"] == pytest.approx(1e3 * (z - 0.15), abs=1e-6)
+    if ok:
+        assert rep["status"] == "ok" and rep["stop_reason"].startswith("converged")
+    else:
+        assert rep["status"] == "failed" and rep["success"] is not True
+        assert rep["stop_reason"].startswith("safe stop: the image features settled")
+        assert "+1.50 mm" in rep["stop_reason"]
+    assert not np.any(w.commands[-1])
+
+
+def test_plane_distance_along_the_centroid_ray():
+    """1/Z = A x + B y + C at the centroid (x_g, y_g): closed form."""
+    from qpservo.control.eye_in_hand import RegionObservation
+    from qpservo.features import Moments
+    from qpservo.run.eye_in_hand import depth_disagreement_mm, plane_distance_m
+
+    sq = [np.array([[0.1, 0.2], [0.3, 0.2], [0.3, 0.4], [0.1, 0.4]])]  # centroid (0.2, 0.3)
+    m = Moments.from_polygon(sq)
+    obs = RegionObservation(m, sq[0], (1.0, -2.0, 6.0))
+    assert plane_distance_m(obs) == pytest.approx(1.0 / (0.2 - 0.6 + 6.0))
+    taught = RegionObservation(m, sq[0], (0.0, 0.0, 1.0 / 0.15))
+    assert depth_disagreement_mm(obs, taught) == pytest.approx(1e3 * (1 / 5.6 - 0.15))
+    assert plane_distance_m(RegionObservation(m, sq[0], None)) is None
+
+
+def test_safety_record_of_an_episode():
+    """The report's safety block: the FakeWorld has no truth and no joint speeds, so the
+    peaks are zero and within the bounds; the bound is the controller's."""
+    w = _DepthWorld(0.15)
+    rep = _episode(w, None, max_time_s=0.5).run()
+    s = rep["safety"]
+    assert s["camera_speed_bound_m_s"] == pytest.approx(0.10)
+    assert s["within_bounds"] is True and s["contact_force_N"] is None
