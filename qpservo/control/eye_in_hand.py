@@ -39,6 +39,7 @@ from qpservo.qp import (
 )
 from qpservo.qp.camera_axis_hold import TWIST_NAMES, CameraAxisHold
 from qpservo.qp.camera_context import CameraTickContext
+from qpservo.qp.joint_acceleration_limit import JointAccelerationLimit
 from qpservo.qp.region_in_image import RegionInImage
 from qpservo.qp.robot_limits import robot_limits
 from qpservo.settings.eye_in_hand import EyeInHandSettings
@@ -214,6 +215,11 @@ class EyeInHandServo:
             *robot_limits(camera, s),
             RegionInImage(margin_px=s.fov_margin_px, gamma=s.fov_gamma),
         ]
+        self._accel = (
+            None
+            if s.joint_acceleration_rad_s2 is None
+            else JointAccelerationLimit(s.joint_acceleration_rad_s2, camera.qd_max)
+        )
         self.last_problem: QPProblem | None = None
 
     def features(self, obs: RegionObservation, goal: MomentGoal) -> list:
@@ -255,9 +261,19 @@ class EyeInHandServo:
         )
 
     def tick(
-        self, q: np.ndarray, obs: RegionObservation, goal: MomentGoal, dt: float
+        self,
+        q: np.ndarray,
+        obs: RegionObservation,
+        goal: MomentGoal,
+        dt: float,
+        *,
+        qd_now: np.ndarray | None = None,
     ) -> tuple[np.ndarray, EyeInHandTickRecord]:
-        """One control tick: ``q`` (dof,) [rad]; returns ``qd`` (dof,) and the record."""
+        """One control tick: ``q`` (dof,) [rad]; ``qd_now`` (dof,) [rad/s] the velocity
+        the robot holds when the command arrives (the last command; zero after a stop):
+        with ``settings.joint_acceleration_rad_s2`` the command stays within one tick's
+        reach of it (dropped for the tick when that conflicts with the hard rows).
+        Returns ``qd`` (dof,) and the record."""
         t0 = time.perf_counter()
         s = self.settings
         if dt <= 0:
@@ -282,14 +298,22 @@ class EyeInHandServo:
             region_points=obs.points,
             region_depths=self._depths(obs, goal),
             K=self.K,
+            qd_now=None if qd_now is None else np.asarray(qd_now, float),
         )
         providers = [*self._static, CameraAxisHold(held)]
+        if self._accel is not None and ctx.qd_now is not None:
+            providers.append(self._accel)
         problem = build(objective, providers, ctx)
         self.last_problem = problem
         t2 = time.perf_counter()
         res = solve(
             problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
+        if res.status == "failed" and self._accel in providers:  # out of reach: plan past it
+            problem = build(objective, providers[:-1], ctx)
+            res = solve(
+                problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
+            )
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)

@@ -138,6 +138,7 @@ class PortEpisode:
         goal = self.goal
         assert goal is not None
         lost_run = 0
+        qd_last = np.zeros(self.robot.dof)  # the command the robot holds (at rest first)
         while True:
             t0 = time.perf_counter()
             t = self.clock.now()
@@ -146,6 +147,7 @@ class PortEpisode:
             t1 = time.perf_counter()
             if frame.observation is None:  # counted, never learned from: hold still
                 self.robot.command_joint_velocity(np.zeros(self.robot.dof))
+                qd_last = np.zeros(self.robot.dof)
                 self._record_lost(t, frame, t1 - t0, rgb)
                 lost_run += 1
                 settled_since = None
@@ -158,8 +160,11 @@ class PortEpisode:
                     return f"timeout ({s.max_time_s} s)"
                 continue
             lost_run = 0
-            qd, rec = self.servo.tick(self.robot.joint_positions(), frame.observation, goal, dt)
+            qd, rec = self.servo.tick(
+                self.robot.joint_positions(), frame.observation, goal, dt, qd_now=qd_last
+            )
             self.robot.command_joint_velocity(qd)
+            qd_last = np.asarray(qd, float)
             self._record(t, rec, t1 - t0, time.perf_counter() - t0, frame)
             region = _region(frame)
             if self.first is None:

@@ -30,6 +30,14 @@ class EyeInHandSettings(Section):
     joint_position_margin_rad: float = Field(0.02, ge=0)
     joint_position_gain: float = Field(0.5, gt=0, le=1)
     joint_weight: float = Field(1e-4, ge=0, description="joint-velocity regularisation")
+    joint_acceleration_rad_s2: float | None = Field(
+        None,
+        gt=0,
+        description="when set, each command stays within one tick's reach of the last one "
+        "(|qd - qd_last| <= a dt per joint, qpservo.qp.joint_acceleration_limit): the "
+        "arm never realises velocities the QP did not check after a jump of the command "
+        "(a re-acquired match, a restart after lost frames); None: no such row",
+    )
     solver: str = "daqp"
     on_infeasible: Literal["stop", "least_violating", "raise"] = "least_violating"
     slack_weight: float = Field(1e6, gt=0)
