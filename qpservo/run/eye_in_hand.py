@@ -262,16 +262,24 @@ class PortEpisode:
                 "yaw_deg": e["yaw_deg"] if obs_alpha else None,
                 "tilt_deg": e["tilt_deg"],
             }
-            ok = np.array(
-                [
+
+            def within(p: dict) -> bool:
+                return (
                     p["lateral_mm"] <= s.lateral_mm
                     and p["depth_mm"] <= s.depth_mm
                     and (not obs_alpha or p["yaw_deg"] <= s.yaw_deg)
-                    for p in L.pose
-                ]
-            )
+                )
+
+            ok = np.array([within(p) for p in L.pose])
             conv_t = settle_time(ok, np.asarray(L.t))
-            success = not stopped and bool(ok[-1]) and conv_t is not None and conv_t <= s.max_time_s
+            # the final pose too (after the last tick's motion), not only the last sample
+            success = (
+                not stopped
+                and bool(ok[-1])
+                and within(e)
+                and conv_t is not None
+                and conv_t <= s.max_time_s
+            )
         errs = {k: np.asarray(v, float) for k, v in L.errors.items()}
         self.report.update(
             success=success,
