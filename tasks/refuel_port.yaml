@@ -24,6 +24,7 @@ controller:
   gain: 1.5                   # [1/s]
   dof: 6dof                   # moments for (v, w_z), depth-plane tilt for (w_x, w_y)
   max_speed_m_s: 0.10
+  joint_acceleration_rad_s2: 4.0  # each command within one tick's reach of the last (ramps a jump)
 success:
   lateral_mm: 0.5
   depth_mm: 1.0
