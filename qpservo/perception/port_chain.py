@@ -38,8 +38,12 @@ from qpservo.perception.port_segmentation import (
     SegmentationFailed,
     Segmenter,
 )
+from qpservo.perception.port_soft import SoftAngle, port_masks
 from qpservo.perception.region_observation import fit_plane, normalised, observe_region
 from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
+
+#: a periodic cold search replaces a good track only when it scores this much better
+VERIFY_MARGIN = 0.005
 
 STATUSES = ("mask", "cold", "tracked", "reacquired", "rejected", "lost")
 
@@ -100,26 +104,53 @@ def match_observation(m: Match, depth: np.ndarray | None, K: np.ndarray, shape):
 class PortChain:
     """Segmentation -> (template match) -> region O, per frame (module docstring)."""
 
-    def __init__(self, segmenter: Segmenter, *, features: str = "mask", match: Any = None):
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        *,
+        features: str = "mask",
+        match: Any = None,
+        soft: bool = False,
+        exposure: str = "fixed",
+    ):
         if features not in ("mask", "matched"):
             raise ValueError(f"perception.features must be 'mask' or 'matched', got {features!r}")
         self.segmenter, self.features = segmenter, features
+        # the network's probability as the soft mask (matched features of a U-Net only)
+        self.soft = bool(soft) and features == "matched" and hasattr(segmenter, "logits")
         if match is None:
             from qpservo.task.eye_in_hand import MatchSettings
 
             match = MatchSettings()
         self.match = match
+        if exposure not in ("fixed", "taught"):
+            raise ValueError(f"perception.exposure must be 'fixed' or 'taught', got {exposure!r}")
+        self.exposure = exposure
+        self._bright: float | None = None  # the taught view's 99th-percentile brightness
+        self._since_verify = 0
+        self._soft_angle: SoftAngle | None = None
         self.model: ShapeModel | None = None
         self._last: Match | None = None
 
     @classmethod
     def from_task(cls, task: Any) -> PortChain:
         p = task.perception
-        return cls(make_segmenter(task), features=p.features, match=p.match)
+        return cls(
+            make_segmenter(task),
+            features=p.features,
+            match=p.match,
+            soft=p.soft,
+            exposure=p.exposure,
+        )
 
     # ---------------------------------------------------------------- segmentation
     def _segment(self, rgb: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """(hard mask, soft weights or None, reason): the segmenter's port pixels."""
+        if self.soft:  # the hard mask and the probability, from one forward pass
+            mask, prob = port_masks(self.segmenter, rgb)
+            if not mask.any():
+                return None, None, "the segmenter found no port pixels"
+            return mask, prob, ""
         try:
             masks = self.segmenter.segment(rgb)
         except SegmentationFailed as exc:
@@ -137,11 +168,13 @@ class PortChain:
     def teach(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
         """The taught view through the chain (matched: builds the template first);
         raises ``SegmentationFailed`` when the taught view has no port."""
+        self._bright = float(np.percentile(rgb, 99))
         mask, soft, why = self._segment(rgb)
         if mask is None:
             raise SegmentationFailed(f"the taught view: {why}")
+        self._soft_angle = None
         if self.features == "matched":
-            cov = soft if soft is not None else mask
+            cov = soft if soft is not None and not self.soft else mask
             sr = tuple(self.match.scale_range)
             self.model = (
                 ShapeModel.from_image(rgb, cov, scale_range=sr)
@@ -152,6 +185,10 @@ class PortChain:
         frame = self.observe(rgb, depth, K)
         if frame.observation is None:
             raise SegmentationFailed(f"the taught view: {frame.reason}")
+        if self.soft and self._last is not None and soft is not None:
+            m = self.match
+            opts = {"min_score": m.min_score, "polarity": m.polarity}
+            self._soft_angle = SoftAngle(soft, self._last, scale_range=m.scale_range, options=opts)
         self._last = None  # the episode's first frame is a cold search
         return frame
 
@@ -159,6 +196,7 @@ class PortChain:
     def observe(self, rgb: np.ndarray, depth: np.ndarray | None, K: np.ndarray) -> ChainFrame:
         """One frame (see :class:`ChainFrame`)."""
         K = np.asarray(K, float)
+        rgb = self._expose(rgb)
         mask, soft, why = self._segment(rgb)
         if self.features == "matched" and self.match.on == "image":
             return self._matched(mask, rgb, depth, K)
@@ -170,8 +208,19 @@ class PortChain:
             except ValueError as exc:
                 return ChainFrame("lost", mask, None, reason=str(exc))
             return ChainFrame("mask", mask, obs, region=mask)
-        img = np.round(255.0 * (soft if soft is not None else mask)).astype(np.uint8)
-        return self._matched(mask, img, depth, K)
+        cov = mask if self.soft or soft is None else soft
+        img = np.round(255.0 * cov).astype(np.uint8)
+        return self._matched(mask, img, depth, K, prob=soft if self.soft else None)
+
+    def _expose(self, rgb: np.ndarray) -> np.ndarray:
+        """``exposure: taught``: an under-exposed frame scaled so its 99th-percentile
+        brightness is the taught view's (gain clipped to [1, 8], applied past 1.05)."""
+        if self.exposure != "taught" or self._bright is None:
+            return rgb
+        gain = min(8.0, self._bright / max(float(np.percentile(rgb, 99)), 1.0))
+        if gain <= 1.05:
+            return rgb
+        return np.clip(rgb.astype(np.float32) * gain, 0, 255).astype(np.uint8)
 
     def _roi(self, mask: np.ndarray | None):
         """Matching the image: the cold search's ROI from the mask's box (None: all)."""
@@ -182,7 +231,7 @@ class PortChain:
         x0, y0 = cols.min() - pad, rows.min() - pad
         return (float(x0), float(y0), float(cols.max() + pad - x0), float(rows.max() + pad - y0))
 
-    def _matched(self, mask, img, depth, K) -> ChainFrame:
+    def _matched(self, mask, img, depth, K, *, prob=None) -> ChainFrame:
         assert self.model is not None, "teach() first: the template comes from the taught view"
         s = self.match
         opts = {"min_score": s.min_score, "polarity": s.polarity}
@@ -191,9 +240,14 @@ class PortChain:
             if self._last is not None:
                 found = self.model.track(img, self._last, window_px=s.window_px, **opts)
                 best, status = (found[0], "tracked") if found else (None, "reacquired")
-            if best is None or best.score < s.reacquire_score:  # weak or no track: search
+            self._since_verify += 1
+            verify = s.verify_every > 0 and self._since_verify >= s.verify_every
+            weak = best is None or best.score < s.reacquire_score
+            if weak or verify:  # weak or no track, or a periodic check: search
+                self._since_verify = 0
                 found = self.model.find(img, roi=self._roi(mask), **opts)
-                if found and (best is None or found[0].score > best.score):
+                margin = 0.0 if weak else VERIFY_MARGIN  # a good track is left for a clearly better
+                if found and (best is None or found[0].score > best.score + margin):
                     best, status = found[0], "cold" if self._last is None else "reacquired"
         except (np.linalg.LinAlgError, ShapeMatchError) as exc:  # a degenerate refinement
             return ChainFrame("rejected", mask, None, reason=f"the matcher failed: {exc}")
@@ -201,9 +255,15 @@ class PortChain:
             return ChainFrame(
                 "rejected", mask, None, reason=f"no match scoring >= {s.min_score:.2f}"
             )
+        seen = best
+        if prob is not None and self._soft_angle is not None:  # the angle from the probability
+            try:
+                seen, _ = self._soft_angle.correct(best, prob)
+            except (np.linalg.LinAlgError, ShapeMatchError):
+                seen = best
         try:
-            obs, raster = match_observation(best, depth, K, img.shape[:2])
+            obs, raster = match_observation(seen, depth, K, img.shape[:2])
         except ValueError as exc:
             return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
-        self._last = best
-        return ChainFrame(status, mask, obs, best.contour, best.score, region=raster)
+        self._last = best  # the hard match: the next frame's track starts there
+        return ChainFrame(status, mask, obs, seen.contour, best.score, region=raster)
