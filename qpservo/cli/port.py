@@ -137,9 +137,9 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     """Regime x chain x seed per task: bench.md, bench.json, episodes.json, bench.png."""
     if getattr(args, "executor", "pool") != "pool":
         print(
-            "qpservo bench: --lighting/--chains runs its episodes one at a time on this "
-            "machine; --executor ray is not supported there (drop --lighting/--chains, or "
-            "--executor)",
+            "qpservo bench: --lighting/--chains runs on this machine's process pool "
+            "(--workers); --executor ray is not supported there (drop --lighting/--chains, "
+            "or --executor)",
             file=sys.stderr,
         )
         return 2
@@ -209,7 +209,11 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         )  # fmt: skip
         (out / "bench.md").write_text(markdown_lighting_table(rows), encoding="utf-8")
 
-    _run_jobs(jobs, done, args.workers)
+    if args.workers <= 1:
+        for job in jobs:
+            done(job, _job(job))
+    else:
+        _run_pooled(args, jobs, done)
     print(file=sys.stderr)
     rows = aggregate_lighting(results)
     stems = ", ".join(sorted({Path(p).stem for p in paths}))
@@ -222,15 +226,3 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
           "bench.png")  # fmt: skip
     return 0
-
-
-def _run_jobs(jobs: list[dict], done, workers: int) -> None:
-    """Each job through :func:`_job`, one at a time, or over ``workers`` processes."""
-    if workers <= 1:
-        for job in jobs:
-            done(job, _job(job))
-        return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futs = {pool.submit(_job, j): j for j in jobs}
-        for f in as_completed(futs):
-            done(futs[f], f.result())

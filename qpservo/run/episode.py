@@ -22,6 +22,8 @@ import numpy as np
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
 from qpservo.model.camera import SIDES, BehindCamera, relative_error
+from qpservo.perception.points import SemanticError
+from qpservo.perception.segmentation import SegmentationError
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
 from qpservo.run.capture import FrameStream
@@ -43,6 +45,11 @@ from qpservo.run.safety import (
     stop_on_exit,
     stop_robot,
 )
+from qpservo.selectors.base import SelectionError
+
+#: what the loop meets when the views do not show what the task needs (the selection finds
+#: no valid point, a mask is empty): the arm is stopped and the episode failed, not crashed
+PERCEPTION_ERRORS = (SegmentationError, SemanticError, SelectionError)
 
 __all__ = ["Episode", "EpisodeAbort", "LoopLimits", "row_violations_px", "s8_of"]
 
@@ -239,6 +246,8 @@ class Episode:
             return self._finish("failed", str(exc))
         except BehindCamera as exc:  # a diverged estimate: a safe stop, not a crash
             return self._finish("failed", f"the camera estimate diverged: {exc}")
+        except PERCEPTION_ERRORS as exc:  # the views do not show what the task needs
+            return self._finish("failed", f"perception: {type(exc).__name__}: {exc}")
         except Exception as exc:
             self._finish("crashed", f"{type(exc).__name__}: {exc}")
             raise

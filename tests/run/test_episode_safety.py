@@ -75,6 +75,30 @@ def test_a_crash_in_the_tick_stops_the_arm_and_reports(tmp_path, monkeypatch):
         world.close()
 
 
+def test_a_view_without_what_the_task_needs_is_a_failed_episode_not_a_crash(tmp_path, monkeypatch):
+    """Perception that cannot find a point (here: the peg lost from the masks a few ticks
+    in) ends the episode as failed with the reason, the arm stopped -- not as a crash."""
+    from qpservo.perception.points import SemanticError
+
+    real_tick, calls = StereoServo.tick, []
+
+    def blind_tick(self, *a, **kw):
+        calls.append(1)
+        if len(calls) > 20:
+            raise SemanticError("peg mask has no bottom edge in the left view")
+        return real_tick(self, *a, **kw)
+
+    monkeypatch.setattr(StereoServo, "tick", blind_tick)
+    world, report = run_in_world(tmp_path)
+    try:
+        assert isinstance(report, dict), report
+        assert report["status"] == "failed"
+        assert report["stop_reason"].startswith("perception: SemanticError: peg mask")
+        assert_stopped(world, report)
+    finally:
+        world.close()
+
+
 def _start_run(out: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl"}
     cmd = [sys.executable, "-m", "qpservo.cli.main", "run", "tasks/cylinder.yaml"]
