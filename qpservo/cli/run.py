@@ -12,6 +12,14 @@ from typing import Any
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    _add_run(sub)
+    bench = _add_bench(sub)
+    _add_bench_lighting(bench)
+    bench.add_argument("--out", default="runs/bench")
+    bench.set_defaults(func=_cmd_bench)
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
     run = sub.add_parser("run", help="run one peg-in-hole episode and write its report")
     run.add_argument("task", help="task file (YAML), e.g. tasks/cylinder.yaml")
     _episode_options(run)
@@ -35,6 +43,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     run.set_defaults(func=_cmd_run)
 
+
+def _add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="every pair x trial x rep, adaptive and calibrated")
     bench.add_argument(
         "tasks",
@@ -64,11 +74,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         default="adaptive,calibrated",
         help="comma-separated list (adaptive, calibrated)",
     )
+    return bench
+
+
+def _add_bench_lighting(bench: argparse.ArgumentParser) -> None:
+    """The bench across lighting presets (sim/lighting.py) and perception chains."""
     bench.add_argument(
         "--lighting",
         default=None,
-        help="eye-in-hand tasks: lighting presets to bench ('all' or comma-separated names; "
-        "default: the task file's)",
+        help="lighting presets to bench ('all' or comma-separated names; default: the task "
+        "file's): regime x chain for eye-in-hand tasks, regime x segmenter for peg-in-hole",
     )
     bench.add_argument(
         "--chains",
@@ -83,8 +98,6 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="peg-in-hole tasks with --lighting: perception.segmenter values to bench side "
         "by side (comma-separated: hsv, unet)",
     )
-    bench.add_argument("--out", default="runs/bench")
-    bench.set_defaults(func=_cmd_bench)
 
 
 def _episode_options(p: argparse.ArgumentParser) -> None:

@@ -147,12 +147,8 @@ def run(
     servo = _servo(sc, settings, calibrated=calibrated)
     rng = np.random.default_rng(10_000 + seed)
     yh_true = {s: project(Mt[s], sc.hole) for s in SIDES}
-    g_app = Goal(
-        {s: project(Mt[s], sc.approach) for s in SIDES},
-        sc.A if barrier else np.zeros((0, 8)),
-        sc.b if barrier else np.zeros(0),
-        name="approach",
-    )
+    A, b = (sc.A, sc.b) if barrier else (np.zeros((0, 8)), np.zeros(0))
+    g_app = Goal({s: project(Mt[s], sc.approach) for s in SIDES}, A, b, name="approach")
     g_al = Goal({s: project(Mt[s], sc.align) for s in SIDES}, name="alignment")
     p = _excite(servo, sc.p0.copy(), Mt, yh_true, rng, excite_s=excite_s, dt=dt, noise_px=noise_px)
     log = _Log()
@@ -168,11 +164,8 @@ def run(
         qd, rec = servo.tick(p, y, yh, goal, dt)
         log.on_tick(rec)
         p = p + dt * qd
-        log.on_error(
-            {s: float(np.linalg.norm(project(Mt[s], p) - goal.y_star[s])) for s in SIDES},
-            k - n_app,
-            dt,
-        )
+        errs = {s: float(np.linalg.norm(project(Mt[s], p) - goal.y_star[s])) for s in SIDES}
+        log.on_error(errs, k - n_app, dt)
     est = servo.estimates()
     return RunResult(
         final_err_px=log.errs,
