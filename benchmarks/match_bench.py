@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from match_renders import renders  # noqa: E402
+from match_renders import renders, stats  # noqa: E402
 from match_renders import report as report_renders  # noqa: E402
 
 from qpservo.perception.shape_match import (  # noqa: E402
@@ -81,18 +81,6 @@ ANCHORS = [
     ),
     ("OpenCV-contrib linemod", "8-bin quantised orientations, integer score 0-100"),
 ]
-
-
-def stats(x) -> dict:
-    x = np.asarray(x, float)
-    if x.size == 0:
-        return {"n": 0}
-    return {
-        "median": float(np.median(x)),
-        "p95": float(np.percentile(x, 95)),
-        "max": float(x.max()),
-        "n": int(x.size),
-    }
 
 
 def template(shape: Shape) -> tuple[ShapeModel, np.ndarray]:

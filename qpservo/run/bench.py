@@ -77,6 +77,19 @@ def _mean(values: Iterable[Any]) -> float | None:
     return float(np.mean(a)) if a else None
 
 
+def insertion_fields(reps: Sequence[dict]) -> dict[str, Any]:
+    """The rim and contact figures of a cell's episodes: alignment error at the rim (mean,
+    max) [mm], contacts before insertion, the descent's peak force [N]."""
+    return {
+        "align_error_mm": _mean(r.get("align_error_mm") for r in reps),
+        "align_error_mm_max": _max(r.get("align_error_mm") for r in reps),
+        "collisions_before_insertion": sum(
+            int(r.get("collisions_before_insertion") or 0) for r in reps
+        ),
+        "max_descent_force_N": _max(r.get("max_descent_force_N") for r in reps),
+    }
+
+
 def _max(values: Iterable[Any]) -> float | None:
     a = [float(v) for v in values if v is not None]
     return float(np.max(a)) if a else None
@@ -119,12 +132,7 @@ def aggregate(results: Sequence[tuple[Job, dict]]) -> list[dict]:
                 "true_alignment_end_error_px": {
                     s: side_mean("true_alignment_end_error_px", s) for s in VIEWS
                 },
-                "align_error_mm": _mean(r.get("align_error_mm") for r in reps),
-                "align_error_mm_max": _max(r.get("align_error_mm") for r in reps),
-                "collisions_before_insertion": sum(
-                    int(r.get("collisions_before_insertion") or 0) for r in reps
-                ),
-                "max_descent_force_N": _max(r.get("max_descent_force_N") for r in reps),
+                **insertion_fields(reps),
                 "settle_timeouts": sum(_settle_timeouts(r) for r in reps),
                 "max_constraint_violation_px": max(
                     (r.get("max_constraint_violation_px") or 0.0 for r in reps), default=None

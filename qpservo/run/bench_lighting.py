@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qpservo.run.bench import Job, _fmt, _max, _mean, plan_jobs
+from qpservo.run.bench import Job, _fmt, _max, _mean, insertion_fields, plan_jobs
 from qpservo.settings.lighting import LIGHTING_PRESETS
 
 SEGMENTERS = ("hsv", "unet")
@@ -112,12 +112,7 @@ def aggregate_stereo_lighting(results: Sequence[tuple[Job, dict]]) -> list[dict]
                 "success_rate": float(np.mean([bool(r.get("success")) for r in reps])),
                 "true_sse_px_mean": _mean(worst),
                 "true_sse_px_max": _max(worst),
-                "align_error_mm": _mean(r.get("align_error_mm") for r in reps),
-                "align_error_mm_max": _max(r.get("align_error_mm") for r in reps),
-                "collisions_before_insertion": sum(
-                    int(r.get("collisions_before_insertion") or 0) for r in reps
-                ),
-                "max_descent_force_N": _max(r.get("max_descent_force_N") for r in reps),
+                **insertion_fields(reps),
                 "stopped": sum(_stopped(r) for r in reps),
                 "crashed": sum(r.get("status") == "crashed" for r in reps),
                 "stop_reasons": sorted({str(r.get("stop_reason")).split(":")[0] for r in reps}),
