@@ -145,7 +145,6 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         return 2
     from qpservo.run.port_lighting_bench import (
         aggregate_lighting,
-        chain_overrides,
         markdown_lighting_table,
         parse_chain_reps,
         parse_lighting,
@@ -169,28 +168,7 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = []
-    for p in paths:
-        for g in regimes:
-            for c, reps in chains:
-                light = (("scene.lighting", g),) if g else ()
-                for s in range(reps):
-                    jobs.append(
-                        {
-                            "task": p,
-                            "key": (Path(p).stem, g or "task", c),
-                            "seed": s,
-                            "out": str(out / "episodes" / f"{Path(p).stem}-{g}-{c}-{s}"),
-                            "options": {
-                                "seed": s,
-                                "world": _world(args),
-                                "image_size": _size(args),
-                                "video": False,
-                                "plots": s == 0,  # one episode's pictures per cell
-                                "overrides": light + chain_overrides(c),
-                            },
-                        }
-                    )
+    jobs = _lighting_jobs(args, paths, regimes, chains, out)
     results: list = []
     t0 = time.perf_counter()
 
@@ -226,3 +204,34 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
           "bench.png")  # fmt: skip
     return 0
+
+
+def _lighting_jobs(
+    args: argparse.Namespace, paths: list[str], regimes: list, chains: list, out: Path
+) -> list[dict]:
+    """One job per task x regime x chain x seed (``chains``: ``[(chain, episodes)]``)."""
+    from qpservo.run.port_lighting_bench import chain_overrides
+
+    jobs = []
+    for p in paths:
+        for g in regimes:
+            for c, reps in chains:
+                light = (("scene.lighting", g),) if g else ()
+                for s in range(reps):
+                    jobs.append(
+                        {
+                            "task": p,
+                            "key": (Path(p).stem, g or "task", c),
+                            "seed": s,
+                            "out": str(out / "episodes" / f"{Path(p).stem}-{g}-{c}-{s}"),
+                            "options": {
+                                "seed": s,
+                                "world": _world(args),
+                                "image_size": _size(args),
+                                "video": False,
+                                "plots": s == 0,  # one episode's pictures per cell
+                                "overrides": light + chain_overrides(c),
+                            },
+                        }
+                    )
+    return jobs
