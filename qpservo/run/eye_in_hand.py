@@ -61,6 +61,11 @@ def teach(world: Any, chain: PortChain, K: np.ndarray, z_star: float, alpha_tol:
     return goal, rgb, frame
 
 
+#: the measured camera speed (the joint speeds through the kinematics) that stops the arm, as
+#: a multiple of ``controller.max_speed_m_s``: the QP bounds the command, this the motion
+SPEED_GUARD = 1.5
+
+
 class PortEpisode:
     """One eye-in-hand episode (see module docstring)."""
 
@@ -117,7 +122,7 @@ class PortEpisode:
             reason = self._loop(K)
         except (SegmentationFailed, PortLost) as exc:
             reason, status = f"port lost: {exc}", "failed"
-        except DepthDisagrees as exc:
+        except (DepthDisagrees, SpeedExceeded) as exc:
             reason, status = str(exc), "failed"
         except KeyboardInterrupt:
             reason, status = "interrupted", "interrupted"
@@ -244,8 +249,22 @@ class PortEpisode:
                 L.cam_pos.append(np.asarray(T, float)[:3, 3].copy())
         speeds = getattr(self.robot, "joint_velocities", None)  # not every Robot says
         if speeds is not None:
+            qd = np.asarray(speeds(), float)
             qd_max = np.asarray(getattr(self.servo.camera, "qd_max", np.inf), float)
-            L.qd_ratio.append(float(np.max(np.abs(np.asarray(speeds(), float)) / qd_max)))
+            L.qd_ratio.append(float(np.max(np.abs(qd) / qd_max)))
+            self._guard_speed(qd)
+
+    def _guard_speed(self, qd: np.ndarray) -> None:
+        """The camera's measured linear speed (``qd`` (dof,) [rad/s] through the camera
+        Jacobian) against ``SPEED_GUARD`` x the bound; past it, a safe stop."""
+        J = self.servo.camera.camera_jacobian(np.asarray(self.robot.joint_positions(), float))
+        v = float(np.linalg.norm(np.asarray(J, float)[:3] @ qd))
+        bound = float(self.task.controller.max_speed_m_s)
+        if v > SPEED_GUARD * bound:
+            raise SpeedExceeded(
+                f"safe stop: the camera moves at {v:.3f} m/s by the measured joint speeds, "
+                f"over {SPEED_GUARD:g} x the {bound:g} m/s bound"
+            )
 
     def _score(self, wall_s: float, *, stopped: bool = False) -> None:
         """The report's scores; a stopped run (safe stop, crash) is never a success."""
@@ -333,6 +352,10 @@ class PortEpisode:
 
 class PortLost(RuntimeError):
     """Too many frames in a row without the port (the episode's safe stop)."""
+
+
+class SpeedExceeded(RuntimeError):
+    """The arm moves the camera faster than the guard allows (a safe stop)."""
 
 
 class DepthDisagrees(RuntimeError):

@@ -195,3 +195,25 @@ def test_safety_record_of_an_episode():
     s = rep["safety"]
     assert s["camera_speed_bound_m_s"] == pytest.approx(0.10)
     assert s["within_bounds"] is True and s["contact_force_N"] is None
+
+
+class _RacingWorld(FakeWorld):
+    """Reports joint speeds well past the camera speed bound after a few ticks (a drive that
+    does not follow its command), whatever was commanded."""
+
+    def joint_velocities(self):
+        fast = len(self.commands) > 3
+        return np.array([0.4, 0.0, 0.0, 0.0, 0.0, 0.0]) if fast else np.zeros(6)
+
+
+def test_a_camera_moving_past_the_guard_is_a_safe_stop():
+    """The QP bounds the command; the measured motion is guarded too: past 1.5x the speed
+    bound the episode stops (zero velocity last) and fails with the measured speed."""
+    w = _RacingWorld([])
+    rep = _episode(w, None, max_time_s=1.0).run()
+    assert rep["status"] == "failed", rep["stop_reason"]
+    assert (
+        "camera moves at 0.400 m/s" in rep["stop_reason"] and "0.1 m/s bound" in rep["stop_reason"]
+    )
+    assert len(w.commands) <= 6  # stopped at the first tick it saw the speed
+    np.testing.assert_array_equal(w.commands[-1], np.zeros(6))
