@@ -6,6 +6,7 @@ import pytest
 from qpservo.interfaces import Clock, Robot, StereoCamera
 from qpservo.model.kinematics import RobotModel
 from qpservo.task.spec import Task
+from qpservo.testing.scripted import goto_true_point
 from sim.world import open_world
 
 TASK = "tasks/cylinder.yaml"
@@ -185,18 +186,8 @@ def test_bad_arguments_are_clear_errors():
 
 def _goto(w, model, target, *, tol, vmax, tmax=10.0):
     """Resolved-rate motion of the true peg point with the orientation held."""
-    for _ in range(int(tmax * 30)):
-        e = target - w.truth().peg_point
-        if np.linalg.norm(e) < tol:
-            return True
-        v = 2.0 * e
-        if np.linalg.norm(v) > vmax:
-            v *= vmax / np.linalg.norm(v)
-        q = w.joint_positions()
-        A = np.vstack([model.point_jacobian(q), model.frame_jacobian(q)[3:]])
-        w.command_joint_velocity(np.linalg.solve(A, np.r_[v, 0.0, 0.0, 0.0]))
-        w.tick()
-    return False
+    assert w.control_period_s == pytest.approx(1 / 30)
+    return goto_true_point(w, model, target, tol_m=tol, speed_m_s=vmax, timeout_s=tmax)
 
 
 @pytest.mark.parametrize("task", ["cylinder", "square", "hexagon"])
