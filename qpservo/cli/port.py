@@ -235,3 +235,26 @@ def _lighting_jobs(
                         }
                     )
     return jobs
+
+
+def add_lighting_options(bench: argparse.ArgumentParser) -> None:
+    """The bench across lighting presets (sim/lighting.py) and perception chains."""
+    bench.add_argument(
+        "--lighting",
+        default=None,
+        help="lighting presets to bench ('all' or comma-separated names; default: the task "
+        "file's): regime x chain for eye-in-hand tasks, regime x segmenter for peg-in-hole",
+    )
+    bench.add_argument(
+        "--chains",
+        default=None,
+        help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
+        "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
+        "when a port model is shipped)",
+    )
+    bench.add_argument(
+        "--segmenters",
+        default="hsv,unet",
+        help="peg-in-hole tasks with --lighting: perception.segmenter values to bench side "
+        "by side (comma-separated: hsv, unet)",
+    )

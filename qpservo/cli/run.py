@@ -10,11 +10,13 @@ from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
+from qpservo.cli.port import add_lighting_options
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     _add_run(sub)
     bench = _add_bench(sub)
-    _add_bench_lighting(bench)
+    add_lighting_options(bench)
     bench.add_argument("--out", default="runs/bench")
     bench.set_defaults(func=_cmd_bench)
 
@@ -75,29 +77,6 @@ def _add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="comma-separated list (adaptive, calibrated)",
     )
     return bench
-
-
-def _add_bench_lighting(bench: argparse.ArgumentParser) -> None:
-    """The bench across lighting presets (sim/lighting.py) and perception chains."""
-    bench.add_argument(
-        "--lighting",
-        default=None,
-        help="lighting presets to bench ('all' or comma-separated names; default: the task "
-        "file's): regime x chain for eye-in-hand tasks, regime x segmenter for peg-in-hole",
-    )
-    bench.add_argument(
-        "--chains",
-        default=None,
-        help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
-        "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
-        "when a port model is shipped)",
-    )
-    bench.add_argument(
-        "--segmenters",
-        default="hsv,unet",
-        help="peg-in-hole tasks with --lighting: perception.segmenter values to bench side "
-        "by side (comma-separated: hsv, unet)",
-    )
 
 
 def _episode_options(p: argparse.ArgumentParser) -> None:
