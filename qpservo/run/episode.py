@@ -45,6 +45,7 @@ from qpservo.run.safety import (
     stop_on_exit,
     stop_robot,
 )
+from qpservo.run.summary import progress_line
 from qpservo.selectors.base import SelectionError
 
 #: what the loop meets when the views do not show what the task needs (the selection finds
@@ -380,7 +381,7 @@ class Episode:
         self.metrics.score(truth, goal, spec, self.y_hole, true_projections=true_Ms)
         if self.progress is not None and t - self._t_progress >= self.limits.progress_every_s:
             self._t_progress = t
-            self.progress(_progress_line(t, spec.name, rec))
+            self.progress(progress_line(t, spec.name, rec))
 
     def _command(self, qd: np.ndarray) -> None:
         """A fresh motion command (feeds the watchdog)."""
@@ -401,11 +402,7 @@ class Episode:
         assert self.measurement is not None and self.cameras is not None
         shift = np.array(ev.shift_px)
         self.servo.estimators[ev.view].shift_image(shift)
-        moved = getattr(self.measurement.tracker, "camera_moved", None)
-        if callable(moved):
-            moved(ev.view, shift)
-        if self.measurement.anchor is not None:  # dead-reckoning: the anchor moves too
-            self.measurement.anchor[ev.view] = self.measurement.anchor[ev.view] + shift
+        self.measurement.camera_moved(ev.view, shift)
         self.report.update(camera_moved=[e.as_dict() for e in self.cameras.events])
         self.report.flush()
 
@@ -451,11 +448,3 @@ class Episode:
             fields.update(truth_scores(self.scoring, self.servo.estimates(), status))
         self.report.update(**fields)
         return self.report.finish(status, reason)
-
-
-def _progress_line(t: float, phase: str, rec: Any) -> str:
-    return (
-        f"t={t:5.2f}s  {phase:<10} err L {rec.error_px['left']:7.2f} px"
-        f"  R {rec.error_px['right']:7.2f} px  tick {1e3 * rec.tick_time_s:5.2f} ms"
-        f"  qp {rec.status}"
-    )

@@ -71,6 +71,15 @@ class PegMeasurement:
     def dead_reckoning(self) -> bool:
         return self.anchor is not None
 
+    def camera_moved(self, view: str, shift_px: np.ndarray) -> None:
+        """A camera moved by ``shift_px`` (2,) at the hole: the tracker's static hole (if it
+        keeps one) and, while dead-reckoning, the anchor move with it."""
+        moved = getattr(self.tracker, "camera_moved", None)
+        if callable(moved):
+            moved(view, shift_px)
+        if self.anchor is not None:
+            self.anchor[view] = self.anchor[view] + shift_px
+
     def measure(
         self,
         images: Mapping[str, np.ndarray],

@@ -87,3 +87,12 @@ def print_summary(report: dict, out_dir: str | Path, *, video: bool = True) -> N
     names = ["error.png", "snapshots.png"] + (["episode.gif"] if video else [])
     present = [n for n in names if (Path(out_dir) / n).exists()]
     print(f"report: {out_dir}/report.json" + "".join(f", {n}" for n in present))
+
+
+def progress_line(t: float, phase: str, rec: Any) -> str:
+    """The live one-line status of a tick (``rec``: the servo's tick record)."""
+    return (
+        f"t={t:5.2f}s  {phase:<10} err L {rec.error_px['left']:7.2f} px"
+        f"  R {rec.error_px['right']:7.2f} px  tick {1e3 * rec.tick_time_s:5.2f} ms"
+        f"  qp {rec.status}"
+    )
