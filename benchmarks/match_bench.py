@@ -347,7 +347,9 @@ def renders_only(args) -> None:
     res: dict = {"load_start": [round(v, 2) for v in os.getloadavg()]}
     res["reference_ms"] = reference_ms()
     src = None if args.sources is None else tuple(args.sources.split(","))
-    res["renders"] = renders(args.renders, sources=src, min_score=args.min_score)
+    res["renders"] = renders(
+        args.renders, sources=src, min_score=args.min_score, anisotropic=args.anisotropic
+    )
     res["reference_ms_end"] = reference_ms()
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
     print(
@@ -370,6 +372,10 @@ def main() -> None:
     ap.add_argument("--renders-only", action="store_true", help="skip the synthetic set")
     ap.add_argument("--sources", default=None, help="renders: comma-separated sources")
     ap.add_argument("--min-score", type=float, default=None, help="renders: instead of truth's")
+    ap.add_argument(
+        "--isotropic", dest="anisotropic", action="store_false", default=None,
+        help="renders: one scale per model (a tilt left to the homography), instead of truth's",
+    )  # fmt: skip
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -393,7 +399,9 @@ def main() -> None:
     res["tracking"] = tracking(12 if args.quick else 40, args.seed)
     res["moments"] = moments_table(3 if args.quick else 10, args.seed)
     if args.renders:
-        res["renders"] = renders(args.renders, min_score=args.min_score)
+        res["renders"] = renders(
+            args.renders, min_score=args.min_score, anisotropic=args.anisotropic
+        )
     res["reference_ms_end"] = reference_ms()
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
     res["rows"] = rows

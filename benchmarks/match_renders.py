@@ -81,19 +81,19 @@ def _read(folder: Path, name: str, flags=cv2.IMREAD_GRAYSCALE) -> np.ndarray:
     return img if flags == cv2.IMREAD_GRAYSCALE else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def models(folder: Path, spec: dict) -> dict[str, ShapeModel]:
-    """One template per source (see the module docstring)."""
+def models(folder: Path, spec: dict, *, anisotropic: bool = True) -> dict[str, ShapeModel]:
+    """One template per source (see the module docstring); anisotropic: scale_x and
+    scale_y apart (False: one scale, a tilt left to the homography)."""
     tpl, sr = spec["template"], tuple(spec.get("scale_range", (0.85, 1.15)))
     out = {}
+    opts = {"scale_range": sr, "anisotropic": anisotropic}
     for src, name in tpl.get("masks", {}).items():
-        out[src] = ShapeModel.from_mask(_read(folder, name), scale_range=sr)
+        out[src] = ShapeModel.from_mask(_read(folder, name), **opts)
     if "unet" in out and "threshold" in out:
         out["unet@thr"] = out["threshold"]
     if "image" in tpl and "threshold" in tpl.get("masks", {}):
         img = _read(folder, tpl["image"], cv2.IMREAD_COLOR)
-        out["image"] = ShapeModel.from_image(
-            img, _read(folder, tpl["masks"]["threshold"]), scale_range=sr
-        )
+        out["image"] = ShapeModel.from_image(img, _read(folder, tpl["masks"]["threshold"]), **opts)
     return out
 
 
@@ -161,12 +161,18 @@ def summary(rows: list[dict]) -> dict:
 
 
 def renders(
-    folder: Path, *, sources: tuple[str, ...] | None = None, min_score: float | None = None
+    folder: Path,
+    *,
+    sources: tuple[str, ...] | None = None,
+    min_score: float | None = None,
+    anisotropic: bool | None = None,
 ) -> dict:
-    """{regime: {source: summary}} over the folder's frames (module docstring); min_score:
-    instead of truth.json's (the port chain's 0.7)."""
+    """{regime: {source: summary}} over the folder's frames (module docstring); min_score
+    and anisotropic: instead of truth.json's (the port chain's settings when it was
+    rendered; absent: 0.7 and True)."""
     spec = json.loads((folder / "truth.json").read_text())
-    ms = models(folder, spec)
+    aniso = bool(spec.get("anisotropic", True) if anisotropic is None else anisotropic)
+    ms = models(folder, spec, anisotropic=aniso)
     if sources is not None:
         ms = {k: v for k, v in ms.items() if k in sources}
     ref = np.asarray(spec["template"]["ref"], float)

@@ -376,7 +376,9 @@ class ShapeModel:
         opts: dict[str, Any] = {
             "roi": roi, "scale_range": srange, "levels": min(self.n_levels, int(levels)),
         }  # fmt: skip
-        found = self.find(image, angle_range_deg=arange, **opts, **options)
+        found = self._refined(image, previous, a_prev, w, arange, opts, options)
+        if not found:  # moved too far for the refinement's basin: search the window
+            found = self.find(image, angle_range_deg=arange, **opts, **options)
         if a_prev is not None and found and found[0].angle_deg is None and self.rotation_weak:
             # the key is hidden in this frame: the ring alone scores every angle of the
             # window alike, so hold the last pose's angle (a zero-width angle range)
@@ -384,3 +386,22 @@ class ShapeModel:
             if held and held[0].angle_deg is None:
                 return held
         return found
+
+    def _refined(self, image, previous: Match, a_prev, window_px: float, arange, opts, options):
+        """Tracking's first try: the previous pose refined down the pyramid (no search),
+        kept if it scores min_score and stays within the window and the angle range; else
+        [] (the caller searches the window). About half the window search's time."""
+        from qpservo.perception.shape_match.search import find_matches
+
+        angle = previous.axis_angle_deg if a_prev is None else a_prev
+        start = np.array(
+            [previous.x, previous.y, np.radians(angle), previous.scale_x, previous.scale_y]
+        )
+        found = find_matches(self, image, angle_range_deg=arange, start=start, **opts, **options)
+        if not found:
+            return []
+        m = found[0]
+        a_new = m.axis_angle_deg if m.angle_deg is None else m.angle_deg
+        inside = max(abs(m.x - previous.x), abs(m.y - previous.y)) <= window_px
+        turned = abs((a_new - angle + 180.0) % 360.0 - 180.0)
+        return found if inside and turned <= 0.5 * (arange[1] - arange[0]) + 1e-6 else []

@@ -187,6 +187,9 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
     """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
     A weakly keyed template's hypotheses are ranked by score + the score of its key
     points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
+    if affine and model.rotation_weak and not model.anisotropic and lp.round.sum() >= 16:
+        return _similarity_fit(level, lp, c, it=it, rad=rad, sign=sign, bounds=bounds,
+                               polarity=polarity)  # fmt: skip
     if affine:
         # a weakly keyed template's ellipse comes from its circular part (its key is not
         # placed yet); a symmetric one's from all its points
@@ -210,6 +213,30 @@ def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine
         return p, s, s
     key = lp.key
     return p, s, s + (float(score(level, q[key], m[key], polarity)) if key.any() else 0.0)
+
+
+def _similarity_fit(level, lp, c: np.ndarray, *, it, rad, sign, bounds, polarity):
+    """An isotropic, weakly keyed template above its sweep level (its angle not known
+    yet): the position and one scale of its circular part, the affine candidate c (6,)'s
+    rotation kept. -> (candidate (6,), eq. 2 score of the circular part, also its rank).
+
+    Not a free affine fit: with an occluder across the ring (the refuelling port under the
+    hose) a few-pixel ring on an upper level is two short arcs, which a free ellipse fits
+    squashed and shifted (measured: 12 px off at full resolution, the true pose scoring
+    0.71 and the found one 0.33). An isotropic model has no shear or anisotropy to fit;
+    an anisotropic one keeps the free ellipse (a ring scaled 0.85 x 1.15 is no circle)."""
+    a = c[2:].reshape(2, 2)
+    angle = float(np.arctan2(a[1, 0] - a[0, 1], a[0, 0] + a[1, 1]))  # a's polar rotation
+    s = float(np.sqrt(abs(np.linalg.det(a))))
+    pts, nrm = lp.points[lp.round], lp.normals[lp.round]
+    p, _ = refine_pose(
+        level, pts, nrm, np.array([c[0], c[1], angle, s, s]), iterations=it, search_px=rad,
+        sign=sign, fix_angle=True, anisotropic=False,
+        scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
+    )  # fmt: skip
+    q, m = carry(p, pts, nrm)
+    sc = float(score(level, q, m, polarity))
+    return _affine(p), sc, sc
 
 
 @dataclass(frozen=True)
@@ -280,11 +307,14 @@ def find_matches(
     greediness: float = 0.5,
     levels: int | None = None,
     perspective: bool = True,
+    start: np.ndarray | None = None,
 ) -> list[Match]:
     """See :meth:`ShapeModel.find`. levels: how many pyramid levels to use (default all
     of the model's; tracking uses fewer, its window being small); perspective: refine a
     template with an observable rotation by a homography at the end (see
-    :mod:`perspective`)."""
+    :mod:`perspective`); start: a pose (5,) [x, y (image px), angle (rad), scale_x,
+    scale_y] to refine down the pyramid instead of the top level's exhaustive search
+    (tracking's first try, see :meth:`ShapeModel.track`)."""
     if polarity not in POLARITIES:
         raise ShapeMatchError(f"find: polarity must be one of {POLARITIES}, got {polarity!r}")
     if max_matches < 1 or not 0 < min_score <= 1 or not 0 <= greediness <= 1:
@@ -300,11 +330,15 @@ def find_matches(
         model, polarity, arange, (srange[:, 0] - 0.02, srange[:, 1] + 0.02), max_matches + 3,
         greediness * min_score, min_score,
     )  # fmt: skip
-    cands, _ = coarse_candidates(
-        model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
-        floor=plan.floor,
-    )  # fmt: skip
-    cands = _scale_neighbours(cands, scale_step(model, top), plan.bounds)
+    if start is None:
+        cands, _ = coarse_candidates(
+            model, pyr[top], top, arange, srange, polarity, roi_c, keep=plan.keep + 2,
+            floor=plan.floor,
+        )  # fmt: skip
+        cands = _scale_neighbours(cands, scale_step(model, top), plan.bounds)
+    else:  # the given pose, in the crop's top-level pixels
+        p0 = np.array(start, float)
+        cands = [np.concatenate([(p0[:2] - offset) / 2**top, p0[2:]])]
     if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
         cands = [_affine(c) for c in cands]
     scores: list[float] = []
