@@ -345,15 +345,25 @@ def find_matches(
     for lv in range(top, -1, -1):
         cands, scores = _level_step(plan, pyr[lv], lv, top, cands)
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
-    if plan.fixed:  # a symmetric template's fit is its ellipse: R(axis angle) diag(s1, s2)
+    return _matches(plan, pyr[0], cands, scores, offset, perspective=perspective)
+
+
+def _matches(plan: _Plan, level, cands, scores, offset, *, perspective: bool) -> list[Match]:
+    """The full-resolution candidates (poses (5,), or affine fits (6,) for a symmetric
+    template) as Matches: a symmetric template's fit is its ellipse R(axis angle)
+    diag(s1, s2); an observable rotation's pose gets its homography (``perspective``);
+    a weakly keyed template's its key score."""
+    model = plan.model
+    if plan.fixed:
         cands = [np.array([*c[:2], *ellipse_axes(c[2:].reshape(2, 2))]) for c in cands]
     homs: list[np.ndarray | None] = [None] * len(cands)
     lp = model.levels[0]
     if perspective and not plan.fixed:
         homs = [
-            better_homography(pyr[0], lp.points, lp.normals, c, polarity, plan.sign) for c in cands
+            better_homography(level, lp.points, lp.normals, c, plan.polarity, plan.sign)
+            for c in cands
         ]
-    keys = [_key_score(pyr[0], lp, c, polarity) if model.rotation_weak else None for c in cands]
+    keys = [_key_score(level, lp, c, plan.polarity) if model.rotation_weak else None for c in cands]
     return [
         _match(model, c, s, offset, plan.fixed, h, k)
         for c, s, h, k in zip(cands, scores, homs, keys, strict=True)
