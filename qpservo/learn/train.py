@@ -85,6 +85,20 @@ def _check_options(size, weighting: str, targets: str) -> None:
         raise ValueError(f"train: size {size} must be multiples of 8 (three 2x poolings)")
 
 
+def _class_weight(t: np.ndarray, n_classes: int):
+    """Per-class loss weights (n_classes,) from the soft targets t (N, C, H, W): the inverse
+    square root of each class's pixel frequency (``class_weights``)."""
+    return torch.from_numpy(class_weights(t.argmax(axis=1), n_classes))
+
+
+def _loss(logits, tb, *, targets: str, weight, boundary: float):
+    """The batch's loss: cross-entropy on the class index (``hard``) or on the class
+    fractions (``soft``, mixed pixels weighted by ``boundary``)."""
+    if targets == "hard":
+        return nn.functional.cross_entropy(logits, tb.argmax(dim=1), weight=weight)
+    return soft_cross_entropy(logits, tb, class_weight=weight, boundary_weight=boundary)
+
+
 def train(
     data: str | Path,
     out: str | Path,
@@ -119,7 +133,7 @@ def train(
     objects (``objective.crop_windows``) instead of whole images: cheaper steps, the same
     fully convolutional network."""
     _check_options(size, weighting, targets)
-    config = {
+    config = {  # what a resumed checkpoint must have been trained with
         "data": str(Path(data).resolve()), "size": list(size), "steps": steps, "batch": batch,
         "lr": lr, "base": base, "seed": seed, "weighting": weighting, "targets": targets,
         "boundary_weight": boundary_weight, "photometric": photometric_strength,
@@ -133,9 +147,7 @@ def train(
     model = UNet(len(classes), base=base)
     frozen_bn = _initial_weights(model, init)
     boxes = foreground_boxes(t) if crop is not None else None
-    weight = None
-    if weighting == "sqrt":
-        weight = torch.from_numpy(class_weights(t.argmax(axis=1), len(classes)))
+    weight = _class_weight(t, len(classes)) if weighting == "sqrt" else None
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 2))
     losses: list[float] = []
@@ -150,13 +162,7 @@ def train(
     for step in range(len(losses), steps):
         xb, tb = _batch(x, t, boxes, gen, batch=batch, crop=crop, photo=photometric_strength)
         opt.zero_grad()
-        logits = model(xb)
-        if targets == "hard":
-            loss = nn.functional.cross_entropy(logits, tb.argmax(dim=1), weight=weight)
-        else:
-            loss = soft_cross_entropy(
-                logits, tb, class_weight=weight, boundary_weight=boundary_weight
-            )
+        loss = _loss(model(xb), tb, targets=targets, weight=weight, boundary=boundary_weight)
         loss.backward()
         opt.step()
         sched.step()
@@ -167,11 +173,9 @@ def train(
                       losses=losses, config=config)  # fmt: skip
         if log is not None and (step % 10 == 0 or done == steps):
             log(f"step {done}/{steps} loss {losses[-1]:.4f} ({time.perf_counter() - t0:.0f} s)")
-    seconds = time.perf_counter() - t0
     export(model, out, classes=classes, size=size, seed=seed)
-    return TrainResult(
-        Path(out), steps, tuple(losses), seconds, n_parameters(model), len(x), classes
-    )
+    return TrainResult(Path(out), steps, tuple(losses), time.perf_counter() - t0,
+                       n_parameters(model), len(x), classes)  # fmt: skip
 
 
 def _initial_weights(model: UNet, init: str | Path | None) -> bool:
