@@ -198,10 +198,7 @@ def _run_in(
 ) -> dict:
     """Build the controller and the loop in an open world, run, write the pictures.
     ``every_frame``: render every tick (a wrapped world's injected faults count frames)."""
-    settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
-    if settings.joint_acceleration_rad_s2 is None:  # the robot's speedj acceleration
-        a_max = task.scene.accel_limit_rad_s2
-        settings = settings.model_copy(update={"joint_acceleration_rad_s2": a_max})
+    settings = _controller_settings(task, world)
     model = RobotModel.from_urdf(world.urdf_path, point_offset=world.peg_point_offset_guess)
     frames: list[np.ndarray] = []
     from qpservo.run.viewer import open_viewer
@@ -243,13 +240,29 @@ def _run_in(
             report.flush()
             result.update(fields)
     finally:
-        if viewer is not None:
-            viewer.close()
-        if options.progress:
-            sys.stderr.write("\n")
-        if out_dir is not None and options.plots and ep.log.t:
-            write_pictures(Path(out_dir), ep, frames)
+        _after_run(ep, viewer, frames, out_dir, options)
     return result
+
+
+def _controller_settings(task: Task, world: Any):
+    """The task's controller settings for this world: its image size, and the robot's
+    speedj acceleration where the task leaves it unset."""
+    settings = task.controller.model_copy(update={"image_size": tuple(world.image_size)})
+    if settings.joint_acceleration_rad_s2 is None:
+        a_max = task.scene.accel_limit_rad_s2
+        settings = settings.model_copy(update={"joint_acceleration_rad_s2": a_max})
+    return settings
+
+
+def _after_run(ep, viewer, frames: list, out_dir, options: EpisodeOptions) -> None:
+    """However the run ended: close the viewer, end the progress line, write the pictures
+    of what was logged."""
+    if viewer is not None:
+        viewer.close()
+    if options.progress:
+        sys.stderr.write("\n")
+    if out_dir is not None and options.plots and ep.log.t:
+        write_pictures(Path(out_dir), ep, frames)
 
 
 def _selector(task: Task, out_dir: str | Path | None, options: EpisodeOptions) -> Any:

@@ -51,6 +51,18 @@ def plan_text(task: Any, image_size: tuple[int, int]) -> str:
         f"cameras ({image_size[0]}x{image_size[1]}, grabbed together, grabs <= "
         f"{hw.max_grab_skew_s * 1e3:g} ms apart, each <= {hw.max_grab_time_s:g} s)",
     ]
+    lines += _camera_lines(hw, scene, image_size) + _phase_lines(task)
+    lines += [
+        "",
+        "the arm starts where it stands: jog it to a start with the peg 10-15 cm from the",
+        "hole, both in both views, before a run (docs/hardware.md)",
+    ]
+    return "\n".join(lines)
+
+
+def _camera_lines(hw: Any, scene: Any, image_size: tuple[int, int]) -> list[str]:
+    """Per camera: its source and the guess the estimator starts from."""
+    lines = []
     cams = camera_guesses(hw, scene, image_size)
     for s in SIDES:
         cam, dev = cams[s], hw.cameras[s]
@@ -61,19 +73,19 @@ def plan_text(task: Any, image_size: tuple[int, int]) -> str:
         ]
         for row in cam.M:
             lines.append("         M  [" + " ".join(f"{x:9.3f}" for x in row) + "]")
-    lines += ["", "phases"]
+    return lines
+
+
+def _phase_lines(task: Any) -> list[str]:
+    """The task's phases, one line each."""
+    lines = ["", "phases"]
     for ph in task.phases:
         rel = ph.relation or (f"selector (template {ph.template!r})" if ph.from_selector else "-")
         lines.append(
             f"  {ph.name:<10} {ph.kind:<10} {rel}  (tolerance {ph.tolerance_px:g} px, "
             f"timeout {ph.timeout_s:g} s)"
         )
-    lines += [
-        "",
-        "the arm starts where it stands: jog it to a start with the peg 10-15 cm from the",
-        "hole, both in both views, before a run (docs/hardware.md)",
-    ]
-    return "\n".join(lines)
+    return lines
 
 
 def _vec(v: Any) -> str:
