@@ -303,27 +303,10 @@ class EyeInHandServo:
         providers = [*self._static, CameraAxisHold(held)]
         if self._accel is not None and ctx.qd_now is not None:
             providers.append(self._accel)
-        problem = build(objective, providers, ctx)
-        self.last_problem = problem
         t2 = time.perf_counter()
-        res = solve(
-            problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
-        )
-        if res.status == "failed" and self._accel in providers:  # out of reach: plan past it
-            problem = build(objective, providers[:-1], ctx)
-            res = solve(
-                problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
-            )
+        res = self._solve(objective, providers, ctx)
         t3 = time.perf_counter()
-        if res.status != "optimal" and s.on_infeasible == "raise":
-            raise InfeasibleTick(problem, res)
         mf = feats[0]
-        if mf.alpha_controlled:
-            why = "controlled: the desired and current regions have an orientation"
-        elif not goal.alpha_observable:
-            why = "unobservable: the desired region has no orientation (w_z held)"
-        else:
-            why = "lost this frame: the current region has no orientation (w_z held)"
         rec = EyeInHandTickRecord(
             status=res.status,
             solver_status=res.solver_status,
@@ -335,7 +318,7 @@ class EyeInHandServo:
             max_violation=res.max_violation,
             errors={k: float(v) for k, v in errors.items()},
             alpha_controlled=mf.alpha_controlled,
-            alpha_decision=why,
+            alpha_decision=_alpha_decision(mf.alpha_controlled, goal.alpha_observable),
             held=held,
             v_nom=v_nom,
             v_cmd=J @ res.x,
@@ -343,6 +326,27 @@ class EyeInHandServo:
             qd_nom=qd_nom,
         )
         return res.x, rec
+
+    def _solve(self, objective, providers: list, ctx: CameraTickContext):
+        """Build and solve the tick's QP (``last_problem`` keeps it); when the
+        acceleration rows make it fail (the command out of one tick's reach), again without
+        them. Raises ``InfeasibleTick`` for ``on_infeasible: raise``."""
+        s = self.settings
+
+        def run(providers: list):
+            problem = build(objective, providers, ctx)
+            res = solve(
+                problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
+            )
+            return problem, res
+
+        problem, res = run(providers)
+        self.last_problem = problem
+        if res.status == "failed" and self._accel in providers:  # out of reach: plan past it
+            problem, res = run(providers[:-1])
+        if res.status != "optimal" and s.on_infeasible == "raise":
+            raise InfeasibleTick(problem, res)
+        return res
 
     def _depths(self, obs: RegionObservation, goal: MomentGoal) -> np.ndarray:
         pts = obs.points
@@ -353,3 +357,13 @@ class EyeInHandServo:
         # parallel plane at the depth the area implies (a_n is that depth)
         z = goal.z_star * np.sqrt(goal.moments.m00 / obs.moments.m00)
         return np.full(pts.shape[0], z)
+
+
+def _alpha_decision(controlled: bool, observable: bool) -> str:
+    """Why the rotation about the optical axis is servoed or held this tick (the record's
+    ``alpha_decision``)."""
+    if controlled:
+        return "controlled: the desired and current regions have an orientation"
+    if not observable:
+        return "unobservable: the desired region has no orientation (w_z held)"
+    return "lost this frame: the current region has no orientation (w_z held)"
