@@ -73,7 +73,6 @@ def add_fixture(spec, task, scene, layout: Layout) -> dict:
     hole = task.hole
     n = polygon_sides(hole.shape, scene.cylinder_segments)
     a = inradius(hole.shape, hole.size_m)
-    t = scene.fixture_wall_m
     floor = scene.fixture_floor_m
     depth = hole.length_m
     top = floor + depth
@@ -82,34 +81,11 @@ def add_fixture(spec, task, scene, layout: Layout) -> dict:
     body.pos = list(layout.hole_pos)
     body.quat = yaw_quat(layout.hole_yaw)
     half_tan = math.tan(math.pi / n)
-    lining_t, lining_protrude, lining_gap = 0.001, 0.0003, 0.0002
     for k in range(n):
         phi = 2 * math.pi * k / n  # wall normal (square/hexagon flats face +-x at yaw 0)
-        c, s = math.cos(phi), math.sin(phi)
-        w = body.add_geom()
-        w.name = f"fixture_wall_{k}"
-        w.type = mujoco.mjtGeom.mjGEOM_BOX
-        w.size = [t / 2, (a + t) * half_tan, top / 2]
-        w.pos = [(a + t / 2) * c, (a + t / 2) * s, top / 2]
-        w.quat = yaw_quat(phi)
-        w.rgba = list(hole.rgba)
-        w.castshadow = False  # avoids shadow acne on the red faces (perception keys on them)
-        w.contype, w.conaffinity = 1, 0
-        w.friction = [scene.friction, 0.005, 0.0001]
-        w.solref, w.solimp = list(CONTACT_SOLREF), list(CONTACT_SOLIMP)
-        w.margin = RIM_MARGIN_M  # see sim.scene.RIM_MARGIN_M
-        lin = body.add_geom()
-        lin.name = f"fixture_lining_{k}"
-        lin.type = mujoco.mjtGeom.mjGEOM_BOX
-        zlo, zhi = floor, top - lining_gap
-        r = a - lining_protrude + lining_t / 2
-        lin.size = [lining_t / 2, a * half_tan, (zhi - zlo) / 2]
-        lin.pos = [r * c, r * s, (zlo + zhi) / 2]
-        lin.quat = yaw_quat(phi)
-        lin.rgba = list(HOLE_INNER_RGBA)
-        lin.castshadow = False
-        lin.contype = lin.conaffinity = 0
-        lin.group = 1
+        _fixture_wall(body, k, phi, inradius_m=a, top_m=top, half_tan=half_tan, hole=hole,
+                      scene=scene)  # fmt: skip
+        _fixture_lining(body, k, phi, inradius_m=a, floor_m=floor, top_m=top, half_tan=half_tan)
     f = body.add_geom()
     f.name = "fixture_floor"
     f.type = mujoco.mjtGeom.mjGEOM_BOX
@@ -126,6 +102,45 @@ def add_fixture(spec, task, scene, layout: Layout) -> dict:
     site.size = [0.002, 0, 0]
     site.group = 3
     return {"top": top, "inradius": a, "sides": n}
+
+
+def _fixture_wall(body, k: int, phi: float, *, inradius_m, top_m, half_tan, hole, scene):
+    """Wall box k of the fixture, its inner face at the hole's inradius, normal at phi [rad]."""
+    t = scene.fixture_wall_m
+    c, s = math.cos(phi), math.sin(phi)
+    w = body.add_geom()
+    w.name = f"fixture_wall_{k}"
+    w.type = mujoco.mjtGeom.mjGEOM_BOX
+    w.size = [t / 2, (inradius_m + t) * half_tan, top_m / 2]
+    w.pos = [(inradius_m + t / 2) * c, (inradius_m + t / 2) * s, top_m / 2]
+    w.quat = yaw_quat(phi)
+    w.rgba = list(hole.rgba)
+    w.castshadow = False  # avoids shadow acne on the red faces (perception keys on them)
+    w.contype, w.conaffinity = 1, 0
+    w.friction = [scene.friction, 0.005, 0.0001]
+    w.solref, w.solimp = list(CONTACT_SOLREF), list(CONTACT_SOLIMP)
+    w.margin = RIM_MARGIN_M  # see sim.scene.RIM_MARGIN_M
+
+
+LINING_T_M, LINING_PROTRUDE_M, LINING_GAP_M = 0.001, 0.0003, 0.0002
+
+
+def _fixture_lining(body, k: int, phi: float, *, inradius_m, floor_m, top_m, half_tan):
+    """The dark visual layer on wall k's inner face (no contact), so the opening's inside is
+    not red."""
+    c, s = math.cos(phi), math.sin(phi)
+    lin = body.add_geom()
+    lin.name = f"fixture_lining_{k}"
+    lin.type = mujoco.mjtGeom.mjGEOM_BOX
+    zlo, zhi = floor_m, top_m - LINING_GAP_M
+    r = inradius_m - LINING_PROTRUDE_M + LINING_T_M / 2
+    lin.size = [LINING_T_M / 2, inradius_m * half_tan, (zhi - zlo) / 2]
+    lin.pos = [r * c, r * s, (zlo + zhi) / 2]
+    lin.quat = yaw_quat(phi)
+    lin.rgba = list(HOLE_INNER_RGBA)
+    lin.castshadow = False
+    lin.contype = lin.conaffinity = 0
+    lin.group = 1
 
 
 def add_gripper(spec, tool0, peg: PegGeometry) -> None:
