@@ -14,7 +14,13 @@ import sys
 from importlib.metadata import entry_points
 
 # modules of this package that add command groups (each has add_commands(subparsers))
-_BUILTIN = ["qpservo.cli.relations", "qpservo.cli.select", "qpservo.cli.run", "qpservo.cli.train"]
+_BUILTIN = [
+    "qpservo.cli.relations",
+    "qpservo.cli.select",
+    "qpservo.cli.run",
+    "qpservo.cli.bench",
+    "qpservo.cli.train",
+]
 
 
 class _Parser(argparse.ArgumentParser):

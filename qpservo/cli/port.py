@@ -121,10 +121,10 @@ def cmd_bench_port(args: argparse.Namespace, paths: list[str]) -> int:
 
 
 def _run_pooled(args: argparse.Namespace, jobs: list[dict], done) -> None:
-    """Every job on the bench's executor (``--executor pool|ray``, ``qpservo.cli.run``),
+    """Every job on the bench's executor (``--executor pool|ray``, ``qpservo.cli.bench``),
     ``done(job, report)`` as each finishes; an episode whose worker was lost twice is
     reported as ``lost`` (:func:`qpservo.run.ray_pool.outcome`)."""
-    from qpservo.cli.run import _executor
+    from qpservo.cli.bench import _executor
     from qpservo.run.ray_pool import outcome
 
     with _executor(args) as pool:
