@@ -39,21 +39,14 @@ REPORT_FIELDS = (
     "seed",
     "version",
 )
+# the fields a replayed run need not reproduce: the machine's timings, the episode's
+# identity, the per-phase log (its times), and the collision count (kept out so far)
+NOT_REPRODUCED = (
+    "phases", "collisions_before_insertion", "tick_ms", "qp_ms", "render_ms",
+    "wall_time_s", "selector", "seed", "version",
+)  # fmt: skip
 # the fields that do not depend on the machine: a replayed run must reproduce them exactly
-REPRODUCIBLE_FIELDS = (
-    "success",
-    "sse_px",
-    "true_sse_px",
-    "true_sse_literal_px",
-    "alignment_end_error_px",
-    "true_alignment_end_error_px",
-    "align_error_mm",
-    "insertion_depth_mm",
-    "max_descent_force_N",
-    "max_constraint_violation_px",
-    "estimate_error",
-    "sim_time_s",
-)
+REPRODUCIBLE_FIELDS = tuple(f for f in REPORT_FIELDS if f not in NOT_REPRODUCED)
 
 
 def _jsonable(value: Any) -> Any:
