@@ -110,7 +110,7 @@ def render(scene: Scene, cam: Camera, *, noise: float = 2.0, seed: int = 0):
     hole_mask = np.zeros((H, W), np.uint8)
     _fill(hole_mask, _hull(body), 255)
     _fill(hole_mask, cam.project(rim), 0)
-    # peg: convex prism; then a grey gripper block over its top part
+    # peg: convex prism (the gripper block over its top part: _gripper)
     sec = outline(scene.shape, scene.peg_size, scene.peg_yaw) + np.array(scene.peg_xy)
     pb = np.column_stack([sec, np.full(len(sec), scene.peg_bottom_z)])
     pt = pb + np.array([0, 0, scene.peg_len])
@@ -120,19 +120,35 @@ def render(scene: Scene, cam: Camera, *, noise: float = 2.0, seed: int = 0):
     _fill(peg_mask, peg2d, 255)
     hole_mask[peg_mask > 127] = 0
     if scene.peg_bottom_z < scene.fixture_h:
-        # the peg is in the hole: the fixture outside the opening is in front of it
-        fix = np.zeros((H, W), np.uint8)
-        _fill(fix, _hull(body), 255)
-        top_m = np.zeros((H, W), np.uint8)
-        _fill(top_m, cam.project(top), 255)
-        opening = np.zeros((H, W), np.uint8)
-        _fill(opening, cam.project(rim), 255)
-        front = (fix > 127) & (opening <= 127) & (peg_mask > 127)
-        side = front & (top_m <= 127)
-        img[front & ~side] = [int(c * L) for c in (200, 25, 25)]
-        img[side] = [int(c * L) for c in (120, 15, 15)]
-        peg_mask[front] = 0
-        hole_mask[front] = 255
+        _fixture_in_front(img, peg_mask, hole_mask, cam.project(top), cam.project(rim), body, L)
+    _gripper(img, peg_mask, scene, cam, L)
+    rng = np.random.default_rng(seed)
+    if noise > 0:
+        img = (img + rng.normal(0, noise, img.shape)).clip(0, 255).astype(np.uint8)
+    pp, hp = scene.truth()
+    truth = {"peg": cam.project(pp[None])[0], "hole": cam.project(hp[None])[0]}
+    return img, {"peg": peg_mask > 127, "hole": hole_mask > 127}, truth
+
+
+def _fixture_in_front(img, peg_mask, hole_mask, top2d, rim2d, body, L: float) -> None:
+    """The peg is in the hole: the fixture outside the opening is in front of it (img,
+    peg_mask and hole_mask changed in place)."""
+    fix = np.zeros((H, W), np.uint8)
+    _fill(fix, _hull(body), 255)
+    top_m = np.zeros((H, W), np.uint8)
+    _fill(top_m, top2d, 255)
+    opening = np.zeros((H, W), np.uint8)
+    _fill(opening, rim2d, 255)
+    front = (fix > 127) & (opening <= 127) & (peg_mask > 127)
+    side = front & (top_m <= 127)
+    img[front & ~side] = [int(c * L) for c in (200, 25, 25)]
+    img[side] = [int(c * L) for c in (120, 15, 15)]
+    peg_mask[front] = 0
+    hole_mask[front] = 255
+
+
+def _gripper(img, peg_mask, scene: Scene, cam: Camera, L: float) -> None:
+    """A grey gripper block over the peg's top part (img and peg_mask changed in place)."""
     g = np.array(scene.peg_xy)
     gz = scene.peg_bottom_z + scene.peg_len * 0.75
     grip = []
@@ -145,12 +161,6 @@ def render(scene: Scene, cam: Camera, *, noise: float = 2.0, seed: int = 0):
     gm = np.zeros((H, W), np.uint8)
     _fill(gm, gp, 255)
     peg_mask[gm > 127] = 0
-    rng = np.random.default_rng(seed)
-    if noise > 0:
-        img = (img + rng.normal(0, noise, img.shape)).clip(0, 255).astype(np.uint8)
-    pp, hp = scene.truth()
-    truth = {"peg": cam.project(pp[None])[0], "hole": cam.project(hp[None])[0]}
-    return img, {"peg": peg_mask > 127, "hole": hole_mask > 127}, truth
 
 
 LEFT = Camera(eye=(-0.2, -0.55, 0.5))
