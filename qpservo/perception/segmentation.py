@@ -217,31 +217,20 @@ def segment_object(
     *,
     view: str = "?",
     raw: np.ndarray | None = None,
+    refine_outer: bool = True,
 ) -> ObjectMask:
     """Segment one object ('peg' or 'hole') in one RGB image; raises SegmentationError.
     raw: the object's (H, W) uint8 {0, 255} mask from another segmenter (default: the
-    HSV thresholds of ``settings``); the clean-up and the contours are the same."""
-    if name not in OBJECTS:
-        raise ValueError(f"segment_object: object must be one of {OBJECTS}, got {name!r}")
-    if raw is None:
-        ranges = settings.peg_hsv if name == "peg" else settings.hole_hsv
-        raw = hsv_mask(image, ranges)
-    mask, area, off = _largest_clean_component(raw, kernel_px=settings.morph_kernel_px)
-    if area < settings.min_area_px:
-        what = "perception.unet_model" if settings.segmenter == "unet" else f"perception.{name}_hsv"
-        raise SegmentationError(
-            f"{name} not found in the {view} image (largest {name} component has {area} px "
-            f"< min_area_px={settings.min_area_px}); check {what} in the task "
-            f"file and that the object is in view"
-        )
-    outer, inner = contours_of(mask)
+    HSV thresholds of ``settings``); the clean-up and the contours are the same.
+    refine_outer False: the outer contour is left on the mask's edge (not sub-pixel), for
+    a caller that reads only the mask and the inner contours (faster)."""
+    box, area, off = _component(image, name, settings, view=view, raw=raw)
+    outer, inner = contours_of(box)
     outer, inner = outer + off, [c + off for c in inner]
-    full = np.zeros(raw.shape, bool)
-    full[off[1] : off[1] + mask.shape[0], off[0] : off[0] + mask.shape[1]] = mask
-    mask = full
+    mask = _in_frame(box, off, image.shape[:2] if raw is None else raw.shape)
     # sub-pixel where the semantic points need it: the peg's outline, the opening's rim
     sub = settings.subpixel_contours
-    if sub:  # the peg's outline; the fixture's (its far top edge gives the horizon)
+    if sub and refine_outer:  # the peg's outline; the fixture's (its far top edge: horizon)
         outer = refine_contour(outer, image, name, inward=1.0)
     else:
         outer = _on_edge(outer, 1.0)
@@ -250,6 +239,53 @@ def segment_object(
     else:
         inner = [_on_edge(c, -1.0) for c in inner]
     return ObjectMask(name=name, mask=mask, outer=outer, inner=inner, area_px=area)
+
+
+def object_mask(
+    image: np.ndarray,
+    name: str,
+    settings: PerceptionSettings,
+    *,
+    view: str = "?",
+    raw: np.ndarray | None = None,
+) -> np.ndarray:
+    """``segment_object(...).mask`` without the contours (H, W) bool (faster); raises
+    SegmentationError alike."""
+    box, _, off = _component(image, name, settings, view=view, raw=raw)
+    return _in_frame(box, off, image.shape[:2] if raw is None else raw.shape)
+
+
+def _component(
+    image: np.ndarray,
+    name: str,
+    settings: PerceptionSettings,
+    *,
+    view: str,
+    raw: np.ndarray | None,
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """The object's cleaned largest component in its box (``_largest_clean_component``);
+    raises SegmentationError when it is smaller than ``settings.min_area_px``."""
+    if name not in OBJECTS:
+        raise ValueError(f"segment_object: object must be one of {OBJECTS}, got {name!r}")
+    if raw is None:
+        ranges = settings.peg_hsv if name == "peg" else settings.hole_hsv
+        raw = hsv_mask(image, ranges)
+    box, area, off = _largest_clean_component(raw, kernel_px=settings.morph_kernel_px)
+    if area < settings.min_area_px:
+        what = "perception.unet_model" if settings.segmenter == "unet" else f"perception.{name}_hsv"
+        raise SegmentationError(
+            f"{name} not found in the {view} image (largest {name} component has {area} px "
+            f"< min_area_px={settings.min_area_px}); check {what} in the task "
+            f"file and that the object is in view"
+        )
+    return box, area, off
+
+
+def _in_frame(box: np.ndarray, off: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A box's (h, w) bool mask at corner ``off`` (u, v) in a frame of ``shape`` (H, W)."""
+    full = np.zeros(shape[:2], bool)
+    full[off[1] : off[1] + box.shape[0], off[0] : off[0] + box.shape[1]] = box
+    return full
 
 
 def _largest_clean_component(raw: np.ndarray, *, kernel_px: int) -> tuple:

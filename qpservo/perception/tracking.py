@@ -31,6 +31,7 @@ from qpservo.perception.segmentation import (
     SegmentationError,
     contours_of,
     learned_masks,
+    object_mask,
     segment_object,
 )
 from qpservo.perception.semantic import (
@@ -64,6 +65,10 @@ class TrackState:
     fb_error_px: float = float("nan")
     n_support: int = 0
     message: str = ""
+
+
+#: an object's LK step in one view: its prediction (2,) [px] (None: lost) and its state
+_Step = tuple[np.ndarray | None, TrackState]
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -175,9 +180,10 @@ def measure_semantic(
         if memo is not None:
             memo["face"] = geo.face
         return geo.points["peg_bottom_center"]
-    m = segment_object(img, "hole", st, raw=rw.get("hole"))
+    # the fixture's mask and rim (its outer outline is not read here: left unrefined)
+    m = segment_object(img, "hole", st, raw=rw.get("hole"), refine_outer=False)
     try:
-        peg = segment_object(img, "peg", st, raw=rw.get("peg")).mask
+        peg = object_mask(img, "peg", st, raw=rw.get("peg"))
     except SegmentationError:
         peg = None
     pts = hole_points(
@@ -212,7 +218,7 @@ def start_plane(
     if rim is None:
         return None
     try:
-        peg = segment_object(image, "peg", task.perception, raw=(raw or {}).get("peg")).mask
+        peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))
     except SegmentationError:
         peg = None
     try:
@@ -287,10 +293,10 @@ class StereoTracker:
 
     def _roi_size(self, image: np.ndarray, obj: str, uv: np.ndarray, view: str) -> int:
         try:
-            m = segment_object(image, obj, self.settings, raw=(self._raw[view] or {}).get(obj))
+            mask = object_mask(image, obj, self.settings, raw=(self._raw[view] or {}).get(obj))
         except SegmentationError:
             return max(image.shape[:2])
-        c, _ = contours_of(m.mask)
+        c, _ = contours_of(mask)
         ext = np.abs(c - uv).max() if len(c) else max(image.shape[:2])
         return int(ext + ROI_MARGIN_PX)
 
@@ -302,16 +308,33 @@ class StereoTracker:
         for v in VIEWS:
             gray = to_gray(images[v])
             self._raw[v] = learned_masks(images[v], self.settings)
-            out[v] = {o: self._update_one(v, o, images[v], gray) for o in OBJECTS}
+            steps = self._lk_steps(v, gray)
+            out[v] = {o: self._update_one(v, o, images[v], steps[o]) for o in OBJECTS}
             self.prev[v] = gray
         self.frames += 1
         self.last = out
         return out
 
-    def _lk_step(self, v: str, o: str, gray: np.ndarray) -> tuple[np.ndarray | None, TrackState]:
-        """LK prediction of the point; None when lost."""
-        pts = np.vstack([self.uv[v][o][None], self.support[v][o]])
-        new, ok, fb = self.lk.track(self.prev[v], gray, pts)
+    def _lk_steps(self, v: str, gray: np.ndarray) -> dict[str, _Step]:
+        """Every object's LK prediction in view ``v`` (``_lk_step``), from one LK pass each
+        way over all their points: LK tracks each point on its own, so a point's result
+        does not depend on the others tracked with it, and the two image pyramids are
+        built once a frame instead of once an object."""
+        sets = [np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS]
+        new, ok, fb = self.lk.track(self.prev[v], gray, np.vstack(sets))
+        out, i = {}, 0
+        for o, pts in zip(OBJECTS, sets, strict=True):
+            j = i + len(pts)
+            out[o] = self._lk_step(v, o, pts, (new[i:j], ok[i:j], fb[i:j]))
+            i = j
+        return out
+
+    def _lk_step(
+        self, v: str, o: str, pts: np.ndarray, tracked: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> _Step:
+        """LK prediction of the point from its LK result ``tracked`` (``LKTracker.track``
+        of ``pts``, the point then its supporting points); None when lost."""
+        new, ok, fb = tracked
         n_sup = int(ok[1:].sum())
         # keep the supporting points that passed (drop the others)
         self.support[v][o] = new[1:][ok[1:]]
@@ -365,8 +388,9 @@ class StereoTracker:
             return None
         return memo.get("face")
 
-    def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
-        pred, state = self._lk_step(v, o, gray)
+    def _update_one(self, v: str, o: str, image: np.ndarray, step: _Step) -> TrackState:
+        """One object's update in one view from its LK step (``_lk_steps``)."""
+        pred, state = step
         if self.mode == "reanchor":
             gate = self.hole_gate
             if o == "hole" and gate is not None and not gate(v, self.uv[v][o].copy(), pred):
