@@ -45,11 +45,16 @@ def polyline_distance(pts: np.ndarray, verts: np.ndarray) -> np.ndarray:
     """Distance of each point (N, 2) to the open polyline through verts (K, 2)."""
     if len(verts) < 2:
         return np.full(len(pts), np.inf)
-    p, d = verts[:-1], np.diff(verts, axis=0)  # (K-1, 2) segment starts and vectors
-    rel = pts[:, None, :] - p[None]  # (N, K-1, 2)
-    t = np.clip((rel * d).sum(axis=2) / np.maximum((d * d).sum(axis=1), 1e-12), 0, 1)
-    off = rel - t[..., None] * d
-    return np.sqrt((off * off).sum(axis=2).min(axis=1))
+    # per coordinate (N, K-1) arrays: the same operations, in the same order, as on the
+    # (N, K-1, 2) stack, without its reductions over the last axis
+    px, py = pts[:, 0, None], pts[:, 1, None]
+    x0, y0 = verts[:-1, 0], verts[:-1, 1]  # segment starts (K-1,)
+    dx, dy = verts[1:, 0] - x0, verts[1:, 1] - y0  # segment vectors (K-1,)
+    rx, ry = px - x0, py - y0
+    t = (rx * dx + ry * dy) / np.maximum(dx * dx + dy * dy, 1e-12)
+    t = np.minimum(np.maximum(t, 0.0), 1.0)
+    ox, oy = rx - t * dx, ry - t * dy
+    return np.sqrt((ox * ox + oy * oy).min(axis=1))
 
 
 def unit_polygon(n_sides: int) -> np.ndarray:
@@ -58,7 +63,10 @@ def unit_polygon(n_sides: int) -> np.ndarray:
 
 
 def apply_homography(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    q = np.c_[pts, np.ones(len(pts))] @ h.T
+    """Points (N, 2) mapped by the homography h (3, 3), shape (N, 2)."""
+    x = np.ones((len(pts), 3))
+    x[:, :2] = pts
+    q = x @ h.T
     return q[:, :2] / q[:, 2:]
 
 

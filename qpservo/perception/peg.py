@@ -97,23 +97,9 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
         pl, pr = left.intersect(row), right.intersect(row)
         return None if pl is None or pr is None else (pl, pr)
 
-    t_l: list[float] = []
-    s_l: list[float] = []
-    ws: list[float] = []
-    for p, sp in zip(chain, s, strict=True):
-        lr = across(p)
-        if lr is None:
-            continue
-        pl, pr = lr
-        w_loc = 0.5 * np.hypot(*(pr - pl))
-        tt = (p - 0.5 * (pl + pr)) @ ((pr - pl) / (2 * w_loc))
-        if abs(tt) < 0.92 * w_loc:
-            t_l.append(tt / w_loc)
-            s_l.append(sp)
-            ws.append(w_loc)
-    if len(t_l) < 6:
+    ts, ss, ws = _arc_across(chain, s, left, right, n_axis)
+    if len(ts) < 6:
         raise SemanticError("peg bottom edge too short to fit")
-    ts, ss = np.array(t_l), np.array(s_l)
     w = float(np.median(ws))
     # the arc rises at most one half-width above its lowest point (b <= w): drop the rest
     keep = ss > ss.max() - 1.1 * w
@@ -149,6 +135,32 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
     pts["peg_bottom_center"] = center
     pts["peg_lowest"] = center + b * axis.direction
     return pts
+
+
+def _arc_across(chain: np.ndarray, s: np.ndarray, left: Line, right: Line, n_axis: np.ndarray):
+    """The bottom arc's points (K, 2) in the frame across the side lines: for each point p,
+    the side lines' points pl, pr on the line through p along ``n_axis``, the local
+    half-width w = |pr - pl| / 2 and p's offset t from their midpoint towards pr; the
+    points with |t| < 0.92 w -> (t / w, s, w), each (M,). (All points at once, each
+    computed as ``Line.intersect`` and a 2-vector dot product do it one at a time.)"""
+    hits = [_intersect_all(side, chain, n_axis) for side in (left, right)]
+    if hits[0] is None or hits[1] is None:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    pl, pr = hits
+    w_loc = 0.5 * np.hypot(pr[:, 0] - pl[:, 0], pr[:, 1] - pl[:, 1])
+    tt = np.vecdot(chain - 0.5 * (pl + pr), (pr - pl) / (2 * w_loc)[:, None])
+    keep = np.abs(tt) < 0.92 * w_loc
+    return tt[keep] / w_loc[keep], s[keep], w_loc[keep]
+
+
+def _intersect_all(line: Line, pts: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+    """``line.intersect(Line(p, direction))`` for every point p of pts (N, 2) -> (N, 2),
+    or None where the lines are parallel (then for every p)."""
+    a = np.column_stack([line.direction, -direction])
+    if abs(np.linalg.det(a)) < 1e-6:
+        return None
+    st = np.linalg.solve(np.broadcast_to(a, (len(pts), 2, 2)), (pts - line.point)[..., None])
+    return line.point + st[:, 0] * line.direction
 
 
 def _circle_projective(contour, pts: dict, left: Line, right: Line, axis: Line, plane, hint):
