@@ -218,12 +218,13 @@ def segment_object(
     view: str = "?",
     raw: np.ndarray | None = None,
     refine_outer: bool = True,
+    refine_inner: bool = True,
 ) -> ObjectMask:
     """Segment one object ('peg' or 'hole') in one RGB image; raises SegmentationError.
     raw: the object's (H, W) uint8 {0, 255} mask from another segmenter (default: the
     HSV thresholds of ``settings``); the clean-up and the contours are the same.
-    refine_outer False: the outer contour is left on the mask's edge (not sub-pixel), for
-    a caller that reads only the mask and the inner contours (faster)."""
+    refine_outer / refine_inner False: the outer / inner contours are left on the mask's
+    edge (not sub-pixel), for a caller that does not read them (faster)."""
     box, area, off = _component(image, name, settings, view=view, raw=raw)
     outer, inner = contours_of(box)
     outer, inner = outer + off, [c + off for c in inner]
@@ -234,7 +235,7 @@ def segment_object(
         outer = refine_contour(outer, image, name, inward=1.0)
     else:
         outer = _on_edge(outer, 1.0)
-    if sub and name == "hole":
+    if sub and name == "hole" and refine_inner:
         inner = [refine_contour(c, image, name, inward=-1.0) for c in inner]
     else:
         inner = [_on_edge(c, -1.0) for c in inner]

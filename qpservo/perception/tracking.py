@@ -180,12 +180,16 @@ def measure_semantic(
         if memo is not None:
             memo["face"] = geo.face
         return geo.points["peg_bottom_center"]
-    # the fixture's mask and rim (its outer outline is not read here: left unrefined)
-    m = segment_object(img, "hole", st, raw=rw.get("hole"), refine_outer=False)
     try:
         peg = object_mask(img, "peg", st, raw=rw.get("peg"))
     except SegmentationError:
         peg = None
+    # the fixture's mask and rim; its outer outline is not read here, nor its rim when the
+    # peg is in the window (``hole_points`` then takes the rim from the mask and the peg's)
+    occluded = peg is not None and bool(peg.any())
+    m = segment_object(
+        img, "hole", st, raw=rw.get("hole"), refine_outer=False, refine_inner=not occluded
+    )
     pts = hole_points(
         m.inner,
         task.hole.shape,
