@@ -137,16 +137,17 @@ def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_a
     return pts
 
 
-def _arc_across(chain: np.ndarray, s: np.ndarray, left: Line, right: Line, n_axis: np.ndarray):
+def _arc_across(
+    chain: np.ndarray, s: np.ndarray, left: Line, right: Line, n_axis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The bottom arc's points (K, 2) in the frame across the side lines: for each point p,
     the side lines' points pl, pr on the line through p along ``n_axis``, the local
     half-width w = |pr - pl| / 2 and p's offset t from their midpoint towards pr; the
     points with |t| < 0.92 w -> (t / w, s, w), each (M,). (All points at once, each
     computed as ``Line.intersect`` and a 2-vector dot product do it one at a time.)"""
-    hits = [_intersect_all(side, chain, n_axis) for side in (left, right)]
-    if hits[0] is None or hits[1] is None:
+    pl, pr = _intersect_all(left, chain, n_axis), _intersect_all(right, chain, n_axis)
+    if pl is None or pr is None:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    pl, pr = hits
     w_loc = 0.5 * np.hypot(pr[:, 0] - pl[:, 0], pr[:, 1] - pl[:, 1])
     tt = np.vecdot(chain - 0.5 * (pl + pr), (pr - pl) / (2 * w_loc)[:, None])
     keep = np.abs(tt) < 0.92 * w_loc
