@@ -36,24 +36,58 @@ def side_lines(
     vanishing-point test. With ``image_size`` (width, height) the vanishing point must
     also lie below the image centre within ``max_roll_deg`` (upright cameras).
     """
+    v_top, v_bot = contour[:, 1].min(), contour[:, 1].max()
+    height = v_bot - v_top
+    cand = _side_candidates(contour, max_tilt_deg=max_tilt_deg, min_len=min_len_frac * height)
+    v_lim = float(image_size[1]) if image_size else v_bot + 2 * height
+    best = _lowest_vertical_pair(cand, v_lim, image_size=image_size, max_roll_deg=max_roll_deg)
+    if best is None:
+        raise SemanticError(
+            "peg silhouette has no two straight sides converging downwards (is the peg "
+            "upright and unoccluded?)"
+        )
+    found = sorted(best, key=lambda pq: pq[0][0] + pq[1][0])  # left first
+    left, right = (_side_line(contour, p, q) for p, q in found)
+    return left, right
+
+
+#: a hull edge (p, q) (each (2,) [px]) and the line through it
+_Edge = tuple[np.ndarray, np.ndarray, Line]
+
+
+def _side_candidates(
+    contour: np.ndarray, *, max_tilt_deg: float, min_len: float
+) -> dict[str, list[_Edge]]:
+    """The long near-vertical edges of the contour's (simplified) convex hull, left and
+    right of the contour's mean column."""
     hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2).astype(float)
     poly = cv2.approxPolyDP(hull.astype(np.float32).reshape(-1, 1, 2), 1.0, True)
     poly = poly.reshape(-1, 2).astype(float)
     n = len(poly)
-    v_top, v_bot = contour[:, 1].min(), contour[:, 1].max()
-    height = v_bot - v_top
     cu = contour[:, 0].mean()
-    v_lim = float(image_size[1]) if image_size else v_bot + 2 * height
-    cand: dict[str, list[tuple[np.ndarray, np.ndarray, Line]]] = {"left": [], "right": []}
+    cand: dict[str, list[_Edge]] = {"left": [], "right": []}
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
         d = q - p
         length = np.hypot(*d)
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
-        if tilt > max_tilt_deg or length < min_len_frac * height:
+        if tilt > max_tilt_deg or length < min_len:
             continue
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, fit_line(np.array([p, q]))))
+    return cand
+
+
+def _lowest_vertical_pair(
+    cand: dict[str, list[_Edge]],
+    v_lim: float,
+    *,
+    image_size: tuple[int, int] | None,
+    max_roll_deg: float,
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None:
+    """The left and right edges that can be images of two vertical edges (parallel, or
+    meeting below ``v_lim`` near the vertical centre line of an upright camera) and sit
+    lowest (long edges preferred): ((p, q) left, (p, q) right), or None."""
     best = None
     for pl, ql, ll in cand["left"]:
         for pr, qr, lr in cand["right"]:
@@ -71,27 +105,22 @@ def side_lines(
             score = low + 0.1 * length
             if best is None or score > best[0]:
                 best = (score, (pl, ql), (pr, qr))
-    if best is None:
-        raise SemanticError(
-            "peg silhouette has no two straight sides converging downwards (is the peg "
-            "upright and unoccluded?)"
-        )
-    found = [best[1], best[2]]
-    found.sort(key=lambda pq: pq[0][0] + pq[1][0])  # left first
-    lines = []
-    for p, q in found:
-        rough = fit_line(np.array([p, q]))
-        s = (contour - rough.point) @ rough.direction
-        sp, sq = sorted(((p - rough.point) @ rough.direction, (q - rough.point) @ rough.direction))
-        sel = (np.abs(rough.distance(contour)) < 1.5) & (s > sp + 2) & (s < sq - 2)
-        pts = contour[sel] if np.count_nonzero(sel) >= 4 else np.array([p, q])
-        line = grow_from_bottom(pts, rough) if len(pts) >= 16 else fit_line(pts)
-        # rough bottom corner: a little above the edge's lower end, so the bottom arc starts
-        # on the side line and the corner is found by intersection
-        low_end = p if p[1] > q[1] else q
-        s_low = (low_end - line.point) @ line.direction
-        lines.append((line, line.point + (s_low - 6.0) * line.direction))
-    return lines[0], lines[1]
+    return None if best is None else (best[1], best[2])
+
+
+def _side_line(contour: np.ndarray, p: np.ndarray, q: np.ndarray) -> tuple[Line, np.ndarray]:
+    """The side's line refitted to the contour points along the hull edge (p, q), grown
+    from its bottom, and a rough bottom corner a little above the edge's lower end (so the
+    bottom arc starts on the side line and the corner is found by intersection)."""
+    rough = fit_line(np.array([p, q]))
+    s = (contour - rough.point) @ rough.direction
+    sp, sq = sorted(((p - rough.point) @ rough.direction, (q - rough.point) @ rough.direction))
+    sel = (np.abs(rough.distance(contour)) < 1.5) & (s > sp + 2) & (s < sq - 2)
+    pts = contour[sel] if np.count_nonzero(sel) >= 4 else np.array([p, q])
+    line = grow_from_bottom(pts, rough) if len(pts) >= 16 else fit_line(pts)
+    low_end = p if p[1] > q[1] else q
+    s_low = (low_end - line.point) @ line.direction
+    return line, line.point + (s_low - 6.0) * line.direction
 
 
 def grow_from_bottom(pts: np.ndarray, rough: Line, *, tol: float = 0.6) -> Line:

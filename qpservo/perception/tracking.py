@@ -180,15 +180,23 @@ def measure_semantic(
         if memo is not None:
             memo["face"] = geo.face
         return geo.points["peg_bottom_center"]
+    horizon = None if plane is None else _shifted_line(plane.horizon, off)
+    return _hole_center(img, task, raw=rw, horizon=horizon) + off
+
+
+def _hole_center(img: np.ndarray, task: Any, *, raw: dict, horizon: np.ndarray | None):
+    """The hole's top centre (2,) [px] in the window ``img`` (``raw``: the learned masks
+    cropped to it, ``horizon``: in its coordinates); raises like ``measure_semantic``."""
+    st = task.perception
     try:
-        peg = object_mask(img, "peg", st, raw=rw.get("peg"))
+        peg = object_mask(img, "peg", st, raw=raw.get("peg"))
     except SegmentationError:
         peg = None
     # the fixture's mask and rim; its outer outline is not read here, nor its rim when the
     # peg is in the window (``hole_points`` then takes the rim from the mask and the peg's)
     occluded = peg is not None and bool(peg.any())
     m = segment_object(
-        img, "hole", st, raw=rw.get("hole"), refine_outer=False, refine_inner=not occluded
+        img, "hole", st, raw=raw.get("hole"), refine_outer=False, refine_inner=not occluded
     )
     pts = hole_points(
         m.inner,
@@ -196,9 +204,9 @@ def measure_semantic(
         occluder=peg,
         mask=m.mask,
         occlusion_margin_px=st.occlusion_margin_px,
-        horizon=None if plane is None else _shifted_line(plane.horizon, off),
+        horizon=horizon,
     )
-    return pts["hole_top_center"] + off
+    return pts["hole_top_center"]
 
 
 def _shifted_line(line: np.ndarray | None, off: np.ndarray) -> np.ndarray | None:
