@@ -107,6 +107,18 @@ def _bottom_vertices(
     intersections of consecutive lines in [left side, edges..., right side].
     """
     chain = chain_between(contour, left_low, right_low, axis)
+    verts = _best_corners(chain, _bottom_edges(chain), left, right, max_vertices=max_vertices)
+    if verts is None:
+        raise SemanticError(
+            "peg bottom outline does not fit a polygon with its corners on the silhouette "
+            "(is the peg occluded?)"
+        )
+    return verts
+
+
+def _bottom_edges(chain: np.ndarray) -> list[Line]:
+    """The straight edges of the bottom arc (K, 2), left to right: Douglas-Peucker pieces,
+    neighbours that are one straight edge merged, short ones dropped, each refitted."""
     approx = cv2.approxPolyDP(chain.astype(np.float32).reshape(-1, 1, 2), 1.5, False)
     approx = approx.reshape(-1, 2).astype(float)
     idx = [int(np.argmin(np.hypot(*(chain - p).T))) for p in approx]
@@ -126,8 +138,15 @@ def _bottom_vertices(
         if np.hypot(*(seg[-1] - seg[0])) < 5.0:
             continue
         edges.append(fit_line(seg[1:-1]) if len(seg) >= 6 else fit_line(seg))
-    # model selection: which edges (dropping spurious ones at either end, where the
-    # outline runs into the side lines) give the polyline that best explains the arc
+    return edges
+
+
+def _best_corners(
+    chain: np.ndarray, edges: list[Line], left: Line, right: Line, *, max_vertices: int
+) -> np.ndarray | None:
+    """Model selection: which edges (dropping spurious ones at either end, where the
+    outline runs into the side lines) give the polyline [left side, edges..., right side]
+    whose corners (K, 2) best explain the arc ``chain``; None if no set has corners."""
     best = None
     for k0 in range(min(3, len(edges) + 1)):
         for k1 in range(min(3, len(edges) - k0 + 1)):
@@ -149,13 +168,7 @@ def _bottom_vertices(
             cost = polyline_distance(chain, verts).mean() + 0.1 * len(verts) + max(0, off - 2)
             if best is None or cost < best[0]:
                 best = (cost, verts)
-    if best is None:
-        raise SemanticError(
-            "peg bottom outline does not fit a polygon with its corners on the silhouette "
-            "(is the peg occluded?)"
-        )
-    verts = best[1]
-    return verts
+    return None if best is None else best[1]
 
 
 def _fit_polygon_with_plane(
@@ -175,15 +188,39 @@ def _fit_polygon_with_plane(
     when the fit does not explain the outline (then the corner method is used)."""
     from scipy.optimize import least_squares
 
+    polygon, resid = _plane_polygon_model(chain, n_sides, plane, left, right)
+    nl = np.array([-left.direction[1], left.direction[0]])
+    w = 0.5 * abs((right.point - left.point) @ nl)
+    # scale: the opening's ellipse has support half-width sqrt(n^T Q^-1 n) for sig = 1
+    sig0 = w / max(np.sqrt(nl @ np.linalg.inv(plane) @ nl), 1e-9)
+    c0 = 0.5 * (verts[0] + verts[-1])
+    best = None
+    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 8, endpoint=False):
+        x0 = np.array([sig0, psi0, c0[0], c0[1] - 0.3 * w, 0.0, 0.0])
+        try:
+            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=200)
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return None
+    d = polyline_distance(chain, np.vstack([polygon(best.x), polygon(best.x)[:1]]))
+    if np.median(d) > 1.0 or np.mean(d < 1.5) < 0.8:
+        return None
+    return best.x[2:4].copy()
+
+
+def _plane_polygon_model(chain: np.ndarray, n_sides: int, plane: np.ndarray, left, right):
+    """``_fit_polygon_with_plane``'s model of x = (sigma, psi, c_u, c_v, eps, gamma):
+    (polygon(x) -> (n, 2) [px], resid(x) -> the residuals against ``chain`` (N, 2) and
+    the side lines, with priors on the stretch eps and the skew gamma)."""
     evals, evecs = np.linalg.eigh(np.linalg.inv(plane))
     a0 = evecs @ np.diag(np.sqrt(evals)) @ evecs.T  # A A^T = Q^-1 (unit circle -> opening)
     ang = 2 * np.pi * np.arange(n_sides) / n_sides
-    unit = np.column_stack([np.cos(ang), np.sin(ang)])
-    if n_sides == 6:
-        unit = unit  # circumradius 1
+    unit = np.column_stack([np.cos(ang), np.sin(ang)])  # circumradius 1
     nl = np.array([-left.direction[1], left.direction[0]])
     nr = np.array([-right.direction[1], right.direction[0]])
-
     ax = left.direction + right.direction
     ax = ax / np.linalg.norm(ax)
     nx = np.array([-ax[1], ax[0]])
@@ -207,25 +244,7 @@ def _fit_polygon_with_plane(
             [d / CONTOUR_SIGMA_PX, [sl / 0.5, sr / 0.5, x[4] / STRETCH_SIGMA, x[5] / STRETCH_SIGMA]]
         )
 
-    w = 0.5 * abs((right.point - left.point) @ nl)
-    # scale: the opening's ellipse has support half-width sqrt(n^T Q^-1 n) for sig = 1
-    sig0 = w / max(np.sqrt(nl @ np.linalg.inv(plane) @ nl), 1e-9)
-    c0 = 0.5 * (verts[0] + verts[-1])
-    best = None
-    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 8, endpoint=False):
-        x0 = np.array([sig0, psi0, c0[0], c0[1] - 0.3 * w, 0.0, 0.0])
-        try:
-            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=200)
-        except ValueError:
-            continue
-        if best is None or r.cost < best.cost:
-            best = r
-    if best is None:
-        return None
-    d = polyline_distance(chain, np.vstack([polygon(best.x), polygon(best.x)[:1]]))
-    if np.median(d) > 1.0 or np.mean(d < 1.5) < 0.8:
-        return None
-    return best.x[2:4].copy()
+    return polygon, resid
 
 
 def _regular_polygon_center(
