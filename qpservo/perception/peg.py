@@ -15,12 +15,15 @@ import numpy as np
 
 from qpservo.perception.geometry import Line, pole_center
 from qpservo.perception.hole import HolePlane
-from qpservo.perception.peg_outline import PegGeometry, axis_of, bottom_chain, side_lines
-from qpservo.perception.peg_polygon import (
+from qpservo.perception.peg_outline import (
+    PegGeometry,
+    axis_of,
+    bottom_chain,
     chain_between,
-    fit_polygon_projective,
-    polygon_center_affine,
+    side_lines,
 )
+from qpservo.perception.peg_polygon import polygon_center_affine
+from qpservo.perception.peg_projective import fit_polygon_projective
 from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
 
 PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)

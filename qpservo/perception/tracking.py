@@ -393,7 +393,7 @@ class StereoTracker:
 
     def peg_face(self, view: str) -> np.ndarray | None:
         """The peg's bottom-face fit (4,) of the last frame in ``view`` (in its plane's
-        frame, ``peg_polygon.fit_polygon_projective``), or None when that frame did not
+        frame, ``peg_projective.fit_polygon_projective``), or None when that frame did not
         measure it (see ``qpservo.perception.yaw``)."""
         memo = self._memo[view]["peg"]
         if memo.get("frame") != self.frames - 1:

@@ -11,7 +11,7 @@ import numpy as np
 from qpservo.perception.geometry import Line, apply_homography, polyline_distance
 from qpservo.perception.observe import observe
 from qpservo.perception.peg import _arc_across
-from qpservo.perception.peg_polygon import _BottomFace
+from qpservo.perception.peg_projective import _BottomFace
 from qpservo.perception.segmentation import object_mask, segment_object
 from qpservo.perception.tracking import StereoTracker, to_gray
 from qpservo.selectors import GeometricSelector
