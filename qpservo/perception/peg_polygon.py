@@ -13,15 +13,15 @@ import numpy as np
 
 from qpservo.perception.geometry import (
     Line,
-    apply_homography,
     fit_line,
     polyline_distance,
     quarter_turn,
-    refine_robust,
-    unit_polygon,
 )
 from qpservo.perception.peg_outline import chain_between
+from qpservo.perception.peg_projective import fit_polygon_projective
 from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
+
+__all__ = ["fit_polygon_projective", "polygon_center_affine"]
 
 CORNER_FIT_PX = 0.8  # corner polygon explains the outline this well (mean distance) [px]
 
@@ -30,13 +30,6 @@ CORNER_AGREE_PX = 2.5  # corner-based and plane-fitted polygon centres must agre
 
 
 STRETCH_SIGMA = 0.3  # prior on a polygon's foreshortening relative to the hole's
-PROJECTIVE_TOUCH_PX = 1.0  # the fitted bottom polygon must touch both side lines this well
-
-
-PROJECTIVE_SPREAD_PX = 0.75  # ... and explain the bottom outline this well (median)
-
-
-PROJECTIVE_MAX_POINTS = 40  # outline points used by the fit (evenly subsampled)
 
 
 def polygon_center_affine(
@@ -107,6 +100,18 @@ def _bottom_vertices(
     intersections of consecutive lines in [left side, edges..., right side].
     """
     chain = chain_between(contour, left_low, right_low, axis)
+    verts = _best_corners(chain, _bottom_edges(chain), left, right, max_vertices=max_vertices)
+    if verts is None:
+        raise SemanticError(
+            "peg bottom outline does not fit a polygon with its corners on the silhouette "
+            "(is the peg occluded?)"
+        )
+    return verts
+
+
+def _bottom_edges(chain: np.ndarray) -> list[Line]:
+    """The straight edges of the bottom arc (K, 2), left to right: Douglas-Peucker pieces,
+    neighbours that are one straight edge merged, short ones dropped, each refitted."""
     approx = cv2.approxPolyDP(chain.astype(np.float32).reshape(-1, 1, 2), 1.5, False)
     approx = approx.reshape(-1, 2).astype(float)
     idx = [int(np.argmin(np.hypot(*(chain - p).T))) for p in approx]
@@ -126,8 +131,15 @@ def _bottom_vertices(
         if np.hypot(*(seg[-1] - seg[0])) < 5.0:
             continue
         edges.append(fit_line(seg[1:-1]) if len(seg) >= 6 else fit_line(seg))
-    # model selection: which edges (dropping spurious ones at either end, where the
-    # outline runs into the side lines) give the polyline that best explains the arc
+    return edges
+
+
+def _best_corners(
+    chain: np.ndarray, edges: list[Line], left: Line, right: Line, *, max_vertices: int
+) -> np.ndarray | None:
+    """Model selection: which edges (dropping spurious ones at either end, where the
+    outline runs into the side lines) give the polyline [left side, edges..., right side]
+    whose corners (K, 2) best explain the arc ``chain``; None if no set has corners."""
     best = None
     for k0 in range(min(3, len(edges) + 1)):
         for k1 in range(min(3, len(edges) - k0 + 1)):
@@ -149,13 +161,7 @@ def _bottom_vertices(
             cost = polyline_distance(chain, verts).mean() + 0.1 * len(verts) + max(0, off - 2)
             if best is None or cost < best[0]:
                 best = (cost, verts)
-    if best is None:
-        raise SemanticError(
-            "peg bottom outline does not fit a polygon with its corners on the silhouette "
-            "(is the peg occluded?)"
-        )
-    verts = best[1]
-    return verts
+    return None if best is None else best[1]
 
 
 def _fit_polygon_with_plane(
@@ -175,15 +181,39 @@ def _fit_polygon_with_plane(
     when the fit does not explain the outline (then the corner method is used)."""
     from scipy.optimize import least_squares
 
+    polygon, resid = _plane_polygon_model(chain, n_sides, plane, left, right)
+    nl = np.array([-left.direction[1], left.direction[0]])
+    w = 0.5 * abs((right.point - left.point) @ nl)
+    # scale: the opening's ellipse has support half-width sqrt(n^T Q^-1 n) for sig = 1
+    sig0 = w / max(np.sqrt(nl @ np.linalg.inv(plane) @ nl), 1e-9)
+    c0 = 0.5 * (verts[0] + verts[-1])
+    best = None
+    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 8, endpoint=False):
+        x0 = np.array([sig0, psi0, c0[0], c0[1] - 0.3 * w, 0.0, 0.0])
+        try:
+            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=200)
+        except ValueError:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return None
+    d = polyline_distance(chain, np.vstack([polygon(best.x), polygon(best.x)[:1]]))
+    if np.median(d) > 1.0 or np.mean(d < 1.5) < 0.8:
+        return None
+    return best.x[2:4].copy()
+
+
+def _plane_polygon_model(chain: np.ndarray, n_sides: int, plane: np.ndarray, left, right):
+    """``_fit_polygon_with_plane``'s model of x = (sigma, psi, c_u, c_v, eps, gamma):
+    (polygon(x) -> (n, 2) [px], resid(x) -> the residuals against ``chain`` (N, 2) and
+    the side lines, with priors on the stretch eps and the skew gamma)."""
     evals, evecs = np.linalg.eigh(np.linalg.inv(plane))
     a0 = evecs @ np.diag(np.sqrt(evals)) @ evecs.T  # A A^T = Q^-1 (unit circle -> opening)
     ang = 2 * np.pi * np.arange(n_sides) / n_sides
-    unit = np.column_stack([np.cos(ang), np.sin(ang)])
-    if n_sides == 6:
-        unit = unit  # circumradius 1
+    unit = np.column_stack([np.cos(ang), np.sin(ang)])  # circumradius 1
     nl = np.array([-left.direction[1], left.direction[0]])
     nr = np.array([-right.direction[1], right.direction[0]])
-
     ax = left.direction + right.direction
     ax = ax / np.linalg.norm(ax)
     nx = np.array([-ax[1], ax[0]])
@@ -207,25 +237,7 @@ def _fit_polygon_with_plane(
             [d / CONTOUR_SIGMA_PX, [sl / 0.5, sr / 0.5, x[4] / STRETCH_SIGMA, x[5] / STRETCH_SIGMA]]
         )
 
-    w = 0.5 * abs((right.point - left.point) @ nl)
-    # scale: the opening's ellipse has support half-width sqrt(n^T Q^-1 n) for sig = 1
-    sig0 = w / max(np.sqrt(nl @ np.linalg.inv(plane) @ nl), 1e-9)
-    c0 = 0.5 * (verts[0] + verts[-1])
-    best = None
-    for psi0 in np.linspace(0, 2 * np.pi / n_sides, 8, endpoint=False):
-        x0 = np.array([sig0, psi0, c0[0], c0[1] - 0.3 * w, 0.0, 0.0])
-        try:
-            r = least_squares(resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=200)
-        except ValueError:
-            continue
-        if best is None or r.cost < best.cost:
-            best = r
-    if best is None:
-        return None
-    d = polyline_distance(chain, np.vstack([polygon(best.x), polygon(best.x)[:1]]))
-    if np.median(d) > 1.0 or np.mean(d < 1.5) < 0.8:
-        return None
-    return best.x[2:4].copy()
+    return polygon, resid
 
 
 def _regular_polygon_center(
@@ -274,89 +286,3 @@ def _regular_polygon_center(
     if return_cost:
         return best[1], best[0]
     return best[1]
-
-
-def fit_polygon_projective(
-    chain: np.ndarray,
-    n_sides: int,
-    homography: np.ndarray,
-    left: Line,
-    right: Line,
-    axis: Line,
-    *,
-    hint: np.ndarray | None = None,
-) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray] | None:
-    """Centre image of a polygonal peg's bottom face under full perspective.
-
-    The face is homography(c + sigma R(psi) unit n-gon) (see ``plane_homography``):
-    four numbers, fitted so that both side lines touch the polygon and the polygon's
-    boundary between its two touching corners, on the lower side, explains the visible
-    bottom outline ``chain`` (N, 2) [px] (robust loss). ``hint``: a previous solution
-    to start from; otherwise (or when it fails) six rotations are tried briefly and the
-    best one is refined. Returns (centre (2,), (left corner, right corner)) [px] and the
-    solution (4,), or None when the fit does not explain the silhouette."""
-    from scipy.optimize import least_squares
-
-    if len(chain) > PROJECTIVE_MAX_POINTS:
-        chain = chain[np.linspace(0, len(chain) - 1, PROJECTIVE_MAX_POINTS).round().astype(int)]
-    unit = unit_polygon(n_sides)
-    nl = np.array([-left.direction[1], left.direction[0]])
-    nr = np.array([-right.direction[1], right.direction[0]])
-    nl = nl * np.sign((right.point - left.point) @ nl)  # both normals point inwards
-    nr = nr * np.sign((left.point - right.point) @ nr)
-
-    def polygon(x: np.ndarray) -> np.ndarray:
-        cu, cv, sig, psi = x
-        c, s = np.cos(psi), np.sin(psi)
-        return apply_homography(homography, sig * unit @ np.array([[c, s], [-s, c]]) + [cu, cv])
-
-    def lower_arc(q: np.ndarray) -> tuple[np.ndarray, float, float]:
-        dl, dr = (q - left.point) @ nl, (q - right.point) @ nr
-        il, ir = int(np.argmin(dl)), int(np.argmin(dr))
-        n = len(q)
-        a1 = q[np.arange(il, il + (ir - il) % n + 1) % n]
-        a2 = q[np.arange(ir, ir + (il - ir) % n + 1) % n]
-        # left corner first
-        lower = a1 if (a1 @ axis.direction).mean() >= (a2 @ axis.direction).mean() else a2[::-1]
-        return lower, dl[il], dr[ir]
-
-    def resid(x: np.ndarray) -> np.ndarray:
-        arc, dl, dr = lower_arc(polygon(x))
-        d = polyline_distance(chain, arc) / CONTOUR_SIGMA_PX
-        return np.concatenate([d, [dl / 0.3, dr / 0.3]])
-
-    def accept(x: np.ndarray) -> bool:
-        arc, dl, dr = lower_arc(polygon(x))
-        return (
-            max(abs(dl), abs(dr)) <= PROJECTIVE_TOUCH_PX
-            and np.median(polyline_distance(chain, arc)) <= PROJECTIVE_SPREAD_PX
-        )
-
-    def fit(x0: np.ndarray, nfev: int):
-        try:
-            return least_squares(
-                resid, x0, loss="soft_l1", f_scale=3.0, max_nfev=nfev, xtol=1e-5, ftol=1e-5
-            )
-        except ValueError:
-            return None
-
-    # warm start: a few damped Gauss-Newton steps from the last frame's solution
-    x = refine_robust(resid, np.asarray(hint, float)) if hint is not None else None
-    if x is None or not accept(x):
-        c0 = apply_homography(np.linalg.inv(homography), chain.mean(axis=0)[None])[0]
-        width = abs((right.point - left.point) @ nl)
-        tries = []
-        for psi0 in np.linspace(0, 2 * np.pi / n_sides, 6, endpoint=False):
-            x0 = np.array([c0[0], c0[1], 1.0, psi0])
-            x0[2] = width / max(float(np.ptp(polygon(x0) @ nl)), 1e-9)  # scale: the sides' gap
-            r = fit(x0, 12)
-            if r is not None:
-                tries.append(r)
-        if not tries:
-            return None
-        best = fit(min(tries, key=lambda r: r.cost).x, 60)
-        if best is None or not accept(best.x):
-            return None
-        x = best.x
-    arc, _, _ = lower_arc(polygon(x))
-    return apply_homography(homography, x[None, :2])[0], (arc[0], arc[-1]), x.copy()

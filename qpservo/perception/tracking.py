@@ -31,6 +31,7 @@ from qpservo.perception.segmentation import (
     SegmentationError,
     contours_of,
     learned_masks,
+    object_mask,
     segment_object,
 )
 from qpservo.perception.semantic import (
@@ -64,6 +65,10 @@ class TrackState:
     fb_error_px: float = float("nan")
     n_support: int = 0
     message: str = ""
+
+
+#: an object's LK step in one view: its prediction (2,) [px] (None: lost) and its state
+_Step = tuple[np.ndarray | None, TrackState]
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -175,20 +180,33 @@ def measure_semantic(
         if memo is not None:
             memo["face"] = geo.face
         return geo.points["peg_bottom_center"]
-    m = segment_object(img, "hole", st, raw=rw.get("hole"))
+    horizon = None if plane is None else _shifted_line(plane.horizon, off)
+    return _hole_center(img, task, raw=rw, horizon=horizon) + off
+
+
+def _hole_center(img: np.ndarray, task: Any, *, raw: dict, horizon: np.ndarray | None):
+    """The hole's top centre (2,) [px] in the window ``img`` (``raw``: the learned masks
+    cropped to it, ``horizon``: in its coordinates); raises like ``measure_semantic``."""
+    st = task.perception
     try:
-        peg = segment_object(img, "peg", st, raw=rw.get("peg")).mask
+        peg = object_mask(img, "peg", st, raw=raw.get("peg"))
     except SegmentationError:
         peg = None
+    # the fixture's mask and rim; its outer outline is not read here, nor its rim when the
+    # peg is in the window (``hole_points`` then takes the rim from the mask and the peg's)
+    occluded = peg is not None and bool(peg.any())
+    m = segment_object(
+        img, "hole", st, raw=raw.get("hole"), refine_outer=False, refine_inner=not occluded
+    )
     pts = hole_points(
         m.inner,
         task.hole.shape,
         occluder=peg,
         mask=m.mask,
         occlusion_margin_px=st.occlusion_margin_px,
-        horizon=None if plane is None else _shifted_line(plane.horizon, off),
+        horizon=horizon,
     )
-    return pts["hole_top_center"] + off
+    return pts["hole_top_center"]
 
 
 def _shifted_line(line: np.ndarray | None, off: np.ndarray) -> np.ndarray | None:
@@ -212,7 +230,7 @@ def start_plane(
     if rim is None:
         return None
     try:
-        peg = segment_object(image, "peg", task.perception, raw=(raw or {}).get("peg")).mask
+        peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))
     except SegmentationError:
         peg = None
     try:
@@ -287,10 +305,10 @@ class StereoTracker:
 
     def _roi_size(self, image: np.ndarray, obj: str, uv: np.ndarray, view: str) -> int:
         try:
-            m = segment_object(image, obj, self.settings, raw=(self._raw[view] or {}).get(obj))
+            mask = object_mask(image, obj, self.settings, raw=(self._raw[view] or {}).get(obj))
         except SegmentationError:
             return max(image.shape[:2])
-        c, _ = contours_of(m.mask)
+        c, _ = contours_of(mask)
         ext = np.abs(c - uv).max() if len(c) else max(image.shape[:2])
         return int(ext + ROI_MARGIN_PX)
 
@@ -302,16 +320,33 @@ class StereoTracker:
         for v in VIEWS:
             gray = to_gray(images[v])
             self._raw[v] = learned_masks(images[v], self.settings)
-            out[v] = {o: self._update_one(v, o, images[v], gray) for o in OBJECTS}
+            steps = self._lk_steps(v, gray)
+            out[v] = {o: self._update_one(v, o, images[v], steps[o]) for o in OBJECTS}
             self.prev[v] = gray
         self.frames += 1
         self.last = out
         return out
 
-    def _lk_step(self, v: str, o: str, gray: np.ndarray) -> tuple[np.ndarray | None, TrackState]:
-        """LK prediction of the point; None when lost."""
-        pts = np.vstack([self.uv[v][o][None], self.support[v][o]])
-        new, ok, fb = self.lk.track(self.prev[v], gray, pts)
+    def _lk_steps(self, v: str, gray: np.ndarray) -> dict[str, _Step]:
+        """Every object's LK prediction in view ``v`` (``_lk_step``), from one LK pass each
+        way over all their points: LK tracks each point on its own, so a point's result
+        does not depend on the others tracked with it, and the two image pyramids are
+        built once a frame instead of once an object."""
+        sets = [np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS]
+        new, ok, fb = self.lk.track(self.prev[v], gray, np.vstack(sets))
+        out, i = {}, 0
+        for o, pts in zip(OBJECTS, sets, strict=True):
+            j = i + len(pts)
+            out[o] = self._lk_step(v, o, pts, (new[i:j], ok[i:j], fb[i:j]))
+            i = j
+        return out
+
+    def _lk_step(
+        self, v: str, o: str, pts: np.ndarray, tracked: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> _Step:
+        """LK prediction of the point from its LK result ``tracked`` (``LKTracker.track``
+        of ``pts``, the point then its supporting points); None when lost."""
+        new, ok, fb = tracked
         n_sup = int(ok[1:].sum())
         # keep the supporting points that passed (drop the others)
         self.support[v][o] = new[1:][ok[1:]]
@@ -358,15 +393,16 @@ class StereoTracker:
 
     def peg_face(self, view: str) -> np.ndarray | None:
         """The peg's bottom-face fit (4,) of the last frame in ``view`` (in its plane's
-        frame, ``peg_polygon.fit_polygon_projective``), or None when that frame did not
+        frame, ``peg_projective.fit_polygon_projective``), or None when that frame did not
         measure it (see ``qpservo.perception.yaw``)."""
         memo = self._memo[view]["peg"]
         if memo.get("frame") != self.frames - 1:
             return None
         return memo.get("face")
 
-    def _update_one(self, v: str, o: str, image: np.ndarray, gray: np.ndarray) -> TrackState:
-        pred, state = self._lk_step(v, o, gray)
+    def _update_one(self, v: str, o: str, image: np.ndarray, step: _Step) -> TrackState:
+        """One object's update in one view from its LK step (``_lk_steps``)."""
+        pred, state = step
         if self.mode == "reanchor":
             gate = self.hole_gate
             if o == "hole" and gate is not None and not gate(v, self.uv[v][o].copy(), pred):
