@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from qpservo.control import laws
+from qpservo.control import feedforward, laws
 from qpservo.control.goal import Goal
 from qpservo.control.record import TickRecord
 from qpservo.model.camera import SIDES
@@ -306,7 +306,7 @@ class StereoServo:
             yp = dict(zip(SIDES, vs.y_peg, strict=True))
             v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, gain=s.gain, mask=goal.mask)
         if goal.feedforward_m_s is not None:
-            ff = np.asarray(goal.feedforward_m_s, float)
+            ff = self._feedforward(goal, vs)
             nff = np.linalg.norm(ff)
             if nff > 0:
                 a = ff / nff
@@ -320,6 +320,19 @@ class StereoServo:
         if kin.J is None:
             return laws.joint_velocity(v, kin.J_p, kin.J_w)
         return laws.held_joint_velocity(v, kin.J)
+
+    def _feedforward(self, goal: Goal, vs: ViewStack) -> np.ndarray:
+        """The goal's feed-forward (3,) [m/s], turned (``feedforward.image_neutral``) so that
+        the image rows the goal servoes (its mask's non-zero entries) do not see it."""
+        ff = np.asarray(goal.feedforward_m_s, float)
+        tilt = self.settings.insertion_feedforward_tilt_max_rad
+        if tilt <= 0.0 or goal.mask is None:
+            return ff
+        keep = np.array([np.asarray(goal.mask.get(k, (1.0, 1.0))) > 0 for k in SIDES]).reshape(-1)
+        if not keep.any():
+            return ff
+        J = np.asarray(vs.D_over_z).reshape(-1, 3)[keep]
+        return feedforward.image_neutral(ff, J, max_tilt_rad=tilt)
 
     def _gain(self, cams: _Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``K`` (2, 2): ``gain I`` for the Gauss-Newton metric, else fixed at the first tick."""

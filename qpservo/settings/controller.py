@@ -168,6 +168,15 @@ class ControllerSettings(Section):
         description="where insertion_depth_m is counted from: the insertion's start, or the "
         "rim (where the peg point's image first reaches the hole point's v in both views)",
     )
+    insertion_feedforward_tilt_max_rad: float = Field(
+        default=0.1,
+        ge=0,
+        lt=1.5,
+        description="above the rim, turn the descent's feed-forward by up to this angle "
+        "[rad] so that the servoed u rows do not see it (it follows the line where both u "
+        "stay put, from the law's interaction matrices: qpservo.control.feedforward); "
+        "0: descend along insertion_axis and let the u servo catch up",
+    )
     insertion_below_rim: Literal["axis", "servo_u"] = Field(
         default="axis",
         description="below the rim: 'axis' descends along insertion_axis alone (the arm's "
