@@ -146,14 +146,56 @@ def hole_points(
     round opening's centre is then the pole of that line, exact under perspective (without
     it, the ellipse's centre, a few tenths of a pixel below the true centre's image).
     Raises SemanticError when the opening is not visible enough.
-    """
-    if mask is not None and occluder is not None and occluder.any():
-        # the peg may cut the red ring: close it with the peg's pixels, whose rim points
-        # then count as occluded
-        from qpservo.perception.segmentation import contours_of, largest_component
 
-        both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
-        _, inner = contours_of(both)
+    The opening closed with the peg's pixels is traced on the pixel grid (no sub-pixel
+    edge); when that trace fails the polygon test although the peg does not reach the
+    fixture's mask (it cannot occlude the rim), the given ``inner`` contours are measured
+    instead.
+    """
+
+    def measure(contours: list[np.ndarray]) -> dict[str, np.ndarray]:
+        return _opening_points(
+            contours,
+            shape,
+            occluder=occluder,
+            occlusion_margin_px=occlusion_margin_px,
+            min_visible=min_visible,
+            horizon=horizon,
+        )
+
+    if mask is None or occluder is None or not occluder.any():
+        return measure(inner)
+    # the peg may cut the red ring: close it with the peg's pixels, whose rim points
+    # then count as occluded
+    from qpservo.perception.segmentation import contours_of, largest_component
+
+    both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
+    _, closed = contours_of(both)
+    try:
+        return measure(closed)
+    except SemanticError:
+        if not inner or _touches(occluder, mask, occlusion_margin_px):
+            raise
+        return measure(inner)
+
+
+def _touches(occluder: np.ndarray, mask: np.ndarray, margin_px: int) -> bool:
+    """Whether the occluder (H, W) bool comes within ``margin_px`` + 1 of the mask (H, W)."""
+    k = 2 * margin_px + 3
+    near = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    return bool(np.any(near & mask))
+
+
+def _opening_points(
+    inner: list[np.ndarray],
+    shape: str,
+    *,
+    occluder: np.ndarray | None,
+    occlusion_margin_px: int,
+    min_visible: float,
+    horizon: np.ndarray | None,
+) -> dict[str, np.ndarray]:
+    """:func:`hole_points` on given inner contours (largest first)."""
     if not inner or len(inner[0]) < 12:
         raise SemanticError(
             "hole fixture mask has no inner contour (the opening is not visible, or the "
