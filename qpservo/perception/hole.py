@@ -30,6 +30,7 @@ from qpservo.perception.geometry import (
     unit_polygon,
 )
 from qpservo.perception.points import SemanticError
+from qpservo.perception.segmentation import contours_of, largest_component
 
 
 @dataclass(frozen=True)
@@ -148,9 +149,10 @@ def hole_points(
     Raises SemanticError when the opening is not visible enough.
 
     The opening closed with the peg's pixels is traced on the pixel grid (no sub-pixel
-    edge); when that trace fails the polygon test although the peg does not reach the
+    edge). When that trace fails (e.g. the polygon test) while the peg does not reach the
     fixture's mask (it cannot occlude the rim), the given ``inner`` contours are measured
-    instead.
+    instead, then the rim of the mask opened by a 5 px disc (:func:`despurred_rim`: a few
+    stray red pixels inside the opening cost the polygon test a corner).
     """
 
     def measure(contours: list[np.ndarray]) -> dict[str, np.ndarray]:
@@ -163,20 +165,39 @@ def hole_points(
             horizon=horizon,
         )
 
-    if mask is None or occluder is None or not occluder.any():
+    if mask is None:
         return measure(inner)
-    # the peg may cut the red ring: close it with the peg's pixels, whose rim points
-    # then count as occluded
-    from qpservo.perception.segmentation import contours_of, largest_component
-
-    both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
-    _, closed = contours_of(both)
+    occluded = occluder is not None and bool(occluder.any())
+    first = inner
+    if occluded:
+        # the peg may cut the red ring: close it with the peg's pixels, whose rim points
+        # then count as occluded
+        both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
+        first = contours_of(both)[1]
     try:
-        return measure(closed)
-    except SemanticError:
-        if not inner or _touches(occluder, mask, occlusion_margin_px):
+        return measure(first)
+    except SemanticError as exc:
+        if occluder is not None and occluded and _touches(occluder, mask, occlusion_margin_px):
             raise
-        return measure(inner)
+        for fallback in (lambda: inner if occluded else [], lambda: despurred_rim(mask)):
+            contours = fallback()
+            if contours:
+                try:
+                    return measure(contours)
+                except SemanticError:
+                    pass
+        raise exc
+
+
+def despurred_rim(mask: np.ndarray, *, disc_px: int = 5) -> list[np.ndarray]:
+    """Inner contours (largest first, each (M, 2) [px], pixel trace) of the fixture's mask
+    (H, W) bool opened by a ``disc_px`` disc: red protrusions thinner than the disc into
+    the opening are gone; a convex opening's corners are kept (the red side of each is a
+    reflex corner, which an opening keeps)."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (disc_px, disc_px))
+    opened = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, disc)
+    comp, _ = largest_component(opened * 255)
+    return contours_of(comp)[1]
 
 
 def _touches(occluder: np.ndarray, mask: np.ndarray, margin_px: int) -> bool:
