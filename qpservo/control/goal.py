@@ -29,6 +29,9 @@ class Goal:
     yaw_rad: float | None = None
     #: the phase holds the yaw whatever is measured (insertion below the rim)
     hold_yaw: bool = False
+    #: per view, the image coordinates (u, v flags) the feed-forward must leave unchanged
+    #: (``qpservo.control.feedforward``); None: those the mask servoes
+    neutral: Mapping[str, np.ndarray] | None = None
 
     @classmethod
     def with_relations(cls, y_star: Mapping[str, np.ndarray], compiled: Any, **kw) -> Goal:

@@ -323,12 +323,13 @@ class StereoServo:
 
     def _feedforward(self, goal: Goal, vs: ViewStack) -> np.ndarray:
         """The goal's feed-forward (3,) [m/s], turned (``feedforward.image_neutral``) so that
-        the image rows the goal servoes (its mask's non-zero entries) do not see it."""
+        the image rows of ``goal.neutral`` (default: those its mask servoes) do not see it."""
         ff = np.asarray(goal.feedforward_m_s, float)
         tilt = self.settings.insertion_feedforward_tilt_max_rad
-        if tilt <= 0.0 or goal.mask is None:
+        rows = goal.neutral if goal.neutral is not None else goal.mask
+        if tilt <= 0.0 or rows is None:
             return ff
-        keep = np.array([np.asarray(goal.mask.get(k, (1.0, 1.0))) > 0 for k in SIDES]).reshape(-1)
+        keep = np.array([np.asarray(rows.get(k, (1.0, 1.0))) > 0 for k in SIDES]).reshape(-1)
         if not keep.any():
             return ff
         J = np.asarray(vs.D_over_z).reshape(-1, 3)[keep]

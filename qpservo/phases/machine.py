@@ -97,6 +97,7 @@ class PhaseMachine:
         self._p_start: np.ndarray | None = None
         self._p_rim: np.ndarray | None = None
         self._p_hist: list[tuple[float, np.ndarray]] = []
+        self._frozen = False  # insertion: u no longer servoed above the rim
         self.history: list[str] = []
         #: (phase name, time [s], why) of every completed phase, in order
         self.completions: list[tuple[str, float, str]] = []
@@ -248,7 +249,9 @@ class PhaseMachine:
             axis = np.asarray(s.insertion_axis, float)
             axis = axis / np.linalg.norm(axis)
             below_rim = self._p_rim is not None and s.insertion_below_rim == "axis"
-            mask = np.array([0.0, 0.0]) if below_rim else np.array([1.0, 0.0])
+            u = np.array([1.0, 0.0])
+            frozen = not below_rim and self._u_frozen(y_peg, y_hole)
+            mask = np.array([0.0, 0.0]) if below_rim or frozen else u
             y_star = {k: np.array([y_hole[k][0], y_peg[k][1]]) for k in SIDES}
             return Goal(
                 y_star,
@@ -258,8 +261,17 @@ class PhaseMachine:
                 feedforward_m_s=s.insertion_speed_m_s * axis,
                 name=spec.name,
                 hold_yaw=self._p_rim is not None,  # the bottom edges go out of sight
+                neutral={k: u for k in SIDES} if frozen else None,
             )
         return Goal(y_star, spec.A, spec.b, name=spec.name)
+
+    def _u_frozen(self, y_peg, y_hole) -> bool:
+        """Whether insertion has stopped servoing u above the rim: the peg point came within
+        ``insertion_u_freeze_px`` above the hole point in both views (latched)."""
+        freeze = self.settings.insertion_u_freeze_px
+        if not self._frozen and freeze > 0:
+            self._frozen = all(y_hole[k][1] - y_peg[k][1] < freeze for k in SIDES)
+        return self._frozen
 
     def _enter(self, index: int, t: float, p: np.ndarray) -> None:
         self.index = index
@@ -270,6 +282,7 @@ class PhaseMachine:
         self._p_start = np.asarray(p, float).copy()
         self._p_rim = None
         self._p_hist = []
+        self._frozen = False
 
     def _complete(self, t: float, p: np.ndarray, why: str) -> None:
         self.status.events.append(f"{t:.3f}s {self.phase.name} done ({why})")

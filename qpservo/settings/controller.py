@@ -177,6 +177,15 @@ class ControllerSettings(Section):
         "stay put, from the law's interaction matrices: qpservo.control.feedforward); "
         "0: descend along insertion_axis and let the u servo catch up",
     )
+    insertion_u_freeze_px: float = Field(
+        default=0.0,
+        ge=0,
+        description="above the rim, stop servoing u once the peg point is less than this "
+        "many px above the hole point in both views, and descend on along the line where "
+        "both u stay put (needs insertion_feedforward_tilt_max_rad > 0): the lateral "
+        "offset is then the one measured higher up, where the peg's bottom edges are not "
+        "seen against the opening; 0: servo u down to the rim",
+    )
     insertion_below_rim: Literal["axis", "servo_u"] = Field(
         default="axis",
         description="below the rim: 'axis' descends along insertion_axis alone (the arm's "

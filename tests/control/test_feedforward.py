@@ -92,3 +92,25 @@ def test_insertion_tick_descends_without_moving_the_servoed_u(tilt_max):
         assert du.max() < 0.05
     else:
         assert du.max() > 0.2  # along the axis both u drift: the servo would lag behind
+
+
+@pytest.mark.skipif(not URDF.is_file(), reason="sim/assets/ur3e.urdf not in the tree")
+@pytest.mark.parametrize("neutral", [False, True])
+def test_frozen_u_keeps_the_descent_on_the_u_line_through_the_goals_neutral_rows(neutral):
+    true_model, model, hole, Mt, _ = ur3e_loop.scene(URDF, seed=5)
+    q = ur3e_loop.Q0.copy()
+    s = ControllerSettings(law="calibrated", yaw_servo=False)
+    servo = StereoServo(model, Mt["left"], Mt["right"], s, M_true=Mt)
+    p = model.point(q)
+    y = {k: project(Mt[k], p) for k in SIDES}
+    yh = {k: project(Mt[k], hole) for k in SIDES}
+    goal = Goal(
+        {k: y[k] + np.array([2.0, 0.0]) for k in SIDES},  # an error the zero mask ignores
+        mask={k: np.zeros(2) for k in SIDES},
+        feedforward_m_s=FF,
+        neutral={k: np.array([1.0, 0.0]) for k in SIDES} if neutral else None,
+    )
+    qd, rec = servo.tick(q, y, yh, goal, 1 / 30)
+    p_dot = (model.point(q + 1e-4 * qd) - p) / 1e-4
+    du = np.abs(_u_rows(Mt, p) @ p_dot)
+    assert (du.max() < 0.05) if neutral else (du.max() > 0.2)

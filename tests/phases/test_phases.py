@@ -171,3 +171,30 @@ def test_insertion_stops_servoing_u_below_the_rim_unless_told(below_rim):
     expected = 0.0 if below_rim == "axis" else 1.0
     assert g.mask["left"][0] == expected and g.mask["right"][0] == expected
     np.testing.assert_allclose(g.feedforward_m_s, [0, 0, -settings.insertion_speed_m_s])
+
+
+def test_insertion_freezes_u_near_the_rim_and_keeps_the_descent_image_neutral():
+    settings = ControllerSettings(insertion_depth_m=0.05, insertion_u_freeze_px=10.0)
+    m = PhaseMachine([spec("insertion", "insertion", "|u_peg - u_hole| < 3")], settings)
+    p = np.array([0.0, 0.0, 0.10])
+    v_hole = {k: float(HOLE[k][1]) for k in HOLE}
+
+    def at(dv_left, dv_right):  # the peg point this many px above the hole point
+        return {
+            "left": np.array([301.0, v_hole["left"] - dv_left]),
+            "right": np.array([339.0, v_hole["right"] - dv_right]),
+        }
+
+    g = m.step(0.0, p, at(30.0, 30.0), HOLE)
+    assert g.mask["left"][0] == 1.0 and g.neutral is None  # far above: servo u
+    g = m.step(0.1, p, at(8.0, 12.0), HOLE)  # within 10 px in one view only
+    assert g.mask["left"][0] == 1.0 and g.neutral is None
+    g = m.step(0.2, p, at(8.0, 9.0), HOLE)  # within 10 px in both: u frozen
+    assert g.mask["left"][0] == 0.0 and g.mask["right"][0] == 0.0
+    assert g.neutral["left"][0] == 1.0 and g.neutral["right"][0] == 1.0
+    assert not g.hold_yaw  # still above the rim
+    g = m.step(0.3, p, at(11.0, 11.0), HOLE)  # a flicker back above does not unfreeze
+    assert g.mask["left"][0] == 0.0 and g.neutral is not None
+    m.step(0.4, p - [0, 0, 0.001], at(-1.0, -1.0), HOLE)  # the rim
+    g = m.step(0.5, p - [0, 0, 0.002], at(-2.0, -2.0), HOLE)
+    assert g.neutral is None and g.mask["left"][0] == 0.0  # below it: the axis itself
