@@ -21,7 +21,11 @@
   stay constant only along a line 1-3 deg off the hole's axis, which would drag the peg
   into the wall. It ends after ``insertion_depth_m`` of descent (kinematic point) or when
   the descent stalls. Below the rim the goal also holds the yaw (``Goal.hold_yaw``): the
-  peg's bottom edges, from which the yaw is measured, go out of sight.
+  peg's bottom edges, from which the yaw is measured, go out of sight. Above the rim the
+  servo turns the descent's feed-forward onto the line where both ``u`` stay put
+  (``qpservo.control.feedforward``), so the ``u`` servo has no ramp to lag behind; with
+  ``insertion_u_freeze_px`` the ``u`` servo stops that many px above the hole point (both
+  views) and the descent goes on along that line (``Goal.neutral``).
 * **release** has no motion; it ends at once (the caller opens the gripper).
 
 Example::
