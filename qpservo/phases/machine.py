@@ -20,8 +20,9 @@
   the ``u`` servo stops with ``insertion_below_rim: axis`` (the default): both views' ``u``
   stay constant only along a line 1-3 deg off the hole's axis, which would drag the peg
   into the wall. It ends after ``insertion_depth_m`` of descent (kinematic point) or when
-  the descent stalls. Below the rim the goal also holds the yaw (``Goal.hold_yaw``): the
-  peg's bottom edges, from which the yaw is measured, go out of sight. Above the rim the
+  the descent stalls. Below the rim, and from ``insertion_yaw_hold_px`` above the hole
+  point on, the goal also holds the yaw (``Goal.hold_yaw``): the peg's bottom edges, from
+  which the yaw is measured, are seen against the opening, then go out of sight. Above the rim the
   servo turns the descent's feed-forward onto the line where both ``u`` stay put
   (``qpservo.control.feedforward``), so the ``u`` servo has no ramp to lag behind; with
   ``insertion_u_freeze_px`` the ``u`` servo stops that many px above the hole point (both
@@ -102,6 +103,7 @@ class PhaseMachine:
         self._p_rim: np.ndarray | None = None
         self._p_hist: list[tuple[float, np.ndarray]] = []
         self._frozen = False  # insertion: u no longer servoed above the rim
+        self._yaw_hold = False  # insertion: the yaw held from here on
         self.history: list[str] = []
         #: (phase name, time [s], why) of every completed phase, in order
         self.completions: list[tuple[str, float, str]] = []
@@ -264,7 +266,7 @@ class PhaseMachine:
                 mask={k: mask for k in SIDES},
                 feedforward_m_s=s.insertion_speed_m_s * axis,
                 name=spec.name,
-                hold_yaw=self._p_rim is not None,  # the bottom edges go out of sight
+                hold_yaw=self._yaw_held(y_peg, y_hole),
                 neutral={k: u for k in SIDES} if frozen else None,
             )
         return Goal(y_star, spec.A, spec.b, name=spec.name)
@@ -277,6 +279,19 @@ class PhaseMachine:
             self._frozen = all(y_hole[k][1] - y_peg[k][1] < freeze for k in SIDES)
         return self._frozen
 
+    def _yaw_held(self, y_peg, y_hole) -> bool:
+        """Whether insertion holds the yaw: below the rim, or once the peg point came within
+        ``insertion_yaw_hold_px`` above the hole point in both views (latched): there the
+        bottom edges are seen against the opening and the image yaw is biased (up to 1 deg
+        on hexagon_tight trial 2)."""
+        band = self.settings.insertion_yaw_hold_px
+        if not self._yaw_hold and (
+            self._p_rim is not None
+            or (band > 0 and all(y_hole[k][1] - y_peg[k][1] < band for k in SIDES))
+        ):
+            self._yaw_hold = True
+        return self._yaw_hold
+
     def _enter(self, index: int, t: float, p: np.ndarray) -> None:
         self.index = index
         ph = self.phases[index]
@@ -287,6 +302,7 @@ class PhaseMachine:
         self._p_rim = None
         self._p_hist = []
         self._frozen = False
+        self._yaw_hold = False
 
     def _complete(self, t: float, p: np.ndarray, why: str) -> None:
         self.status.events.append(f"{t:.3f}s {self.phase.name} done ({why})")

@@ -186,6 +186,14 @@ class ControllerSettings(Section):
         "offset is then the one measured higher up, where the peg's bottom edges are not "
         "seen against the opening; 0: servo u down to the rim",
     )
+    insertion_yaw_hold_px: float = Field(
+        default=12.0,
+        ge=0,
+        description="insertion holds the yaw once the peg point is less than this many px "
+        "above the hole point in both views (and below the rim): there the peg's bottom "
+        "edges are seen against the opening and the image yaw is biased; 0: servo the yaw "
+        "down to the rim",
+    )
     insertion_below_rim: Literal["axis", "servo_u"] = Field(
         default="axis",
         description="below the rim: 'axis' descends along insertion_axis alone (the arm's "

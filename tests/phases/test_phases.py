@@ -192,9 +192,32 @@ def test_insertion_freezes_u_near_the_rim_and_keeps_the_descent_image_neutral():
     g = m.step(0.2, p, at(8.0, 9.0), HOLE)  # within 10 px in both: u frozen
     assert g.mask["left"][0] == 0.0 and g.mask["right"][0] == 0.0
     assert g.neutral["left"][0] == 1.0 and g.neutral["right"][0] == 1.0
-    assert not g.hold_yaw  # still above the rim
+    assert g.hold_yaw  # within the yaw band (12 px) too
     g = m.step(0.3, p, at(11.0, 11.0), HOLE)  # a flicker back above does not unfreeze
     assert g.mask["left"][0] == 0.0 and g.neutral is not None
     m.step(0.4, p - [0, 0, 0.001], at(-1.0, -1.0), HOLE)  # the rim
     g = m.step(0.5, p - [0, 0, 0.002], at(-2.0, -2.0), HOLE)
     assert g.neutral is None and g.mask["left"][0] == 0.0  # below it: the axis itself
+
+
+def test_insertion_holds_the_yaw_from_its_band_above_the_rim():
+    settings = ControllerSettings(insertion_depth_m=0.05, insertion_yaw_hold_px=12.0)
+    m = PhaseMachine([spec("insertion", "insertion", "|u_peg - u_hole| < 3")], settings)
+    p = np.array([0.0, 0.0, 0.10])
+
+    def at(dv_left, dv_right):  # the peg point this many px above the hole point
+        return {
+            "left": np.array([301.0, HOLE["left"][1] - dv_left]),
+            "right": np.array([339.0, HOLE["right"][1] - dv_right]),
+        }
+
+    assert not m.step(0.0, p, at(30.0, 30.0), HOLE).hold_yaw
+    assert not m.step(0.1, p, at(10.0, 14.0), HOLE).hold_yaw  # one view only
+    g = m.step(0.2, p, at(11.0, 11.5), HOLE)
+    assert g.hold_yaw and g.mask["left"][0] == 1.0  # the yaw held, u still servoed
+    assert m.step(0.3, p, at(13.0, 13.0), HOLE).hold_yaw  # latched
+    off = PhaseMachine(
+        [spec("insertion", "insertion", "|u_peg - u_hole| < 3")],
+        ControllerSettings(insertion_depth_m=0.05, insertion_yaw_hold_px=0.0),
+    )
+    assert not off.step(0.0, p, at(5.0, 5.0), HOLE).hold_yaw  # 0: servoed down to the rim
