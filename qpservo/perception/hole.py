@@ -30,6 +30,7 @@ from qpservo.perception.geometry import (
     unit_polygon,
 )
 from qpservo.perception.points import SemanticError
+from qpservo.perception.segmentation import contours_of, largest_component
 
 
 @dataclass(frozen=True)
@@ -146,14 +147,76 @@ def hole_points(
     round opening's centre is then the pole of that line, exact under perspective (without
     it, the ellipse's centre, a few tenths of a pixel below the true centre's image).
     Raises SemanticError when the opening is not visible enough.
+
+    The opening closed with the peg's pixels is traced on the pixel grid (no sub-pixel
+    edge). When that trace fails (e.g. the polygon test) while the peg does not reach the
+    fixture's mask (it cannot occlude the rim), the given ``inner`` contours are measured
+    instead, then the rim of the mask opened by a 5 px disc (:func:`despurred_rim`: a few
+    stray red pixels inside the opening cost the polygon test a corner).
     """
-    if mask is not None and occluder is not None and occluder.any():
+
+    def measure(contours: list[np.ndarray]) -> dict[str, np.ndarray]:
+        return _opening_points(
+            contours,
+            shape,
+            occluder=occluder,
+            occlusion_margin_px=occlusion_margin_px,
+            min_visible=min_visible,
+            horizon=horizon,
+        )
+
+    if mask is None:
+        return measure(inner)
+    occluded = occluder is not None and bool(occluder.any())
+    first = inner
+    if occluded:
         # the peg may cut the red ring: close it with the peg's pixels, whose rim points
         # then count as occluded
-        from qpservo.perception.segmentation import contours_of, largest_component
-
         both, _ = largest_component(((mask | occluder) * 255).astype(np.uint8))
-        _, inner = contours_of(both)
+        first = contours_of(both)[1]
+    try:
+        return measure(first)
+    except SemanticError as exc:
+        if occluder is not None and occluded and _touches(occluder, mask, occlusion_margin_px):
+            raise
+        for fallback in (lambda: inner if occluded else [], lambda: despurred_rim(mask)):
+            contours = fallback()
+            if contours:
+                try:
+                    return measure(contours)
+                except SemanticError:
+                    pass
+        raise exc
+
+
+def despurred_rim(mask: np.ndarray, *, disc_px: int = 5) -> list[np.ndarray]:
+    """Inner contours (largest first, each (M, 2) [px], pixel trace) of the fixture's mask
+    (H, W) bool opened by a ``disc_px`` disc: red protrusions thinner than the disc into
+    the opening are gone; a convex opening's corners are kept (the red side of each is a
+    reflex corner, which an opening keeps)."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (disc_px, disc_px))
+    opened = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, disc)
+    comp, _ = largest_component(opened * 255)
+    return contours_of(comp)[1]
+
+
+def _touches(occluder: np.ndarray, mask: np.ndarray, margin_px: int) -> bool:
+    """Whether the occluder (H, W) bool comes within ``margin_px`` + 1 of the mask (H, W)."""
+    k = 2 * margin_px + 3
+    near = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    return bool(np.any(near & mask))
+
+
+def _opening_points(
+    inner: list[np.ndarray],
+    shape: str,
+    *,
+    occluder: np.ndarray | None,
+    occlusion_margin_px: int,
+    min_visible: float,
+    horizon: np.ndarray | None,
+) -> dict[str, np.ndarray]:
+    """:func:`hole_points` on given inner contours (largest first)."""
     if not inner or len(inner[0]) < 12:
         raise SemanticError(
             "hole fixture mask has no inner contour (the opening is not visible, or the "

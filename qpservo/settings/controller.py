@@ -168,6 +168,32 @@ class ControllerSettings(Section):
         description="where insertion_depth_m is counted from: the insertion's start, or the "
         "rim (where the peg point's image first reaches the hole point's v in both views)",
     )
+    insertion_feedforward_tilt_max_rad: float = Field(
+        default=0.1,
+        ge=0,
+        lt=1.5,
+        description="above the rim, turn the descent's feed-forward by up to this angle "
+        "[rad] so that the servoed u rows do not see it (it follows the line where both u "
+        "stay put, from the law's interaction matrices: qpservo.control.feedforward); "
+        "0: descend along insertion_axis and let the u servo catch up",
+    )
+    insertion_u_freeze_px: float = Field(
+        default=0.0,
+        ge=0,
+        description="above the rim, stop servoing u once the peg point is less than this "
+        "many px above the hole point in both views, and descend on along the line where "
+        "both u stay put (needs insertion_feedforward_tilt_max_rad > 0): the lateral "
+        "offset is then the one measured higher up, where the peg's bottom edges are not "
+        "seen against the opening; 0: servo u down to the rim",
+    )
+    insertion_yaw_hold_px: float = Field(
+        default=12.0,
+        ge=0,
+        description="insertion holds the yaw once the peg point is less than this many px "
+        "above the hole point in both views (and below the rim): there the peg's bottom "
+        "edges are seen against the opening and the image yaw is biased; 0: servo the yaw "
+        "down to the rim",
+    )
     insertion_below_rim: Literal["axis", "servo_u"] = Field(
         default="axis",
         description="below the rim: 'axis' descends along insertion_axis alone (the arm's "
