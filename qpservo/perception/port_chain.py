@@ -33,6 +33,7 @@ import numpy as np
 
 from qpservo.control.eye_in_hand import RegionObservation, extreme_points
 from qpservo.features import Moments
+from qpservo.perception.port_angle import AngleRead, GreyAngle, aligned
 from qpservo.perception.port_segmentation import (
     ClassicalPortSegmenter,
     SegmentationFailed,
@@ -55,7 +56,9 @@ class ChainFrame:
     match scoring ``min_score``), lost (nothing segmented). ``mask`` (H, W) bool: what
     the segmenter called port (None when lost); ``contours``: the matched contours
     ((K_i, 2) [px], outer first); ``score``: the match's (eq. 2); ``observation``: the
-    servo's measurement (None when rejected or lost); ``reason``: why, in words."""
+    servo's measurement (None when rejected or lost); ``reason``: why, in words;
+    ``angle``: the grey image's read of the angle (``perception.angle: grey``), None
+    when not read (mask features, no such stage, no match)."""
 
     status: str
     mask: np.ndarray | None
@@ -64,6 +67,7 @@ class ChainFrame:
     score: float | None = None
     reason: str = ""
     region: np.ndarray | None = field(default=None, repr=False)  # (H, W) bool region O
+    angle: AngleRead | None = None
 
 
 def make_segmenter(task: Any) -> Segmenter:
@@ -112,6 +116,7 @@ class PortChain:
         match: Any = None,
         soft: bool = False,
         exposure: str = "fixed",
+        angle: str = "match",
     ):
         if features not in ("mask", "matched"):
             raise ValueError(f"perception.features must be 'mask' or 'matched', got {features!r}")
@@ -126,6 +131,10 @@ class PortChain:
         if exposure not in ("fixed", "taught"):
             raise ValueError(f"perception.exposure must be 'fixed' or 'taught', got {exposure!r}")
         self.exposure = exposure
+        if angle not in ("match", "grey"):
+            raise ValueError(f"perception.angle must be 'match' or 'grey', got {angle!r}")
+        self.angle = angle if features == "matched" else "match"
+        self._grey: GreyAngle | None = None
         self._bright: float | None = None  # the taught view's 99th-percentile brightness
         self._since_verify = 0
         self._soft_angle: SoftAngle | None = None
@@ -141,6 +150,7 @@ class PortChain:
             match=p.match,
             soft=p.soft,
             exposure=p.exposure,
+            angle=p.angle,
         )
 
     # ---------------------------------------------------------------- segmentation
@@ -173,6 +183,7 @@ class PortChain:
         if mask is None:
             raise SegmentationFailed(f"the taught view: {why}")
         self._soft_angle = None
+        self._grey = None
         if self.features == "matched":
             cov = soft if soft is not None and not self.soft else mask
             sr = tuple(self.match.scale_range)
@@ -189,6 +200,8 @@ class PortChain:
             m = self.match
             opts = {"min_score": m.min_score, "polarity": m.polarity}
             self._soft_angle = SoftAngle(soft, self._last, scale_range=m.scale_range, options=opts)
+        if self.angle == "grey" and self._last is not None and frame.region is not None:
+            self._grey = GreyAngle(rgb, self._last, frame.region)
         self._last = None  # the episode's first frame is a cold search
         return frame
 
@@ -199,7 +212,7 @@ class PortChain:
         rgb = self._expose(rgb)
         mask, soft, why = self._segment(rgb)
         if self.features == "matched" and self.match.on == "image":
-            return self._matched(mask, rgb, depth, K)
+            return self._matched(mask, rgb, depth, K, rgb=rgb)
         if mask is None:
             return ChainFrame("lost", None, None, reason=why)
         if self.features == "mask":
@@ -210,7 +223,7 @@ class PortChain:
             return ChainFrame("mask", mask, obs, region=mask)
         cov = mask if self.soft or soft is None else soft
         img = np.round(255.0 * cov).astype(np.uint8)
-        return self._matched(mask, img, depth, K, prob=soft if self.soft else None)
+        return self._matched(mask, img, depth, K, prob=soft if self.soft else None, rgb=rgb)
 
     def _expose(self, rgb: np.ndarray) -> np.ndarray:
         """``exposure: taught``: an under-exposed frame scaled so its 99th-percentile
@@ -231,7 +244,7 @@ class PortChain:
         x0, y0 = cols.min() - pad, rows.min() - pad
         return (float(x0), float(y0), float(cols.max() + pad - x0), float(rows.max() + pad - y0))
 
-    def _matched(self, mask, img, depth, K, *, prob=None) -> ChainFrame:
+    def _matched(self, mask, img, depth, K, *, prob=None, rgb=None) -> ChainFrame:
         assert self.model is not None, "teach() first: the template comes from the taught view"
         s = self.match
         opts = {"min_score": s.min_score, "polarity": s.polarity}
@@ -261,9 +274,22 @@ class PortChain:
                 seen, _ = self._soft_angle.correct(best, prob)
             except (np.linalg.LinAlgError, ShapeMatchError):
                 seen = best
+        seen, read = self._grey_angle(seen, best, rgb)
         try:
             obs, raster = match_observation(seen, depth, K, img.shape[:2])
         except ValueError as exc:
             return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
         self._last = best  # the hard match: the next frame's track starts there
-        return ChainFrame(status, mask, obs, seen.contour, best.score, region=raster)
+        return ChainFrame(status, mask, obs, seen.contour, best.score, region=raster, angle=read)
+
+    def _grey_angle(self, seen: Match, best: Match, rgb) -> tuple[Match, AngleRead | None]:
+        """``perception.angle: grey``: the grey image's angle against the taught view,
+        started at ``seen`` (the match, its angle from the probability when soft); when
+        resolved, the taught region at that angle on ``best``'s centroid and area (else
+        ``seen`` as it is, with the read)."""
+        if self._grey is None or rgb is None:
+            return seen, None
+        read = self._grey.read(rgb, seen)
+        if not read.ok:
+            return seen, read
+        return aligned(self._grey.taught, best, read.theta_deg), read

@@ -147,6 +147,13 @@ class PortPerceptionSettings(Section):
         "hinge's angle sticks), position and scale from the hard mask's match "
         "(qpservo.perception.port_soft)",
     )
+    angle: Literal["match", "grey"] = Field(
+        "grey",
+        description="features matched: grey -- the angle refined by aligning the taught "
+        "view's grey patch to the frame (qpservo.perception.port_angle; the hinge's edges "
+        "at sub-pixel precision, where a mask's are not); match -- the template's angle "
+        "(from the probability when soft)",
+    )
     exposure: Literal["fixed", "taught"] = Field(
         "taught",
         description="taught: an under-exposed frame is brightened (a camera's auto gain) so "
