@@ -141,6 +141,11 @@ class PortChain:
         self.model: ShapeModel | None = None
         self._last: Match | None = None
 
+    @property
+    def reads_angle(self) -> bool:
+        """Whether frames carry the grey image's angle read (taught, ``angle: grey``)."""
+        return self._grey is not None
+
     @classmethod
     def from_task(cls, task: Any) -> PortChain:
         p = task.perception

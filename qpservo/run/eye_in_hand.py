@@ -11,8 +11,12 @@ plane from depth -> ``EyeInHandServo.tick`` (features, nominal twist, QP) -> com
 frame without a region (port not segmented, match rejected) commands zero velocity and
 is counted; more than ``perception.max_lost_frames`` in a row end the episode (a safe
 stop, with the reason). The loop ends when the feature errors have stayed settled for
-``success.dwell_s``, at ``success.max_time_s``, or at such a safe stop; every exit
-commands zero velocity before anything else.
+``success.dwell_s`` (then the depth and the angle are checked, ``qpservo.run.port_checks``:
+a failing check is a safe stop with the reason), at ``success.max_time_s``, or at such a
+safe stop. Every exit stops the arm as the stereo loop does (``qpservo.run.safety``:
+``stop_on_exit`` commands the stop and waits, bounded, for the joints to rest; its record
+is the report's ``stop``), and a watchdog checked before each clock tick stops the arm
+when no command was sent within ``SafetySettings.watchdog_timeout_s``.
 """
 
 from __future__ import annotations
@@ -27,7 +31,30 @@ from qpservo.control.eye_in_hand import EyeInHandServo, MomentGoal
 from qpservo.perception.port_chain import STATUSES, ChainFrame, PortChain
 from qpservo.perception.port_segmentation import SegmentationFailed, Segmenter
 from qpservo.run.convergence import OVERSHOOT_FLOOR, overshoot, settle_time
+from qpservo.run.port_checks import (
+    SAFE_STOPS,
+    DepthDisagrees,
+    PortLost,
+    SpeedExceeded,
+    YawUnresolved,
+    depth_disagreement_mm,
+    plane_distance_m,
+    yaw_verdict,
+)
+from qpservo.run.port_scoring import longest_lost_run, nanmin, safety_record
 from qpservo.run.report import REPORT_FIELDS, ReportWriter, percentiles_ms
+from qpservo.run.safety import SafetySettings, Terminated, Watchdog, stop_on_exit
+
+__all__ = [
+    "DepthDisagrees",
+    "PortEpisode",
+    "PortLost",
+    "SpeedExceeded",
+    "YawUnresolved",
+    "depth_disagreement_mm",
+    "plane_distance_m",
+    "port_report",
+]
 
 # feature errors below these count as settled (x_n, y_n, a_n in metres, angles in rad)
 SETTLED = {"x_n": 1e-4, "y_n": 1e-4, "a_n": 3e-4, "alpha": 2e-3, "t_x": 2e-3, "t_y": 2e-3}
@@ -82,6 +109,7 @@ class PortEpisode:
         scoring: Any = None,
         report: ReportWriter | None = None,
         frame_hook: Any = None,
+        safety: SafetySettings | None = None,
     ) -> None:
         self.task, self.robot, self.camera, self.clock = task, robot, camera, clock
         if (chain is None) == (segmenter is None):
@@ -97,6 +125,14 @@ class PortEpisode:
         self.last: tuple[np.ndarray, np.ndarray] | None = None
         self.desired: tuple[np.ndarray, np.ndarray] | None = None
         self.desired_frame: ChainFrame | None = None
+        self.safety = sf = safety or SafetySettings()
+        self.watchdog = Watchdog(
+            robot,
+            timeout_s=sf.watchdog_timeout_s,
+            deceleration_rad_s2=sf.stop_deceleration_rad_s2,
+            now=clock.now,
+        )
+        self._reads: list = []  # the settled frames' angle reads (the yaw check)
 
     def run(self) -> dict:
         t_wall = time.perf_counter()
@@ -122,16 +158,20 @@ class PortEpisode:
             reason = self._loop(K)
         except (SegmentationFailed, PortLost) as exc:
             reason, status = f"port lost: {exc}", "failed"
-        except (DepthDisagrees, SpeedExceeded) as exc:
+        except SAFE_STOPS as exc:
             reason, status = str(exc), "failed"
         except KeyboardInterrupt:
             reason, status = "interrupted", "interrupted"
             raise
+        except Terminated as exc:
+            reason, status = str(exc), "terminated"
+            raise
         except Exception as exc:
             reason, status = f"{type(exc).__name__}: {exc}", "crashed"
             raise
-        finally:
-            self.robot.command_joint_velocity(np.zeros(self.robot.dof))  # first, always
+        finally:  # first, always: the stop, waited for (bounded)
+            stop = stop_on_exit(self.robot, self.clock, reason, self.safety)
+            self.report.update(stop=stop, watchdog_trips_s=list(self.watchdog.trips))
             self._score(time.perf_counter() - t_wall, stopped=status != "ok")
             self.result = self.report.finish(status, reason)
         return self.result
@@ -151,25 +191,24 @@ class PortEpisode:
             frame = self.chain.observe(rgb, depth, K)
             t1 = time.perf_counter()
             if frame.observation is None:  # counted, never learned from: hold still
-                self.robot.command_joint_velocity(np.zeros(self.robot.dof))
-                qd_last = np.zeros(self.robot.dof)
+                qd_last = self._command(np.zeros(self.robot.dof))
                 self._record_lost(t, frame, t1 - t0, rgb)
                 lost_run += 1
                 settled_since = None
+                self._reads.clear()
                 if lost_run > self.max_lost:
                     raise PortLost(
                         f"safe stop after {lost_run} frames in a row without the port "
                         f"({frame.status}: {frame.reason})"
                     )
-                if self.clock.tick() > s.max_time_s:
+                if self._tick() > s.max_time_s:
                     return f"timeout ({s.max_time_s} s)"
                 continue
             lost_run = 0
             qd, rec = self.servo.tick(
                 self.robot.joint_positions(), frame.observation, goal, dt, qd_now=qd_last
             )
-            self.robot.command_joint_velocity(qd)
-            qd_last = np.asarray(qd, float)
+            qd_last = self._command(qd)
             self._record(t, rec, t1 - t0, time.perf_counter() - t0, frame)
             region = _region(frame)
             if self.first is None:
@@ -179,13 +218,37 @@ class PortEpisode:
                 self.frame_hook(t, rgb, frame, self.desired[1] if self.desired else None)
             ok = all(abs(v) <= SETTLED[k] for k, v in rec.errors.items())
             settled_since = (settled_since if settled_since is not None else t) if ok else None
+            self._reads = [*self._reads, frame.angle] if ok else []
             if settled_since is not None and t - settled_since >= s.dwell_s:
                 self._check_depth(frame)
+                self._check_yaw()
                 return "converged: feature errors settled"
             if rec.status == "failed":
                 return f"QP failed: {rec.solver_status}"
-            if self.clock.tick() > s.max_time_s:
+            if self._tick() > s.max_time_s:
                 return f"timeout ({s.max_time_s} s)"
+
+    def _command(self, qd: np.ndarray) -> np.ndarray:
+        """Send a joint velocity command (dof,) [rad/s] (feeds the watchdog); returns it."""
+        self.robot.command_joint_velocity(qd)
+        self.watchdog.feed()
+        return np.asarray(qd, float)
+
+    def _tick(self) -> float:
+        """The clock's tick, the watchdog checked first (never a period on a stale command)."""
+        self.watchdog.check()
+        return float(self.clock.tick())
+
+    def _check_yaw(self) -> None:
+        """At convergence, a keyed port whose angle the chain reads on the grey image
+        (``perception.angle: grey``): the settled frames' reads must resolve it, else
+        ``YawUnresolved`` (``qpservo.run.port_checks.yaw_verdict``)."""
+        goal = self.goal
+        if goal is None or not goal.alpha_observable or not self.chain.reads_angle:
+            return
+        why = yaw_verdict(self._reads, bound_deg=float(self.task.success.yaw_deg))
+        if why is not None:
+            raise YawUnresolved(f"safe stop: the image features settled but {why}")
 
     def _check_depth(self, frame: ChainFrame) -> None:
         """At convergence: the depth image's distance to the port plane against the
@@ -318,10 +381,16 @@ class PortEpisode:
                 "segmenter": type(self.chain.segmenter).__name__,
                 "frames": {k: L.perception.count(k) for k in STATUSES if k in L.perception},
                 "lost_or_rejected": sum(x in ("lost", "rejected") for x in L.perception),
-                "max_lost_run": _longest_run(L.perception),
-                "score_min": _nanmin(L.score),
+                "max_lost_run": longest_lost_run(L.perception),
+                "score_min": nanmin(L.score),
             },
-            safety=self._safety(),
+            safety=safety_record(
+                L.cam_pos,
+                L.qd_ratio,
+                dt_s=self.clock.control_period_s,
+                bound_m_s=float(self.task.controller.max_speed_m_s),
+                robot=self.robot,
+            ),
             tick_ms=percentiles_ms(L.tick_s),
             qp_ms=percentiles_ms(L.qp_s),
             perception_ms=percentiles_ms(L.perception_s),
@@ -329,75 +398,12 @@ class PortEpisode:
             wall_time_s=wall_s,
         )
 
-    def _safety(self) -> dict[str, Any]:
-        """Peak camera speed (from the true poses, over each control period) against
-        ``controller.max_speed_m_s`` and the peak measured joint speed over its bound;
-        ``contact_force_N`` when the world senses force (the wrist camera never touches)."""
-        L, dt = self.log, self.clock.control_period_s
-        bound = float(self.task.controller.max_speed_m_s)
-        p = np.asarray(L.cam_pos, float).reshape(-1, 3)
-        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt if len(p) > 1 else np.zeros(0)
-        peak = float(v.max()) if v.size else 0.0
-        jr = float(max(L.qd_ratio)) if L.qd_ratio else 0.0
-        force = getattr(self.robot, "contact_force_N", None)
-        return {
-            "peak_camera_speed_m_s": peak,
-            "camera_speed_bound_m_s": bound,
-            "peak_joint_speed_ratio": jr,
-            "contact_force_N": float(force()) if callable(force) else None,
-            # 5 % over the bound: one period's finite difference of a servoed arm's motion
-            "within_bounds": bool(peak <= 1.05 * bound and jr <= 1.0 + 1e-6),
-        }
-
-
-class PortLost(RuntimeError):
-    """Too many frames in a row without the port (the episode's safe stop)."""
-
-
-class SpeedExceeded(RuntimeError):
-    """The arm moves the camera faster than the guard allows (a safe stop)."""
-
-
-class DepthDisagrees(RuntimeError):
-    """The image features settled at a distance the depth image contradicts (a safe
-    stop: the chain cannot see through this image)."""
-
-
-def plane_distance_m(obs: Any) -> float | None:
-    """Distance [m] along the ray through the region's centroid to its fitted plane
-    ``1/Z = A x + B y + C`` (Z at the centroid), None without a plane."""
-    if obs.plane is None:
-        return None
-    A, B, C = obs.plane
-    inv = A * obs.moments.xg + B * obs.moments.yg + C
-    return 1.0 / inv if inv > 0 else None
-
-
-def depth_disagreement_mm(obs: Any, taught: Any) -> float | None:
-    """(Z now - Z taught) [mm] of :func:`plane_distance_m`: how far the depth image puts
-    the port from where it was taught once the image features say it is there."""
-    z, z0 = plane_distance_m(obs), plane_distance_m(taught)
-    return None if z is None or z0 is None else 1e3 * (z - z0)
-
 
 def _region(frame: ChainFrame) -> np.ndarray:
     """(H, W) bool region O of a frame (the mask, or the matched region's raster)."""
     r = frame.region if frame.region is not None else frame.mask
     assert r is not None
     return r
-
-
-def _longest_run(statuses: list[str]) -> int:
-    best = run = 0
-    for x in statuses:
-        run = run + 1 if x in ("lost", "rejected") else 0
-        best = max(best, run)
-    return best
-
-
-def _nanmin(x: list[float]) -> float | None:
-    a = np.asarray(x, float)
-    return float(np.nanmin(a)) if np.isfinite(a).any() else None
 
 
 def port_report(out_dir, **initial: Any) -> ReportWriter:
