@@ -2,7 +2,10 @@
 
 A tick that is infeasible is never hidden: the hard problem fails, the least-violating
 problem (a slack ``s >= 0`` on every *slackable* row, penalised by ``rho ||s||^2``) tells
-which rows cannot hold and by how much, and ``on_infeasible`` decides the command.
+which rows cannot hold and by how much, and ``on_infeasible`` decides the command. The
+least-violating command keeps the hard rows (speed, joint limits, holds) by construction:
+a solution that misses one beyond ``accuracy`` (an inaccurate solver) is scaled toward
+zero until it holds them, or the tick fails (zero) when zero does not hold them either.
 """
 
 from __future__ import annotations
@@ -144,10 +147,38 @@ def _least_violating(P, solver, sstat, t0, on_infeasible, slack_weight, accuracy
             ("<no least-violating solution: hard rows conflict>",),
             problem=P,
         )
-    qd = x2[:n]
     slack = np.zeros(m)
     slack[idx] = np.maximum(x2[n:], 0.0)
-    cmd = qd if on_infeasible != "stop" else np.zeros(n)
+    cmd, k = (np.zeros(n), 0.0) if on_infeasible == "stop" else _into_hard_rows(P, x2[:n], accuracy)
+    if k is None:
+        why = f"{sstat}; the least-violating command misses a hard row zero misses too"
+        z = np.zeros(n)
+        return QPResult(
+            z, "failed", dt, why, P.max_violation(z), slack, ("<hard rows>",), problem=P
+        )
+    if k < 1.0:
+        sstat = f"{sstat}; least-violating command scaled by {k:.3g} into the hard rows"
     viol = P.violations(cmd)
     violated = tuple(P.labels[i] for i in np.flatnonzero(viol > accuracy))
     return QPResult(cmd, "infeasible", dt, sstat, P.max_violation(cmd), slack, violated, problem=P)
+
+
+def _into_hard_rows(P: QPProblem, x: np.ndarray, accuracy: float):
+    """(k x, k) with the largest ``k`` in [0, 1] for which ``k x`` keeps every hard row
+    (non-slackable inequalities, bounds, equalities) within ``accuracy``; (x, None) when
+    there is no such ``k``. Each row reads ``a k <= c``."""
+    hard = ~P.slackable
+    a = np.concatenate([P.G[hard] @ x, x, -x])
+    c = np.concatenate([P.h[hard], P.ub, -P.lb])
+    up, down = a > 0, a < 0
+    if np.any(c[up] < -accuracy) or np.any(c[a == 0] < -accuracy):
+        return x, None
+    k_hi = float(np.min(np.maximum(c[up], 0.0) / a[up], initial=1.0))  # on the row, not past
+    k_lo = float(np.max((c[down] + accuracy) / a[down], initial=0.0))
+    if P.A.shape[0] and np.abs(P.A @ x - P.b).max() > accuracy:
+        if np.abs(P.b).max() > accuracy:
+            return x, None
+        k_hi = min(k_hi, 0.0)  # A (k x) = b = 0 at k = 0 only
+    if k_hi < max(k_lo, 0.0):
+        return x, None
+    return k_hi * x, k_hi
