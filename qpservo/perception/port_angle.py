@@ -41,11 +41,23 @@ SMOOTH_SIGMA_PX = 1.0
 MAX_SIGMA_DEG = 0.25
 #: ... the aligned patches correlate at least this much ...
 MIN_NCC = 0.8
+#: ... the key's pixels (those carrying the rotation) are this much inliers (a hose
+#: over part of the hinge: 0.6 with the read right within 0.05 deg; the key painted
+#: over: 0.001) ...
+MIN_KEY_WEIGHT = 0.3
+#: the key: the taught pixels whose rotational derivative is at least this share of the
+#: largest (the hinge's sides; a round ring's edges carry none)
+KEY_SHARE = 0.25
 #: ... and it stays within this of the match's angle [deg] (a wrong basin otherwise;
 #: the hinge spans ~ +-11 deg about the port's centre; a cold match erred by up to 7 deg
 #: under defocus, the read from there right within 0.1 deg)
 MAX_STEP_DEG = 10.0
 HUBER_K = 1.5  # Huber's constant, in units of the residuals' robust spread
+#: the robust spread's floor [grey levels]: where most pixels match exactly (flat paint,
+#: the ring), the spread is tiny and the hinge's misaligned edges, the very pixels that
+#: tell the angle, would be weighed as outliers (measured on a synthetic 0.3 deg turn:
+#: read as 0.0001 deg without the floor); a hose over the ring differs by ~100
+HUBER_FLOOR = 8.0
 MAX_ITER = 15
 
 
@@ -56,7 +68,9 @@ class AngleRead:
     ``theta_deg``: the rotation taught -> frame [deg] (x right, y down, as the matcher);
     ``sigma_deg``: its standard error; ``ncc``: the aligned patches' correlation;
     ``ok``: resolved (``sigma_deg``, ``ncc`` and the step within the module's bounds);
-    ``reason``: why not, in words (empty when ok); ``iterations``: Gauss-Newton steps."""
+    ``reason``: why not, in words (empty when ok); ``iterations``: Gauss-Newton steps;
+    ``key_weight``: the share of the key's rotation information (the pixels along the
+    hinge's sides) the robust fit keeps as inliers (low: the key hidden or changed)."""
 
     theta_deg: float
     sigma_deg: float
@@ -64,6 +78,7 @@ class AngleRead:
     ok: bool
     reason: str = ""
     iterations: int = 0
+    key_weight: float = 1.0  # the share of the key's rotation information that agrees
 
 
 def grey(rgb: np.ndarray) -> np.ndarray:
@@ -98,6 +113,11 @@ class GreyAngle:
         self.a0_deg = float(np.degrees(self.a0))  # the taught match's axis angle [deg]
         self.p = np.stack([u, v], axis=1).astype(np.float64) - self.c0  # (N, 2) about c0
         self.T = g[v, u].astype(np.float64)  # (N,)
+        gx = cv2.Scharr(g, cv2.CV_32F, 1, 0)[v, u] / 32.0
+        gy = cv2.Scharr(g, cv2.CV_32F, 0, 1)[v, u] / 32.0
+        d_theta = np.abs(gy * self.p[:, 0] - gx * self.p[:, 1])  # |dT/dtheta| [grey/rad]
+        self.key = d_theta >= KEY_SHARE * d_theta.max()  # (N,) bool
+        self.key_info = d_theta**2 * self.key
 
     def read(self, rgb: np.ndarray, m: Match) -> AngleRead:
         """The frame's rotation against the taught view, started at the pose of ``m``
@@ -168,6 +188,7 @@ class GreyAngle:
             sigma = np.inf
         fit = self.T + r  # the aligned frame in the taught view's photometry
         ncc = _weighted_ncc(fit, self.T, w)
+        key_w = float((w * self.key_info).sum() / max(self.key_info.sum(), 1e-12))
         theta = float(np.degrees(x[0]))
         step = abs(theta - np.degrees(th0))
         why = []
@@ -175,14 +196,16 @@ class GreyAngle:
             why.append(f"the angle's standard error {sigma:.2f} deg > {MAX_SIGMA_DEG} deg")
         if ncc < MIN_NCC:
             why.append(f"the aligned views correlate at {ncc:.2f} < {MIN_NCC}")
+        if key_w < MIN_KEY_WEIGHT:
+            why.append(f"the key's pixels agree at {key_w:.2f} < {MIN_KEY_WEIGHT} (key hidden?)")
         if step > MAX_STEP_DEG:
             why.append(f"{step:.1f} deg from the match's angle (> {MAX_STEP_DEG})")
-        return AngleRead(theta, sigma, ncc, not why, "; ".join(why), it)
+        return AngleRead(theta, sigma, ncc, not why, "; ".join(why), it, key_w)
 
 
 def _huber_weights(r: np.ndarray) -> np.ndarray:
     """Huber IRLS weights of residuals ``r`` (N,), scale from their median absolute value."""
-    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-6
+    scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), HUBER_FLOOR)
     a = np.abs(r) / (HUBER_K * scale)
     return np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-12))
 

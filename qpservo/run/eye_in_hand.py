@@ -15,8 +15,9 @@ stop, with the reason). The loop ends when the feature errors have stayed settle
 a failing check is a safe stop with the reason), at ``success.max_time_s``, or at such a
 safe stop. Every exit stops the arm as the stereo loop does (``qpservo.run.safety``:
 ``stop_on_exit`` commands the stop and waits, bounded, for the joints to rest; its record
-is the report's ``stop``), and a watchdog checked before each clock tick stops the arm
-when no command was sent within ``SafetySettings.watchdog_timeout_s``.
+is the report's ``stop``), and a watchdog, checked after each frame's perception and
+before each clock tick, stops the arm when no command was sent within
+``SafetySettings.watchdog_timeout_s`` (a slow camera or perception on a wall clock).
 """
 
 from __future__ import annotations
@@ -190,6 +191,8 @@ class PortEpisode:
             rgb, depth = self.camera.capture_rgbd()
             frame = self.chain.observe(rgb, depth, K)
             t1 = time.perf_counter()
+            if self.watchdog.check():  # capture + perception outlasted the command: stopped
+                qd_last = np.zeros(self.robot.dof)
             if frame.observation is None:  # counted, never learned from: hold still
                 qd_last = self._command(np.zeros(self.robot.dof))
                 self._record_lost(t, frame, t1 - t0, rgb)

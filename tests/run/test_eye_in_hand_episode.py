@@ -61,16 +61,23 @@ class FakeWorld:
         return self.t
 
 
-def _episode(world, perception=None, **success):
+def _episode(world, perception=None, *, chain=None, **success):
     task = EyeInHandTask(
         name="fake", description="d", success=success or {"max_time_s": 0.2},
         perception=perception or {},
     )  # fmt: skip
     servo = EyeInHandServo(FreeCamera(), K, (320, 240), task.controller)
+    seg = None if chain is not None else ClassicalPortSegmenter()
     return PortEpisode(
-        task, world, world, world, servo=servo, segmenter=ClassicalPortSegmenter(),
+        task, world, world, world, servo=servo, segmenter=seg, chain=chain,
         report=port_report(None),
     )  # fmt: skip
+
+
+def _matched_chain():
+    from qpservo.perception.port_chain import PortChain
+
+    return PortChain(ClassicalPortSegmenter(), features="matched", angle="grey")
 
 
 def test_port_lost_stops_with_zero_velocity():
@@ -217,3 +224,93 @@ def test_a_camera_moving_past_the_guard_is_a_safe_stop():
     )
     assert len(w.commands) <= 6  # stopped at the first tick it saw the speed
     np.testing.assert_array_equal(w.commands[-1], np.zeros(6))
+
+
+class MovingWorld(FakeWorld):
+    """FakeWorld whose joints follow the command at a bounded acceleration (rad/s^2) over
+    each tick, and whose camera takes ``capture_s`` of the clock per frame."""
+
+    def __init__(self, frames, *, accel=3.0, capture_s=0.0):
+        super().__init__(frames)
+        self.qd, self.cmd, self.accel, self.capture_s = np.zeros(6), np.zeros(6), accel, capture_s
+
+    def command_joint_velocity(self, qd):
+        super().command_joint_velocity(qd)
+        self.cmd = np.asarray(qd, float).copy()
+
+    def joint_velocities(self):
+        return self.qd.copy()
+
+    def capture_rgbd(self):
+        self.t += self.capture_s
+        return super().capture_rgbd()
+
+    def tick(self):
+        step = self.accel * self.control_period_s
+        self.qd = self.qd + np.clip(self.cmd - self.qd, -step, step)
+        return super().tick()
+
+
+def test_every_exit_stops_and_waits_for_the_arm_to_rest():
+    """The stereo loop's exit discipline: at the timeout the stop is commanded and the clock
+    runs on until the joints are still; the report's ``stop`` says how long that took."""
+    w = MovingWorld([])
+    rep = _episode(w).run()
+    assert rep["stop_reason"].startswith("timeout")
+    stop = rep["stop"]
+    assert stop["joint_speed_rad_s"] > 0.0  # it was moving when the stop was commanded
+    assert stop["still_after_s"] is not None and stop["still_after_s"] > 0.0
+    assert np.abs(w.qd).max() < 5e-3  # at rest when the report was written
+    np.testing.assert_array_equal(w.commands[-1], np.zeros(6))
+    assert rep["watchdog_trips_s"] == []
+
+
+def test_a_slow_frame_trips_the_watchdog_before_the_next_command():
+    """A camera taking 0.15 s a frame (past the 0.1 s watchdog): after each frame's
+    perception the watchdog stops the arm before the late command goes out."""
+    w = MovingWorld([], capture_s=0.15)
+    rep = _episode(w, max_time_s=0.5).run()
+    assert len(rep["watchdog_trips_s"]) >= 2
+    moving = [k for k, c in enumerate(w.commands) if np.any(c)]
+    assert moving and all(not np.any(w.commands[k + 1]) for k in moving[:-1])  # a stop after each
+
+
+def _keyed_image(hinge=True):
+    img = _ring_image()
+    if hinge:
+        img[114:127, 200:216] = (200, 202, 206)  # the key, right of the ring
+    return img
+
+
+def test_a_hidden_key_at_convergence_is_a_safe_stop_with_the_reason():
+    """Keyed taught view, frames equal to it but for the key (painted over): the matched
+    features settle, the grey image cannot resolve the angle (no key), so the episode
+    ends in a safe stop saying so -- not a success, not a silent failure."""
+
+    class KeyedWorld(FakeWorld):
+        def desired_view(self):
+            return _keyed_image(), np.full((240, 320), 0.15)
+
+        def capture_rgbd(self):
+            return _keyed_image(hinge=False), np.full((240, 320), 0.15)
+
+    w = KeyedWorld([])
+    rep = _episode(w, chain=_matched_chain(), max_time_s=2.0).run()
+    assert rep["alpha_observable"] is True
+    assert rep["status"] == "failed", rep["stop_reason"]
+    assert "the angle is not resolved" in rep["stop_reason"]
+    np.testing.assert_array_equal(w.commands[-1], np.zeros(6))
+
+
+def test_the_same_keyed_view_converges():
+    """The control for the test above: with the key visible the episode converges."""
+
+    class KeyedWorld(FakeWorld):
+        def desired_view(self):
+            return _keyed_image(), np.full((240, 320), 0.15)
+
+        def capture_rgbd(self):
+            return _keyed_image(), np.full((240, 320), 0.15)
+
+    rep = _episode(KeyedWorld([]), chain=_matched_chain(), max_time_s=2.0).run()
+    assert rep["status"] == "ok" and rep["stop_reason"].startswith("converged"), rep["stop_reason"]
