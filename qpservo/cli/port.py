@@ -217,7 +217,8 @@ def _lighting_jobs(
         for g in regimes:
             for c, reps in chains:
                 light = (("scene.lighting", g),) if g else ()
-                for s in range(reps):
+                first = int(getattr(args, "first_seed", 0) or 0)
+                for s in range(first, first + reps):
                     jobs.append(
                         {
                             "task": p,
@@ -251,6 +252,13 @@ def add_lighting_options(bench: argparse.ArgumentParser) -> None:
         help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
         "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
         "when a port model is shipped)",
+    )
+    bench.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="eye-in-hand tasks with --lighting/--chains: seeds first-seed .. first-seed + N - 1 "
+        "per cell (default 0; a second run with --first-seed N extends the first one)",
     )
     bench.add_argument(
         "--segmenters",

@@ -153,3 +153,17 @@ def test_unet_chains_without_a_port_model_are_a_clear_error(tmp_path, capsys):
          "--reps", "1", "--out", str(tmp_path)]
     )  # fmt: skip
     assert code == 2 and "unet_port.onnx" in capsys.readouterr().err
+
+
+def test_first_seed_extends_a_bench_with_the_next_seeds(tmp_path):
+    """--first-seed 8 with 3 episodes a cell: seeds 8, 9, 10 (a second run after 0..7)."""
+    import argparse
+
+    from qpservo.cli.port import _lighting_jobs
+
+    args = argparse.Namespace(world="sim", image_size="320x240", first_seed=8)
+    jobs = _lighting_jobs(args, ["tasks/refuel_port.yaml"], ["glare"], [("unet+matched", 3)],
+                          tmp_path)  # fmt: skip
+    assert [j["seed"] for j in jobs] == [8, 9, 10]
+    assert [j["options"]["seed"] for j in jobs] == [8, 9, 10]
+    assert jobs[0]["out"].endswith("refuel_port-glare-unet+matched-8")
