@@ -26,16 +26,21 @@ def cmd_run_port(args: argparse.Namespace) -> int:
         print_port_summary,
         run_port_episode_file,
     )
+    from qpservo.run.safety import Terminated, terminate_on_signals
 
     out = args.out or f"runs/{Path(args.task).stem}-{args.seed}"
     opts = PortEpisodeOptions(
         seed=args.seed, world=_world(args), image_size=_size(args), video=not args.no_video
     )
     try:
-        report = run_port_episode_file(args.task, out_dir=out, options=opts)
+        with terminate_on_signals():  # SIGTERM: the loop's exit path stops the arm
+            report = run_port_episode_file(args.task, out_dir=out, options=opts)
     except KeyboardInterrupt:
         print(f"\ninterrupted; partial report in {out}/report.json", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"\n{exc}; the arm was stopped; report in {out}/report.json", file=sys.stderr)
+        return exc.exit_code
     except ValueError as exc:
         print(f"qpservo run: {exc}", file=sys.stderr)
         return 2

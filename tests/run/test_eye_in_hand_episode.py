@@ -314,3 +314,25 @@ def test_the_same_keyed_view_converges():
 
     rep = _episode(KeyedWorld([]), chain=_matched_chain(), max_time_s=2.0).run()
     assert rep["status"] == "ok" and rep["stop_reason"].startswith("converged"), rep["stop_reason"]
+
+
+def test_sigterm_mid_run_stops_the_arm_and_writes_the_report():
+    """A Terminated (SIGTERM through terminate_on_signals) raised mid-run: the arm is
+    stopped and waited for, the report says terminated, and the signal goes on up."""
+    import signal
+
+    from qpservo.run.safety import Terminated
+
+    class Killed(MovingWorld):
+        def capture_rgbd(self):
+            if len(self.commands) >= 3:
+                raise Terminated(signal.SIGTERM)
+            return super().capture_rgbd()
+
+    w = Killed([])
+    ep = _episode(w, max_time_s=1.0)
+    with pytest.raises(Terminated):
+        ep.run()
+    assert ep.result["status"] == "terminated" and "SIGTERM" in ep.result["stop_reason"]
+    assert ep.result["stop"]["still_after_s"] is not None
+    np.testing.assert_array_equal(w.commands[-1], np.zeros(6))
