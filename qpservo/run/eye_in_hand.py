@@ -38,7 +38,9 @@ from qpservo.run.port_checks import (
     PortLost,
     SpeedExceeded,
     YawUnresolved,
+    check_depth,
     depth_disagreement_mm,
+    observability,
     plane_distance_m,
     yaw_verdict,
 )
@@ -148,13 +150,7 @@ class PortEpisode:
             self.desired = (rgb_d, _region(frame_d))
             self.report.update(
                 alpha_observable=goal.alpha_observable,
-                observability=(
-                    "alpha observable: the desired region has an orientation (keyed port); "
-                    "w_z servoed on alpha"
-                    if goal.alpha_observable
-                    else "alpha unobservable: the desired region has no orientation "
-                    "(ring-symmetric port); w_z held, yaw not servoed"
-                ),
+                observability=observability(goal.alpha_observable),
             )
             reason = self._loop(K)
         except (SegmentationFailed, PortLost) as exc:
@@ -263,12 +259,7 @@ class PortEpisode:
             return
         dz = depth_disagreement_mm(frame.observation, taught)
         self.report.update(depth_disagreement_mm=dz)
-        if dz is not None and abs(dz) > tol:
-            raise DepthDisagrees(
-                f"safe stop: the image features settled but the depth image puts the port "
-                f"{dz:+.2f} mm from the taught distance (bound {tol} mm): the image does not "
-                "resolve the port's edge (blur, defocus?)"
-            )
+        check_depth(dz, tol)
 
     def _record_lost(self, t: float, frame: ChainFrame, perception_s: float, rgb) -> None:
         L = self.log

@@ -54,6 +54,31 @@ def depth_disagreement_mm(obs: Any, taught: Any) -> float | None:
     return None if z is None or z0 is None else 1e3 * (z - z0)
 
 
+def check_depth(dz_mm: float | None, tol_mm: float) -> None:
+    """Raise ``DepthDisagrees`` when the depth disagreement ``dz_mm`` [mm] (see
+    :func:`depth_disagreement_mm`) exceeds ``tol_mm`` (the moments settled where the
+    image's edge is not the port's: blur, defocus)."""
+    if dz_mm is not None and abs(dz_mm) > tol_mm:
+        raise DepthDisagrees(
+            f"safe stop: the image features settled but the depth image puts the port "
+            f"{dz_mm:+.2f} mm from the taught distance (bound {tol_mm} mm): the image does "
+            "not resolve the port's edge (blur, defocus?)"
+        )
+
+
+def observability(alpha_observable: bool) -> str:
+    """The report's words on whether the yaw is servoed (the goal decides)."""
+    if alpha_observable:
+        return (
+            "alpha observable: the desired region has an orientation (keyed port); "
+            "w_z servoed on alpha"
+        )
+    return (
+        "alpha unobservable: the desired region has no orientation (ring-symmetric port); "
+        "w_z held, yaw not servoed"
+    )
+
+
 def yaw_verdict(reads: Sequence[Any], *, bound_deg: float) -> str | None:
     """Why the angle is not resolved over the settled frames, or None when it is.
 
