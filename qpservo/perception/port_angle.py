@@ -6,8 +6,10 @@ noise is not where the hinge's edges are, so the matched angle is off by up to ~
 where the success bound is 0.5 deg. The grey image holds the edges at sub-pixel
 precision: this module aligns the taught view's grey patch (the taught region O and a
 band around it: the ring's and the hinge's edges) to the frame by a similarity
-``q = c1 + t + s R(theta) (p - c0)`` with a photometric gain and bias (flicker,
-exposure), by Gauss-Newton with Huber weights (a hose over part of the ring is
+``q = c1 + t + s R(theta) (p - c0)`` with a photometric gain, bias and a linear ramp
+of the bias across the patch (flicker, exposure, a light falling off across the port:
+glare's bias at the goal -0.24 -> -0.16 deg on seed 3, -0.20 -> 0.00 deg on seed 1), by
+Gauss-Newton with Huber weights (a hose over part of the ring is
 down-weighted), started at the match's pose. The rotation ``theta`` of the fitted
 similarity is the frame's angle against the taught one, independent of where its
 centre is taken (a centre error of 0.1 px at the hinge's 33 px radius would otherwise
@@ -113,6 +115,7 @@ class GreyAngle:
         self.a0_deg = float(np.degrees(self.a0))  # the taught match's axis angle [deg]
         self.p = np.stack([u, v], axis=1).astype(np.float64) - self.c0  # (N, 2) about c0
         self.T = g[v, u].astype(np.float64)  # (N,)
+        self.r_patch = float(np.abs(self.p).max())
         gx = cv2.Scharr(g, cv2.CV_32F, 1, 0)[v, u] / 32.0
         gy = cv2.Scharr(g, cv2.CV_32F, 0, 1)[v, u] / 32.0
         d_theta = np.abs(gy * self.p[:, 0] - gx * self.p[:, 1])  # |dT/dtheta| [grey/rad]
@@ -127,7 +130,8 @@ class GreyAngle:
         gy = cv2.Scharr(g, cv2.CV_32F, 0, 1) / 32.0
         c1, a1, s1 = _similarity(m)
         th0 = a1 - self.a0
-        x = np.array([th0, np.log(s1 / self.s0), 0.0, 0.0, 1.0, 0.0])  # theta, ln s, t, gain, bias
+        # theta, ln s, t (2), gain, bias, and the bias's ramp across the patch (2)
+        x = np.array([th0, np.log(s1 / self.s0), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
         it, w, r, J = 0, None, None, None
         for it in range(1, MAX_ITER + 1):
             r, J, inside = self._residual(x, c1, g, gx, gy)
@@ -138,7 +142,7 @@ class GreyAngle:
             w = _huber_weights(r) * inside
             JW = J * w[:, None]
             try:
-                dx = np.linalg.solve(JW.T @ J + 1e-9 * np.eye(6), -(JW.T @ r))
+                dx = np.linalg.solve(JW.T @ J + 1e-9 * np.eye(x.size), -(JW.T @ r))
             except np.linalg.LinAlgError:
                 return AngleRead(np.degrees(x[0]), np.inf, 0.0, False, "singular alignment", it)
             x = x + dx
@@ -149,8 +153,8 @@ class GreyAngle:
         return self._verdict(x, th0, r, J, w, it)
 
     def _residual(self, x, c1, g, gx, gy):
-        """Residuals (N,), Jacobian (N, 6) and in-image flags (N,) at parameters ``x``."""
-        th, ls, tx, ty, gain, bias = x
+        """Residuals (N,), Jacobian (N, 8) and in-image flags (N,) at parameters ``x`` (8,)."""
+        th, ls, tx, ty, gain, bias, bx, by = x
         s = np.exp(ls)
         R = _rot(th)
         sp = s * (self.p @ R.T)  # (N, 2) s R p
@@ -166,20 +170,22 @@ class GreyAngle:
             return out[0].astype(np.float64)
 
         I, Ix, Iy = at(g), at(gx), at(gy)
-        r = gain * I + bias - self.T
+        pn = self.p / self.r_patch  # (N, 2) in [-1, 1]: the ramp's coordinates
+        r = gain * I + bias + pn @ np.array([bx, by]) - self.T
         dth = np.stack([-sp[:, 1], sp[:, 0]], axis=1)  # d(sRp)/dtheta
-        J = np.empty((r.size, 6))
+        J = np.empty((r.size, 8))
         J[:, 0] = gain * (Ix * dth[:, 0] + Iy * dth[:, 1])
         J[:, 1] = gain * (Ix * sp[:, 0] + Iy * sp[:, 1])
         J[:, 2] = gain * Ix
         J[:, 3] = gain * Iy
         J[:, 4] = I
         J[:, 5] = 1.0
+        J[:, 6:8] = pn
         return r, J, inside
 
     def _verdict(self, x, th0, r, J, w, it) -> AngleRead:
         """The read with its standard error, correlation and verdict."""
-        n = max(float(w.sum()) - 6.0, 1.0)
+        n = max(float(w.sum()) - J.shape[1], 1.0)
         var = float((w * r**2).sum()) / n
         try:
             cov = var * np.linalg.inv((J * w[:, None]).T @ J)
