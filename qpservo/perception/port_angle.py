@@ -50,10 +50,11 @@ MIN_KEY_WEIGHT = 0.3
 #: the key: the taught pixels whose rotational derivative is at least this share of the
 #: largest (the hinge's sides; a round ring's edges carry none)
 KEY_SHARE = 0.25
-#: ... and it stays within this of the match's angle [deg] (a wrong basin otherwise;
-#: the hinge spans ~ +-11 deg about the port's centre; a cold match erred by up to 7 deg
-#: under defocus, the read from there right within 0.1 deg)
-MAX_STEP_DEG = 10.0
+#: ... and it stays within this of the match's angle [deg]: a sanity bound, the hinge
+#: spans ~ +-11 deg about the port's centre. A wrong basin shows in the standard error and
+#: the key's weight (a read 29 deg off: 0.48 deg, 0.42); a match locked ~20 deg off while
+#: the read was right (bright seed 8: 10.2 deg read, 10.2 deg true) must not reject it
+MAX_STEP_DEG = 25.0
 HUBER_K = 1.5  # Huber's constant, in units of the residuals' robust spread
 #: the robust spread's floor [grey levels]: where most pixels match exactly (flat paint,
 #: the ring), the spread is tiny and the hinge's misaligned edges, the very pixels that

@@ -39,7 +39,7 @@ from qpservo.perception.port_segmentation import (
     SegmentationFailed,
     Segmenter,
 )
-from qpservo.perception.port_soft import SoftAngle, port_masks
+from qpservo.perception.port_soft import SoftAngle, port_masks, turned
 from qpservo.perception.region_observation import fit_plane, normalised, observe_region
 from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
 
@@ -284,7 +284,9 @@ class PortChain:
             obs, raster = match_observation(seen, depth, K, img.shape[:2])
         except ValueError as exc:
             return ChainFrame("rejected", mask, None, score=best.score, reason=str(exc))
-        self._last = best  # the hard match: the next frame's track starts there
+        self._last = best  # the hard match: the next frame's track starts there ...
+        if read is not None and read.ok and self._grey is not None:  # ... at the grey angle
+            self._last = turned(best, self._grey.a0_deg + read.theta_deg - best.axis_angle_deg)
         return ChainFrame(status, mask, obs, seen.contour, best.score, region=raster, angle=read)
 
     def _grey_angle(self, seen: Match, best: Match, rgb) -> tuple[Match, AngleRead | None]:

@@ -131,3 +131,27 @@ def test_a_hidden_key_is_not_resolved():
     read = ga.read(img, m0)
     assert not read.ok, read
     assert read.sigma_deg > 0.25 and read.key_weight < 0.5, read
+
+
+def test_a_track_locked_off_is_pulled_to_the_grey_angle():
+    """The match's track held 20 deg off the truth (what bright seed 8 did): the grey read
+    from there is still right; region O takes it and the next frame's track starts at it
+    (before: the read was rejected as too far from the match, and the servo turned the
+    wrong way)."""
+    from dataclasses import replace
+
+    from qpservo.perception.port_segmentation import ClassicalPortSegmenter
+    from qpservo.perception.port_soft import turned
+
+    chain = PortChain(ClassicalPortSegmenter(), features="matched", angle="grey")
+    taught = chain.teach(_keyed_ring(), None, K)
+    a0 = chain._grey.a0_deg
+    img = _keyed_ring(8.0)
+    chain.observe(img, None, K)  # a track, right
+    chain._last = turned(chain._last, -20.0)  # now held 20 deg off
+    chain._last = replace(chain._last, score=0.99)
+    f = chain.observe(img, None, K)
+    assert f.angle is not None and f.angle.ok, f.angle
+    assert f.angle.theta_deg == pytest.approx(8.0, abs=0.1)
+    assert _alpha_deg(f.observation) - _alpha_deg(taught.observation) == pytest.approx(8.0, abs=0.1)
+    assert chain._last.axis_angle_deg == pytest.approx(a0 + 8.0, abs=0.1)
