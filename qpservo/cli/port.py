@@ -26,16 +26,21 @@ def cmd_run_port(args: argparse.Namespace) -> int:
         print_port_summary,
         run_port_episode_file,
     )
+    from qpservo.run.safety import Terminated, terminate_on_signals
 
     out = args.out or f"runs/{Path(args.task).stem}-{args.seed}"
     opts = PortEpisodeOptions(
         seed=args.seed, world=_world(args), image_size=_size(args), video=not args.no_video
     )
     try:
-        report = run_port_episode_file(args.task, out_dir=out, options=opts)
+        with terminate_on_signals():  # SIGTERM: the loop's exit path stops the arm
+            report = run_port_episode_file(args.task, out_dir=out, options=opts)
     except KeyboardInterrupt:
         print(f"\ninterrupted; partial report in {out}/report.json", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"\n{exc}; the arm was stopped; report in {out}/report.json", file=sys.stderr)
+        return exc.exit_code
     except ValueError as exc:
         print(f"qpservo run: {exc}", file=sys.stderr)
         return 2
@@ -217,7 +222,8 @@ def _lighting_jobs(
         for g in regimes:
             for c, reps in chains:
                 light = (("scene.lighting", g),) if g else ()
-                for s in range(reps):
+                first = int(getattr(args, "first_seed", 0) or 0)
+                for s in range(first, first + reps):
                     jobs.append(
                         {
                             "task": p,
@@ -251,6 +257,13 @@ def add_lighting_options(bench: argparse.ArgumentParser) -> None:
         help="eye-in-hand tasks: perception chains segmenter+features, comma-separated "
         "(default with --lighting: threshold+mask,threshold+matched, and the unet chains "
         "when a port model is shipped)",
+    )
+    bench.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="eye-in-hand tasks with --lighting/--chains: seeds first-seed .. first-seed + N - 1 "
+        "per cell (default 0; a second run with --first-seed N extends the first one)",
     )
     bench.add_argument(
         "--segmenters",
