@@ -151,26 +151,13 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     from qpservo.run.port_lighting_bench import (
         aggregate_lighting,
         markdown_lighting_table,
-        parse_chain_reps,
-        parse_lighting,
-        plot_lighting_bench,
     )
     from qpservo.run.report import write_json_atomic
 
-    try:
-        names = parse_lighting(args.lighting)
-        regimes: list[str | None] = list(names) if names else [None]
-        chains = parse_chain_reps(args.chains or ",".join(default_chains()), args.reps)
-    except ValueError as exc:
-        print(f"qpservo bench: {exc}", file=sys.stderr)
+    parsed = _lighting_plan(args)
+    if parsed is None:
         return 2
-    if any(c.startswith("unet") for c, _ in chains) and "unet+mask" not in default_chains():
-        print(
-            "qpservo bench: the unet chains need a port model (qpservo/models/unet_port.onnx "
-            "is not shipped yet; train one with qpservo train-seg on a port dataset)",
-            file=sys.stderr,
-        )
-        return 2
+    regimes, chains = parsed
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = _lighting_jobs(args, paths, regimes, chains, out)
@@ -198,6 +185,43 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
     else:
         _run_pooled(args, jobs, done)
     print(file=sys.stderr)
+    _lighting_summary(out, results, paths, chains)
+    wall = time.perf_counter() - t0
+    print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
+          "bench.png")  # fmt: skip
+    return 0
+
+
+def _lighting_plan(args: argparse.Namespace):
+    """The regimes and (chain, episodes) of a lighting bench, or None after printing why
+    they are wrong (an unknown preset or chain, a unet chain without a shipped model)."""
+    from qpservo.run.port_lighting_bench import parse_chain_reps, parse_lighting
+
+    try:
+        names = parse_lighting(args.lighting)
+        regimes: list[str | None] = list(names) if names else [None]
+        chains = parse_chain_reps(args.chains or ",".join(default_chains()), args.reps)
+    except ValueError as exc:
+        print(f"qpservo bench: {exc}", file=sys.stderr)
+        return None
+    if any(c.startswith("unet") for c, _ in chains) and "unet+mask" not in default_chains():
+        print(
+            "qpservo bench: the unet chains need a port model (qpservo/models/unet_port.onnx "
+            "is not shipped yet; train one with qpservo train-seg on a port dataset)",
+            file=sys.stderr,
+        )
+        return None
+    return regimes, chains
+
+
+def _lighting_summary(out: Path, results: list, paths: list[str], chains: list) -> None:
+    """The finished lighting bench's figure (bench.png) and table (printed)."""
+    from qpservo.run.port_lighting_bench import (
+        aggregate_lighting,
+        markdown_lighting_table,
+        plot_lighting_bench,
+    )
+
     rows = aggregate_lighting(results)
     stems = ", ".join(sorted({Path(p).stem for p in paths}))
     counts = ", ".join(f"{c} {n}" for c, n in chains)
@@ -205,10 +229,6 @@ def cmd_bench_port_lighting(args: argparse.Namespace, paths: list[str]) -> int:
         out / "bench.png", rows, title=f"{stems}: seeded episodes per regime ({counts})"
     )
     print(markdown_lighting_table(rows))
-    wall = time.perf_counter() - t0
-    print(f"{len(jobs)} episodes in {wall / 60:.1f} min; written {out}/bench.json, bench.md, "
-          "bench.png")  # fmt: skip
-    return 0
 
 
 def _lighting_jobs(

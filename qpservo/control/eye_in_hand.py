@@ -288,18 +288,7 @@ class EyeInHandServo:
         W = J.T @ np.diag([1.0, 1.0, 1.0, 0.02, 0.02, 0.02]) @ J + s.joint_weight * np.eye(n)
         objective = velocity_tracking(qd_nom, weight=W)
         t1 = time.perf_counter()
-        ctx = CameraTickContext(
-            q,
-            R @ J[:3],
-            R @ J[3:],
-            dt,
-            image_size=self.image_size,
-            J_cam=J,
-            region_points=obs.points,
-            region_depths=self._depths(obs, goal),
-            K=self.K,
-            qd_now=None if qd_now is None else np.asarray(qd_now, float),
-        )
+        ctx = self._context(q, J, R, dt, obs, goal, qd_now)
         providers = [*self._static, CameraAxisHold(held)]
         if self._accel is not None and ctx.qd_now is not None:
             providers.append(self._accel)
@@ -326,6 +315,23 @@ class EyeInHandServo:
             qd_nom=qd_nom,
         )
         return res.x, rec
+
+    def _context(self, q, J, R, dt: float, obs, goal, qd_now) -> CameraTickContext:
+        """What the QP's constraint providers see this tick: the camera Jacobian J (6, dof)
+        (its linear and angular rows in the base frame through R), the region's points and
+        depths, the intrinsics, the velocity the robot holds."""
+        return CameraTickContext(
+            q,
+            R @ J[:3],
+            R @ J[3:],
+            dt,
+            image_size=self.image_size,
+            J_cam=J,
+            region_points=obs.points,
+            region_depths=self._depths(obs, goal),
+            K=self.K,
+            qd_now=None if qd_now is None else np.asarray(qd_now, float),
+        )
 
     def _solve(self, objective, providers: list, ctx: CameraTickContext):
         """Build and solve the tick's QP (``last_problem`` keeps it); when the

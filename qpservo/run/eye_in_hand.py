@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from qpservo.control.eye_in_hand import EyeInHandServo, MomentGoal
-from qpservo.perception.port_chain import STATUSES, ChainFrame, PortChain
+from qpservo.perception.port_chain import ChainFrame, PortChain
 from qpservo.perception.port_segmentation import SegmentationFailed, Segmenter
-from qpservo.run.convergence import OVERSHOOT_FLOOR, overshoot, settle_time
+from qpservo.run.convergence import OVERSHOOT_FLOOR, overshoot
 from qpservo.run.port_checks import (
     SAFE_STOPS,
     DepthDisagrees,
@@ -44,7 +44,7 @@ from qpservo.run.port_checks import (
     plane_distance_m,
     yaw_verdict,
 )
-from qpservo.run.port_scoring import longest_lost_run, nanmin, safety_record
+from qpservo.run.port_scoring import convergence, perception_record, safety_record
 from qpservo.run.report import REPORT_FIELDS, ReportWriter, percentiles_ms
 from qpservo.run.safety import SafetySettings, Terminated, Watchdog, stop_on_exit
 
@@ -325,37 +325,16 @@ class PortEpisode:
 
     def _score(self, wall_s: float, *, stopped: bool = False) -> None:
         """The report's scores; a stopped run (safe stop, crash) is never a success."""
-        L, s = self.log, self.task.success
+        L = self.log
         obs_alpha = bool(self.goal is not None and self.goal.alpha_observable)
         final: dict[str, Any] = {}
         conv_t = None
         success = None
         if self.scoring is not None and L.pose:
-            e = self.scoring.truth().error
-            final = {
-                "lateral_mm": e["lateral_mm"],
-                "depth_mm": e["depth_mm"],
-                "yaw_deg": e["yaw_deg"] if obs_alpha else None,
-                "tilt_deg": e["tilt_deg"],
-            }
-
-            def within(p: dict) -> bool:
-                return (
-                    p["lateral_mm"] <= s.lateral_mm
-                    and p["depth_mm"] <= s.depth_mm
-                    and (not obs_alpha or p["yaw_deg"] <= s.yaw_deg)
-                )
-
-            ok = np.array([within(p) for p in L.pose])
-            conv_t = settle_time(ok, np.asarray(L.t))
-            # the final pose too (after the last tick's motion), not only the last sample
-            success = (
-                not stopped
-                and bool(ok[-1])
-                and within(e)
-                and conv_t is not None
-                and conv_t <= s.max_time_s
-            )
+            final, conv_t, success = convergence(
+                self.scoring.truth().error, L, self.task.success, obs_alpha=obs_alpha,
+                stopped=stopped,
+            )  # fmt: skip
         errs = {k: np.asarray(v, float) for k, v in L.errors.items()}
         self.report.update(
             success=success,
@@ -370,14 +349,7 @@ class PortEpisode:
             alpha_controlled_ticks=int(np.sum(L.alpha_controlled)),
             ticks=len(L.t),
             infeasible_ticks=int(sum(x not in ("optimal", "no region") for x in L.status)),
-            perception={
-                "features": self.chain.features,
-                "segmenter": type(self.chain.segmenter).__name__,
-                "frames": {k: L.perception.count(k) for k in STATUSES if k in L.perception},
-                "lost_or_rejected": sum(x in ("lost", "rejected") for x in L.perception),
-                "max_lost_run": longest_lost_run(L.perception),
-                "score_min": nanmin(L.score),
-            },
+            perception=perception_record(self.chain, L),
             safety=safety_record(
                 L.cam_pos,
                 L.qd_ratio,

@@ -1,11 +1,15 @@
-"""The eye-in-hand episode's per-run figures that are not pose errors: the safety record
-(peak camera speed, peak joint speed) and the perception counters."""
+"""The eye-in-hand episode's per-run figures: the success and convergence time against the
+task's bounds, the safety record (peak camera speed, peak joint speed) and the perception
+counters."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
+
+from qpservo.perception.port_chain import STATUSES
+from qpservo.run.convergence import settle_time
 
 
 def safety_record(
@@ -48,3 +52,45 @@ def nanmin(x: list[float]) -> float | None:
     """The smallest finite value of ``x``, None when there is none."""
     a = np.asarray(x, float)
     return float(np.nanmin(a)) if np.isfinite(a).any() else None
+
+
+def convergence(e: dict, L, s, *, obs_alpha: bool, stopped: bool):
+    """The final pose error (the truth's ``e`` after the last tick), the time the logged
+    poses settled within the task's success bounds ``s``, and the success: settled within
+    ``s.max_time_s``, the last sample and the final pose within the bounds, not stopped.
+    -> (final dict, convergence time [s] or None, success)."""
+    final = {
+        "lateral_mm": e["lateral_mm"],
+        "depth_mm": e["depth_mm"],
+        "yaw_deg": e["yaw_deg"] if obs_alpha else None,
+        "tilt_deg": e["tilt_deg"],
+    }
+
+    def within(p: dict) -> bool:
+        return (
+            p["lateral_mm"] <= s.lateral_mm
+            and p["depth_mm"] <= s.depth_mm
+            and (not obs_alpha or p["yaw_deg"] <= s.yaw_deg)
+        )
+
+    ok = np.array([within(p) for p in L.pose])
+    conv_t = settle_time(ok, np.asarray(L.t))
+    # the final pose too (after the last tick's motion), not only the last sample
+    success = (
+        not stopped and bool(ok[-1]) and within(e) and conv_t is not None
+        and conv_t <= s.max_time_s
+    )  # fmt: skip
+    return final, conv_t, success
+
+
+def perception_record(chain, L) -> dict:
+    """The report's perception counters: the chain, frames per status, lost runs, the
+    lowest match score."""
+    return {
+        "features": chain.features,
+        "segmenter": type(chain.segmenter).__name__,
+        "frames": {k: L.perception.count(k) for k in STATUSES if k in L.perception},
+        "lost_or_rejected": sum(x in ("lost", "rejected") for x in L.perception),
+        "max_lost_run": longest_lost_run(L.perception),
+        "score_min": nanmin(L.score),
+    }

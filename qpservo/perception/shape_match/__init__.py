@@ -5,11 +5,11 @@ returns ``Match``es, best first; ``model.track`` searches around a previous matc
 ``Match.region`` is the matched area between the contours, with exact moments.
 """
 
+from qpservo.perception.shape_match.match import Match
 from qpservo.perception.shape_match.model import ShapeModel
 from qpservo.perception.shape_match.pyramid import ShapeMatchError
 from qpservo.perception.shape_match.refine import ellipse_axes
 from qpservo.perception.shape_match.region import Region, central_moments, polygon_moments
-from qpservo.perception.shape_match.search import Match
 
 __all__ = [
     "Match",
