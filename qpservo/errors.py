@@ -19,6 +19,8 @@ The hierarchy (each class lives beside the code that raises it)::
       ChatError (RuntimeError)          qpservo.selectors      the chat endpoint failed
       InfeasibleTick (RuntimeError)     qpservo.qp             a QP tick cannot hold its rows
       EpisodeAbort (RuntimeError)       qpservo.run            the loop cannot go on
+      PortLost, SpeedExceeded,          qpservo.run.port_checks  the eye-in-hand loop's
+        DepthDisagrees, YawUnresolved (RuntimeError)             safe stops
       BehindCamera (ValueError)         qpservo.model.camera   a point projects behind a camera
 """
 

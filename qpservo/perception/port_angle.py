@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from qpservo.perception.shape_match import Match, Region
+from qpservo.perception.shape_match.pyramid import to_grey
 
 #: the band around the taught region whose pixels are aligned [px]
 BAND_PX = 3
@@ -86,8 +87,7 @@ class AngleRead:
 
 def grey(rgb: np.ndarray) -> np.ndarray:
     """(H, W) float32 luminance of an (H, W, 3) uint8 image, smoothed (module constants)."""
-    g = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2GRAY).astype(np.float32)
-    return cv2.GaussianBlur(g, (0, 0), SMOOTH_SIGMA_PX)
+    return cv2.GaussianBlur(to_grey(np.ascontiguousarray(rgb)), (0, 0), SMOOTH_SIGMA_PX)
 
 
 def _similarity(m: Match) -> tuple[np.ndarray, float, float]:

@@ -41,7 +41,14 @@ from qpservo.perception.semantic import (
 )
 from relations.names import VIEWS
 
-__all__ = ["LKTracker", "StereoTracker", "TrackState", "measure_semantic", "start_plane", "to_gray"]
+__all__ = [  # measure_semantic and start_plane live in qpservo.perception.measure
+    "LKTracker",
+    "StereoTracker",
+    "TrackState",
+    "measure_semantic",
+    "start_plane",
+    "to_gray",
+]
 
 Status = Literal["reanchored", "tracked", "carried", "held", "reacquired", "lost"]
 OBJECTS = ("peg", "hole")

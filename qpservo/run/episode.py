@@ -93,12 +93,7 @@ class Episode:
         self.report = report or ReportWriter(None)
         self.limits = limits = limits or LoopLimits()
         self.safety = safety = safety or SafetySettings()
-        self.watchdog = Watchdog(
-            robot,
-            timeout_s=safety.watchdog_timeout_s,
-            deceleration_rad_s2=safety.stop_deceleration_rad_s2,
-            now=clock.now,
-        )
+        self.watchdog = Watchdog.of(robot, safety, now=clock.now)
         self.guard = ContactGuard(robot, safety)
         self.infeasible = InfeasibilityMonitor(
             policy=limits.on_infeasible,  # type: ignore[arg-type]

@@ -128,13 +128,8 @@ class PortEpisode:
         self.last: tuple[np.ndarray, np.ndarray] | None = None
         self.desired: tuple[np.ndarray, np.ndarray] | None = None
         self.desired_frame: ChainFrame | None = None
-        self.safety = sf = safety or SafetySettings()
-        self.watchdog = Watchdog(
-            robot,
-            timeout_s=sf.watchdog_timeout_s,
-            deceleration_rad_s2=sf.stop_deceleration_rad_s2,
-            now=clock.now,
-        )
+        self.safety = safety or SafetySettings()
+        self.watchdog = Watchdog.of(robot, self.safety, now=clock.now)
         self._reads: list = []  # the settled frames' angle reads (the yaw check)
 
     def run(self) -> dict:

@@ -14,21 +14,23 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from qpservo.errors import QPServoError
 
-class PortLost(RuntimeError):
+
+class PortLost(QPServoError, RuntimeError):
     """Too many frames in a row without the port (the episode's safe stop)."""
 
 
-class SpeedExceeded(RuntimeError):
+class SpeedExceeded(QPServoError, RuntimeError):
     """The arm moves the camera faster than the guard allows (a safe stop)."""
 
 
-class DepthDisagrees(RuntimeError):
+class DepthDisagrees(QPServoError, RuntimeError):
     """The image features settled at a distance the depth image contradicts (a safe
     stop: the chain cannot see through this image)."""
 
 
-class YawUnresolved(RuntimeError):
+class YawUnresolved(QPServoError, RuntimeError):
     """The image features settled but the port's angle was not resolved in the settled
     frames (a safe stop: the yaw cannot be claimed either way)."""
 

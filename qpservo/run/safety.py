@@ -177,6 +177,16 @@ class Watchdog:
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
 
+    @classmethod
+    def of(cls, robot: Robot, safety: SafetySettings, *, now: Callable[[], float]) -> Watchdog:
+        """The watchdog a loop runs with: ``safety``'s timeout and stop deceleration."""
+        return cls(
+            robot,
+            timeout_s=safety.watchdog_timeout_s,
+            deceleration_rad_s2=safety.stop_deceleration_rad_s2,
+            now=now,
+        )
+
     def feed(self) -> None:
         """A fresh command was sent."""
         with self._lock:

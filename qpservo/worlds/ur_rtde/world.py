@@ -96,12 +96,7 @@ class URWorld:
             self.cameras.close()
             raise
         self.clock = WallClock(period, now=now, sleep=sleep)
-        self.watchdog = Watchdog(
-            self.robot,
-            timeout_s=self.safety.watchdog_timeout_s,
-            deceleration_rad_s2=self.safety.stop_deceleration_rad_s2,
-            now=now,
-        )
+        self.watchdog = Watchdog.of(self.robot, self.safety, now=now)
         self._watching = False  # the thread starts with the first command stream
 
     # ---------------------------------------------------------------- WorldBackend
