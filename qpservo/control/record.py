@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from qpservo.qp import QPResult
+from qpservo.model.camera import SIDES
+from qpservo.qp import QPProblem, QPResult, RelationBarrier, TickContext
 
 
 @dataclass(frozen=True)
@@ -43,3 +45,49 @@ class TickRecord:
     def violated(self) -> tuple[str, ...]:
         """Labels of the rows the command violates (infeasible ticks)."""
         return self.result.violated
+
+
+def tick_record(
+    res: QPResult,
+    problem: QPProblem,
+    ctx: TickContext,
+    dY: np.ndarray,
+    qd_nom: np.ndarray,
+    times: tuple[float, float, float, float],
+    barrier: RelationBarrier | None,
+    reach_relaxed: bool = False,
+) -> TickRecord:
+    """The tick's record: ``times`` (start, nominal done, built, solved) [s, perf_counter];
+    the barrier values are the ones its rows computed."""
+    t0, t1, t2, t3 = times
+    hmin = float(np.minimum.reduce(barrier.values(ctx))) if barrier else float("inf")
+    if res.status == "optimal":  # no slack
+        max_slack, slack_px = 0.0, {}
+    else:
+        max_slack = float(np.max(res.slack)) if res.slack.size else 0.0
+        slack_px = {
+            problem.labels[i]: float(res.slack[i] * problem.row_scale[i])
+            for i in np.flatnonzero(res.slack > 0)
+        }
+    ul, vl, ur, vr = dY.ravel().tolist()
+    zl, zr = ctx.views.depth.tolist()
+    return TickRecord(
+        status=res.status,
+        solver_status=res.solver_status,
+        solve_time_s=t3 - t2,
+        build_time_s=t2 - t1,
+        tick_time_s=t3 - t0,
+        result=res,
+        max_slack=max_slack,
+        slack_px=slack_px,
+        max_violation=res.max_violation,
+        depth_m={SIDES[0]: zl, SIDES[1]: zr},
+        error_px={
+            SIDES[0]: math.sqrt(ul * ul + vl * vl),
+            SIDES[1]: math.sqrt(ur * ur + vr * vr),
+        },
+        barrier_min_px=hmin,
+        qd=res.x,
+        qd_nom=qd_nom,
+        reach_relaxed=reach_relaxed,
+    )

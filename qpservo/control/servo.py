@@ -19,7 +19,6 @@ sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 from dataclasses import replace
@@ -29,7 +28,7 @@ import numpy as np
 
 from qpservo.control import feedforward, laws
 from qpservo.control.goal import Goal
-from qpservo.control.record import TickRecord
+from qpservo.control.record import TickRecord, tick_record
 from qpservo.model.camera import SIDES
 from qpservo.model.estimator import ProjectionEstimator
 from qpservo.model.kinematics import PointKinematics
@@ -193,7 +192,7 @@ class StereoServo:
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
         times = (t0, t1, t2, t3)
-        rec = self._record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
+        rec = tick_record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
         if yaw_rate is not None:
             rec = replace(rec, yaw_rad=goal.yaw_rad, yaw_rate_rad_s=yaw_rate)
         return res.x, rec
@@ -369,48 +368,3 @@ class StereoServo:
             barrier = RelationBarrier(goal.A, goal.b, gamma=self.settings.barrier_gamma)
             self._barrier_cache = c = (goal.A, goal.b, barrier, [barrier, *self._static])
         return c[2], c[3]
-
-    def _record(
-        self,
-        res: QPResult,
-        problem: QPProblem,
-        ctx: TickContext,
-        dY: np.ndarray,
-        qd_nom: np.ndarray,
-        times: tuple[float, float, float, float],
-        barrier: RelationBarrier | None,
-        reach_relaxed: bool = False,
-    ) -> TickRecord:
-        """The tick's record; the barrier values are the ones its rows computed."""
-        t0, t1, t2, t3 = times
-        hmin = float(np.minimum.reduce(barrier.values(ctx))) if barrier else float("inf")
-        if res.status == "optimal":  # no slack
-            max_slack, slack_px = 0.0, {}
-        else:
-            max_slack = float(np.max(res.slack)) if res.slack.size else 0.0
-            slack_px = {
-                problem.labels[i]: float(res.slack[i] * problem.row_scale[i])
-                for i in np.flatnonzero(res.slack > 0)
-            }
-        ul, vl, ur, vr = dY.ravel().tolist()
-        zl, zr = ctx.views.depth.tolist()
-        return TickRecord(
-            status=res.status,
-            solver_status=res.solver_status,
-            solve_time_s=t3 - t2,
-            build_time_s=t2 - t1,
-            tick_time_s=t3 - t0,
-            result=res,
-            max_slack=max_slack,
-            slack_px=slack_px,
-            max_violation=res.max_violation,
-            depth_m={SIDES[0]: zl, SIDES[1]: zr},
-            error_px={
-                SIDES[0]: math.sqrt(ul * ul + vl * vl),
-                SIDES[1]: math.sqrt(ur * ur + vr * vr),
-            },
-            barrier_min_px=hmin,
-            qd=res.x,
-            qd_nom=qd_nom,
-            reach_relaxed=reach_relaxed,
-        )
