@@ -102,9 +102,12 @@ class _Selection:
         return self._points[obj][view].copy()
 
 
-def replay(rec: dict, reps: int) -> tuple[list[dict], dict]:
+def replay(rec: dict, reps: int, *, regions_px: float | None = None) -> tuple[list[dict], dict]:
     """Every frame through a fresh EpisodeTracker, ``reps`` times: (the outputs of the last
-    pass, the timing figures: CPU and wall time per frame, best of the passes)."""
+    pass, the timing figures: CPU and wall time per frame, best of the passes).
+    ``regions_px``: each frame blanked outside the boxes the tracker said it would read
+    (``read_regions(motion_px=regions_px)``), as a camera's region read-out returns it."""
+    from qpservo.perception.read_region import blank_outside
     from qpservo.run.peg_tracker import EpisodeTracker
     from qpservo.task.spec import Task
 
@@ -115,7 +118,14 @@ def replay(rec: dict, reps: int) -> tuple[list[dict], dict]:
         t0, c0 = time.perf_counter(), time.process_time()
         tr = EpisodeTracker(task, _Selection(rec), rec["images0"])
         log = []
+        area = []
         for imgs in rec["frames"]:
+            if regions_px is not None:
+                boxes = tr.read_regions(motion_px=regions_px) or {}
+                imgs = {v: im if boxes.get(v) is None else blank_outside(im, boxes[v])
+                        for v, im in imgs.items()}  # fmt: skip
+                area += [1.0 if b is None else (b[2] - b[0]) * (b[3] - b[1]) / im.size * 3
+                         for b, im in ((boxes.get(v), imgs[v]) for v in VIEWS)]  # fmt: skip
             peg = tr.update(imgs)
             states = {
                 v: {o: (s.uv.copy(), s.status, s.fb_error_px, s.n_support, s.message)
@@ -140,6 +150,7 @@ def replay(rec: dict, reps: int) -> tuple[list[dict], dict]:
         "wall_ms_per_frame": 1e3 * min(wall) / n,
         "hole_measurements": tr.hole_measurements,
         "reps": reps,
+        "read_fraction_mean": float(np.mean(area)) if area else 1.0,
     }
 
 
@@ -175,6 +186,13 @@ def main() -> None:
     p.add_argument("rec", type=Path)
     p.add_argument("--reps", type=int, default=1)
     p.add_argument("--out", type=Path, help="write the outputs (pickle) for compare")
+    p.add_argument(
+        "--regions",
+        type=float,
+        metavar="MOTION_PX",
+        help="blank each frame outside the tracker's read regions (a point moving up to "
+        "MOTION_PX a frame), as a region read-out camera returns it",
+    )
     p.add_argument("--json", type=Path, help="write the figures to this JSON file")
     c = sub.add_parser("compare", help="two replays' outputs, frame by frame")
     c.add_argument("a", type=Path)
@@ -188,12 +206,13 @@ def main() -> None:
     if args.cmd == "replay":
         with open(args.rec, "rb") as f:
             rec = pickle.load(f)
-        log, fig = replay(rec, max(1, args.reps))
+        log, fig = replay(rec, max(1, args.reps), regions_px=args.regions)
         fig["recording"] = str(args.rec)
         print(
             f"{args.rec.name}: {fig['frames']} frames, {fig['cpu_ms_per_frame']:.1f} ms CPU a "
             f"frame ({fig['wall_ms_per_frame']:.1f} ms wall, best of {fig['reps']}), "
-            f"{fig['hole_measurements']} hole measurements"
+            f"{fig['hole_measurements']} hole measurements, "
+            f"{100 * fig['read_fraction_mean']:.0f} % of each frame read"
         )
         if args.out:
             with open(args.out, "wb") as f:

@@ -5,7 +5,8 @@ UR3e (RTDE ``speedj``) with two real cameras would be another. Nothing in qpserv
 may assume it runs in simulation, and ground truth is never read through these:
 
 * :class:`Robot`, :class:`StereoCamera`, :class:`Clock` -- what the loop drives and reads
-  (:class:`ForceSensing`: an optional contact-force signal of the robot);
+  (:class:`ForceSensing`: an optional contact-force signal of the robot;
+  :class:`RegionCamera`: an optional region read-out of the cameras);
 * :class:`WorldBackend` -- what the runner needs to set an episode up (robot description,
   image size, a rough first guess of each camera), opened by name from the
   ``qpservo.worlds`` entry points;
@@ -15,6 +16,7 @@ may assume it runs in simulation, and ground truth is never read through these:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -75,6 +77,20 @@ class StereoCamera(Protocol):
 
     def capture(self) -> tuple[np.ndarray, np.ndarray]:
         """The current (left, right) images, each (H, W, 3) uint8 RGB."""
+        ...
+
+
+@runtime_checkable
+class RegionCamera(Protocol):
+    """Optional, beside :class:`StereoCamera`: a camera that can read out only a region
+    of each image (a sensor's ROI read-out; the simulator renders only the region)."""
+
+    def capture_regions(
+        self, regions: Mapping[str, tuple[int, int, int, int] | None]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The (left, right) images, each (H, W, 3) uint8 RGB, exact inside the view's
+        box (x0, y0, x1, y1) [px: columns x0..x1-1, rows y0..y1-1] and 0 outside;
+        a view whose box is None (or absent) is read whole."""
         ...
 
 

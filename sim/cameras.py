@@ -5,6 +5,7 @@ each with an offscreen framebuffer of exactly its image size. (The model's own
 ``offwidth``/``offheight``, at least 800x600, would make every 640x480 render clear, shade and
 resolve its 4x multisampled buffer over 1.56x the pixels, 6.25x at 320x240; the pixels of the
 image's viewport are the same either way: ``tests/sim/test_render.py``.)
+:meth:`Cameras.render_region` renders only a box of a view (the frames of a region read-out).
 The true projection matrices are for scoring and for the calibrated baseline only; the
 adaptive controller starts from :meth:`Cameras.initial_camera_guess`.
 """
@@ -12,12 +13,14 @@ adaptive controller starts from :meth:`Cameras.initial_camera_guess`.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from qpservo.interfaces import CameraGuess
 from qpservo.model.camera import camera_from_matrix, perturbed
+from qpservo.perception.read_region import check_box
 from relations.names import VIEWS
 from sim.ids import SceneIds
 
@@ -74,6 +77,28 @@ class Cameras:
         r = self._renderer("rgb", *self.size)
         r.update_scene(self.data, camera=cam, scene_option=self._vopt)
         return r.render()
+
+    def render_region(self, side: str, box: tuple[int, int, int, int]) -> np.ndarray:
+        """One camera's image (H, W, 3) uint8 RGB, rendered only inside ``box`` (x0, y0,
+        x1, y1) [px] and 0 outside: the view's frustum narrowed to the box and drawn into a
+        viewport of its size, so the cost is the box's pixels. Inside, the pixels are those
+        of :meth:`render` up to the projection's rounding (a few pixels 1 level apart)."""
+        w, h = self.size
+        x0, y0, x1, y1 = check_box(box, (w, h))
+        r = self._renderer("rgb", w, h)
+        r.update_scene(self.data, camera=self.camera_id(side), scene_option=self._vopt)
+        for k in range(2):  # both eyes of the scene's camera (mono: the same)
+            _narrow_frustum(r.scene.camera[k], (w, h), (x0, y0, x1, y1))
+        rect = mujoco.MjrRect(0, 0, x1 - x0, y1 - y0)
+        ctx = r._gl_context  # noqa: SLF001 (mujoco.Renderer draws its whole buffer only)
+        if ctx is not None:
+            ctx.make_current()
+        mujoco.mjr_render(rect, r.scene, r._mjr_context)  # noqa: SLF001
+        crop = np.empty((y1 - y0, x1 - x0, 3), np.uint8)
+        mujoco.mjr_readPixels(crop, None, rect, r._mjr_context)  # noqa: SLF001
+        out = np.zeros((h, w, 3), np.uint8)
+        out[y0:y1, x0:x1] = crop[::-1]  # OpenGL's rows run bottom-up
+        return out
 
     def render_overview(self, size: tuple[int, int] = (800, 600)) -> np.ndarray:
         r = self._renderer(f"overview{size}", *size)
@@ -156,3 +181,17 @@ class Cameras:
         for r in self._renderers.values():
             r.close()
         self._renderers.clear()
+
+
+def _narrow_frustum(cam: Any, size: tuple[int, int], box: tuple[int, int, int, int]) -> None:
+    """Narrow an ``mjvGLCamera``'s frustum from the whole ``size`` (W, H) image to ``box``
+    (x0, y0, x1, y1) [px, rows top-down]. MuJoCo's frustum: horizontally centre +- width
+    (width 0: +- half the height times the viewport's aspect), vertically bottom..top."""
+    w, h = size
+    x0, y0, x1, y1 = box
+    top, bottom = cam.frustum_top, cam.frustum_bottom
+    half_w = cam.frustum_width or 0.5 * (w / h) * (top - bottom)
+    left, sx, sy = cam.frustum_center - half_w, 2 * half_w / w, (top - bottom) / h
+    cam.frustum_center = left + 0.5 * (x0 + x1) * sx
+    cam.frustum_width = 0.5 * (x1 - x0) * sx
+    cam.frustum_top, cam.frustum_bottom = top - y0 * sy, top - y1 * sy

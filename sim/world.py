@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (libegl1, libgl1-mesa-dri)
@@ -280,6 +281,18 @@ class World:
 
     def capture(self) -> tuple[np.ndarray, np.ndarray]:
         return self.render("left"), self.render("right")
+
+    def capture_regions(
+        self, regions: Mapping[str, tuple[int, int, int, int] | None]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``capture`` read out only inside each view's box (x0, y0, x1, y1) [px], 0 outside
+        (``qpservo.interfaces.RegionCamera``); a view whose box is None is whole."""
+        boxes = [regions.get(s) for s in VIEWS]
+        left, right = (
+            self.render(s) if b is None else self.cameras.render_region(s, b)
+            for s, b in zip(VIEWS, boxes, strict=True)
+        )
+        return left, right
 
     def render_overview(self, size: tuple[int, int] = (800, 600)) -> np.ndarray:
         return self.cameras.render_overview(size)

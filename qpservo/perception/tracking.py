@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from qpservo.perception.measure import measure_semantic, start_plane
+from qpservo.perception.read_region import Box, lk_reach_px, read_box
 from qpservo.perception.segmentation import (
     SegmentationError,
     contours_of,
@@ -156,6 +157,7 @@ class StereoTracker:
             }
             for v in VIEWS
         }
+        self.image_size = (images[VIEWS[0]].shape[1], images[VIEWS[0]].shape[0])
         self.rims: dict[str, np.ndarray | None] = {}
         outers: dict[str, np.ndarray | None] = {}
         # the learned segmenter's masks of the current frame per view (None: HSV)
@@ -177,6 +179,7 @@ class StereoTracker:
         self._memo: dict[str, dict[str, dict]] = {v: {o: {} for o in OBJECTS} for v in VIEWS}
         self.frames = 0
         self.losses = 0
+        self.last_motion_px = 0.0  # the farthest a tracked point moved in the last frame
         self.last: dict[str, dict[str, TrackState]] = {}
         self._roi_half = {
             v: {o: self._roi_size(images[v], o, self.uv[v][o], v) for o in OBJECTS} for v in VIEWS
@@ -191,11 +194,27 @@ class StereoTracker:
         ext = np.abs(c - uv).max() if len(c) else max(image.shape[:2])
         return int(ext + ROI_MARGIN_PX)
 
+    def read_regions(self, *, motion_px: float) -> dict[str, Box | None] | None:
+        """Per view, the box of the next frame this tracker reads (LK around its points,
+        the measurement windows; ``qpservo.perception.read_region``), None for a view it
+        reads most of; None for both when it reads whole frames (the learned segmenter
+        takes the whole image). ``motion_px``: how far a point may move in a frame."""
+        if any(self._raw[v] is not None for v in VIEWS) or self.last_motion_px > motion_px / 2:
+            return None  # the whole image is read, or the points move fast: whole frames
+        reach = lk_reach_px(self.settings.lk_win_px, self.settings.lk_levels)
+        out: dict[str, Box | None] = {}
+        for v in VIEWS:
+            windows = [(self.uv[v][o], self._roi_half[v][o]) for o in OBJECTS]
+            lk = np.vstack([np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS])
+            out[v] = read_box(windows, lk, self.image_size, lk_reach=reach, motion_px=motion_px)
+        return out
+
     def points(self) -> dict[str, np.ndarray]:
         return {v: np.concatenate([self.uv[v]["peg"], self.uv[v]["hole"]]) for v in VIEWS}
 
     def update(self, images: dict) -> dict[str, dict[str, TrackState]]:
         out: dict[str, dict[str, TrackState]] = {}
+        before = self.points()
         for v in VIEWS:
             gray = to_gray(images[v])
             self._raw[v] = learned_masks(images[v], self.settings)
@@ -204,6 +223,8 @@ class StereoTracker:
             self.prev[v] = gray
         self.frames += 1
         self.last = out
+        now = self.points()
+        self.last_motion_px = max(float(np.abs(now[v] - before[v]).max()) for v in VIEWS)
         return out
 
     def _lk_steps(self, v: str, gray: np.ndarray) -> dict[str, _Step]:

@@ -321,9 +321,12 @@ class Episode:
     def _next_frame(self, t: float, y_peg: Mapping[str, np.ndarray], goal: Any) -> Any:
         """The images after a tick, for the next measurement and the frame hook (not
         rendered when neither reads them: :mod:`.capture`)."""
-        assert self.measurement is not None
-        hook = self.frame_hook
-        images = self.frames.next(hook is not None or not self.measurement.dead_reckoning)
+        m, hook, st = self.measurement, self.frame_hook, self.task.perception
+        assert m is not None
+        regions = None  # a frame hook (the video) sees whole frames
+        if hook is None and st.read_regions:
+            regions = m.read_regions(motion_px=st.read_region_motion_px)
+        images = self.frames.next(hook is not None or not m.dead_reckoning, regions)
         if hook is not None:
             hook(t, images, y_peg, self.y_hole, goal)
         return images
@@ -435,6 +438,10 @@ class Episode:
             "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
             "reach_relaxed_ticks": self.reach_relaxed_ticks,
             "frames_skipped": self.frames.skipped,
+            "region_views": self.frames.region_views,
+            "region_fraction_mean": (
+                float(np.mean(self.frames.region_fraction)) if self.frames.region_fraction else 1.0
+            ),
             **self.guard.fields(),
             **self.infeasible.fields(),
             "wall_time_s": time.perf_counter() - self._t_wall0,

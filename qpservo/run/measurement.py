@@ -71,6 +71,14 @@ class PegMeasurement:
     def dead_reckoning(self) -> bool:
         return self.anchor is not None
 
+    def read_regions(self, *, motion_px: float) -> dict | None:
+        """The boxes of the next frame the tracker will read (its ``read_regions``), or None:
+        whole frames (a tracker that does not say, or dead reckoning: nothing is read)."""
+        read = getattr(self.tracker, "read_regions", None)
+        if self.anchor is not None or not callable(read):
+            return None
+        return read(motion_px=motion_px)
+
     def camera_moved(self, view: str, shift_px: np.ndarray) -> None:
         """A camera moved by ``shift_px`` (2,) at the hole: the tracker's static hole (if it
         keeps one) and, while dead-reckoning, the anchor move with it."""

@@ -89,6 +89,10 @@ class EpisodeTracker:
         faces = {s: t.peg_face(s) for s in VIEWS}
         return stereo_yaw(faces, t.planes, t.task.peg.shape)
 
+    def read_regions(self, *, motion_px: float) -> dict | None:
+        """The boxes of the next frame the tracker reads (``StereoTracker.read_regions``)."""
+        return self.tracker.read_regions(motion_px=motion_px)
+
     def update(self, images: Any) -> dict[str, np.ndarray | None]:
         self._carried, self._measuring = {}, set()
         states = self.tracker.update(images)

@@ -48,6 +48,18 @@ class PerceptionSettings(Section):
     lk_levels: int = Field(3, ge=0, description="LK pyramid levels above the base image")
     lk_fb_max_px: float = Field(1.0, gt=0, description="forward-backward error bound [px]")
     lk_residual_max: float = Field(20.0, gt=0, description="mean abs patch residual bound [grey]")
+    read_regions: bool = Field(
+        True,
+        description="read out only the image regions the tracker reads (LK's reach, the "
+        "measurement windows), when the camera can: the simulator renders only them; the "
+        "tracker's outputs are the same as on whole frames",
+    )
+    read_region_motion_px: float = Field(
+        16.0,
+        gt=0,
+        description="how far a tracked point may move between frames inside a read region "
+        "[px]; a point that moved more than half of it gets whole frames",
+    )
     # semantic points / re-anchoring
     occlusion_margin_px: int = Field(
         3, ge=0, description="rim points this close to the other object count as occluded [px]"

@@ -68,3 +68,29 @@ def test_a_wrapped_world_is_rendered_every_tick():
     assert rep["status"] == "ok" and rep["frames_skipped"] == 0
     insertion = next(p for p in rep["phases"] if p["kind"] == "insertion")
     assert sum(insertion["start_s"] < t < insertion["end_s"] for t in captures) > 10
+
+
+def _with_regions(task, on: bool):
+    return task.model_copy(
+        update={"perception": task.perception.model_copy(update={"read_regions": on})}
+    )
+
+
+@pytest.mark.slow
+def test_reading_only_the_tracker_s_regions_keeps_the_episode():
+    """At 640x480 the loop reads out only the tracker's regions (the simulator renders only
+    them); the episode is the whole-frame one up to the renderer's rounding inside the
+    regions (a few pixels one grey level apart), so it succeeds alike, close by."""
+    from qpservo.task.spec import Task
+
+    task = Task.from_yaml("tasks/square.yaml")
+    opts = replace(SMALL, image_size=None, trial=2, seed=3)
+    part = run_episode(_with_regions(task, True), out_dir=None, options=opts)
+    whole = run_episode(_with_regions(task, False), out_dir=None, options=opts)
+    assert part["success"] and whole["success"], (part["stop_reason"], whole["stop_reason"])
+    assert whole["region_views"] == 0 and whole["region_fraction_mean"] == 1.0
+    assert part["region_views"] > 0.5 * 2 * (part["ticks"] - part["frames_skipped"])
+    assert part["region_fraction_mean"] < 0.6
+    assert abs(part["align_error_mm"] - whole["align_error_mm"]) < 0.3
+    for side in ("left", "right"):
+        assert part["true_sse_px"][side] < 0.5 and whole["true_sse_px"][side] < 0.5

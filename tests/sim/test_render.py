@@ -105,3 +105,24 @@ def test_an_image_sized_framebuffer_renders_the_pixels_of_the_model_sized_one():
             np.testing.assert_array_equal(ours, big)
         finally:
             w.close()
+
+
+@pytest.mark.parametrize("box", [(200, 96, 520, 336), (0, 0, 136, 96), (504, 400, 640, 480)])
+def test_a_region_render_is_the_whole_render_inside_and_0_outside(world, box):
+    """The frustum narrowed to the box: the box's pixels of the whole image, up to the
+    projection's rounding (a few pixels one level apart), nothing outside."""
+    x0, y0, x1, y1 = box
+    for side in ("left", "right"):
+        whole = world.render(side)
+        part = world.cameras.render_region(side, box)
+        assert part.shape == whole.shape and part.dtype == whole.dtype
+        d = np.abs(part[y0:y1, x0:x1].astype(int) - whole[y0:y1, x0:x1].astype(int))
+        assert (d.max(axis=2) > 0).mean() < 1e-3
+        outside = part.copy()
+        outside[y0:y1, x0:x1] = 0
+        assert not outside.any()
+    left, right = world.capture_regions({"left": box, "right": None})
+    assert np.array_equal(right, world.render("right"))
+    assert not left[: box[1]].any() and left[box[1] : box[3], box[0] : box[2]].any()
+    with pytest.raises(ValueError, match="not inside"):
+        world.cameras.render_region("left", (600, 0, 700, 10))
