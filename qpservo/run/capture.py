@@ -73,3 +73,13 @@ class FrameStream:
                 self.capture()
             except Exception:  # noqa: BLE001 (the report matters more than the picture)
                 pass
+
+    def fields(self) -> dict[str, Any]:
+        """The report's figures of the stream: ticks not rendered, views read as regions and
+        their mean share of the image (1.0: none)."""
+        frac = self.region_fraction
+        return {
+            "frames_skipped": self.skipped,
+            "region_views": self.region_views,
+            "region_fraction_mean": float(np.mean(frac)) if frac else 1.0,
+        }

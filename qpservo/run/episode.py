@@ -21,18 +21,26 @@ import numpy as np
 
 from qpservo.control import StereoServo
 from qpservo.interfaces import Clock, Robot, Scoring, StereoCamera
-from qpservo.model.camera import SIDES, BehindCamera, relative_error
+from qpservo.model.camera import SIDES, BehindCamera
 from qpservo.perception.points import SemanticError
 from qpservo.perception.segmentation import SegmentationError
 from qpservo.phases.machine import PhaseMachine
 from qpservo.phases.spec import PhaseSpec
 from qpservo.run.capture import FrameStream
-from qpservo.run.hole import CameraMotion, CameraWatch
+from qpservo.run.hole import CameraWatch, adopt_camera_motion
 from qpservo.run.identification import IDENTIFICATION, IdentificationPhase
 from qpservo.run.infeasibility import InfeasibilityMonitor
 from qpservo.run.limits import LoopLimits
+from qpservo.run.loop_fields import loop_fields
 from qpservo.run.measurement import EpisodeAbort, PegMeasurement
-from qpservo.run.metrics import EpisodeMetrics, row_violations_px, s8_of, truth_scores
+from qpservo.run.metrics import (
+    EpisodeMetrics,
+    estimate_error,
+    row_violations_px,
+    s8_of,
+    true_projections,
+    truth_scores,
+)
 from qpservo.run.peg_tracker import with_measured_yaw
 from qpservo.run.phase_log import PhaseLog
 from qpservo.run.report import ReportWriter
@@ -45,6 +53,7 @@ from qpservo.run.safety import (
     stop_on_exit,
     stop_robot,
 )
+from qpservo.run.selection import compiled_relations, selector_report
 from qpservo.run.summary import progress_line
 from qpservo.selectors.base import SelectionError
 
@@ -121,7 +130,7 @@ class Episode:
         self._qd_sent: np.ndarray | None = None  # the command sent at the last tick
         self.reach_relaxed_ticks = 0  # ticks planned past one tick's reach (hard rows conflict)
         self._t_progress = -1e9  # sim time of the last progress line [s]
-        self._t_wall0 = time.perf_counter()
+        self.wall_start = time.perf_counter()  # the loop's wall-clock start [s]
 
     @property
     def phases(self) -> list[dict]:
@@ -152,37 +161,20 @@ class Episode:
     def _select(self, images: Mapping[str, np.ndarray]) -> None:
         sel = self.selector.select(self.task, images, seed=self.seed)
         self.selection = sel
-        rel = dict(sel.relations)
-        # a literal relation wins over the selector's (Task.phase_relation_text); the
-        # selector's relations arrive compiled already
-        self.compiled = {
-            ph.name: sel.compiled[ph.name]
-            if ph.relation is None and ph.name in sel.compiled
-            else self.task.compile_phase(ph.name, rel)
-            for ph in self.task.phases
-        }
+        self.compiled = compiled_relations(self.task, sel)
         self.machine = PhaseMachine.from_task(
             self.task, self.compiled, settings=self.servo.settings
         )
         self.y_hole = {s: sel.point("hole", s) for s in SIDES}
-        self.report.update(
-            selector={
-                **sel.to_dict(),
-                "relations_used": {
-                    ph.name: self.task.phase_relation_text(ph.name, rel) for ph in self.task.phases
-                },
-            }
-        )
+        self.report.update(selector=selector_report(self.task, sel))
 
     def _phase_log(self, t: float) -> None:
         assert self.machine is not None
-        name, kind = self.machine.phase.name, self.machine.phase.kind
-        if self.phase_log.current == name:
+        if not self.phase_log.follow(self.machine, t):
             return
-        self.phase_log.end(t, self._last_event())
+        name, kind = self.machine.phase.name, self.machine.phase.kind
         if kind == "insertion" and self.scoring is not None:
             self.scoring.mark_insertion_started()
-        self.phase_log.begin(name, kind, t)
         if self.phase_hook is not None:
             self.phase_hook(name, t)
 
@@ -203,25 +195,9 @@ class Episode:
         tracker = getattr(self.measurement, "tracker", None)
         return with_measured_yaw(goal, spec.kind, tracker, enabled=yaw_on), spec
 
-    def _true_projections(self) -> dict[str, np.ndarray] | None:
-        """The true cameras now (scoring only; the loop never reads them), or None."""
-        true_projection = getattr(self.scoring, "true_projection", None)
-        if true_projection is None:
-            return None
-        return {s: true_projection(s) for s in SIDES}
-
     def _estimate_error(self) -> dict[str, float]:
         """The camera estimates' relative error now, per view (needs ground truth)."""
-        est, true = self.servo.estimates(), self._true_projections()
-        assert true is not None
-        return {s: relative_error(est[s], true[s]) for s in SIDES}
-
-    def _last_event(self) -> str | None:
-        assert self.machine is not None
-        if self.machine.failed:
-            return self.machine.failed
-        done = self.machine.completions
-        return done[-1][2] if done else None
+        return estimate_error(self.servo.estimates(), self.scoring)
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
@@ -375,7 +351,7 @@ class Episode:
         self._command(qd)
         self.metrics.on_tick(t, spec, rec, time.perf_counter() - t_tick0)
         truth = self.scoring.truth() if self.scoring is not None else None
-        true_Ms = self._true_projections() if truth is not None else None
+        true_Ms = true_projections(self.scoring) if truth is not None else None
         self.metrics.score(truth, goal, spec, self.y_hole, true_projections=true_Ms)
         if self.progress is not None and t - self._t_progress >= self.limits.progress_every_s:
             self._t_progress = t
@@ -388,21 +364,14 @@ class Episode:
         self.watchdog.feed()
 
     def _check_cameras(self, t: float, p: np.ndarray) -> None:
-        """Signs of camera motion (:class:`~qpservo.run.hole.CameraWatch`). A camera that
-        moved gets the new hole point and a translated, re-opened estimate."""
-        assert self.measurement is not None and self.cameras is not None
-        assert self.machine is not None
-        phase = self.machine.phase.name
-        for ev in self.cameras.update(t, phase, self.measurement, p, self.servo.models_in_use):
-            self._camera_moved(ev)
-
-    def _camera_moved(self, ev: CameraMotion) -> None:
-        assert self.measurement is not None and self.cameras is not None
-        shift = np.array(ev.shift_px)
-        self.servo.estimators[ev.view].shift_image(shift)
-        self.measurement.camera_moved(ev.view, shift)
-        self.report.update(camera_moved=[e.as_dict() for e in self.cameras.events])
-        self.report.flush()
+        """Signs of camera motion (:class:`~qpservo.run.hole.CameraWatch`); a camera that
+        moved is adopted (:func:`~qpservo.run.hole.adopt_camera_motion`)."""
+        watch, m = self.cameras, self.measurement
+        assert m is not None and watch is not None and self.machine is not None
+        for ev in watch.update(t, self.machine.phase.name, m, p, self.servo.models_in_use):
+            adopt_camera_motion(ev, self.servo, m)
+            self.report.update(camera_moved=[e.as_dict() for e in watch.events])
+            self.report.flush()
 
     def _abort(self, reason: str) -> None:
         """Stop the arm, then end the episode as failed with ``reason``."""
@@ -425,28 +394,7 @@ class Episode:
         stop = stop_on_exit(self.robot, self.clock, reason, self.safety)
         t_end = self.clock.now()
         self.phase_log.end(t_end, reason, score=False)
-        perception_s = self.measurement.perception_s if self.measurement is not None else []
-        fields: dict[str, Any] = {
-            "phases": self.phases,
-            **self.metrics.fields(perception_s),
-            "sim_time_s": t_end,
-            "stop": stop,
-            "watchdog_trips_s": list(self.watchdog.trips),
-            "blind_holds": self.blind.holds,
-            "camera_moved": [e.as_dict() for e in moved],
-            "lost_frames": self.measurement.lost_frames if self.measurement else 0,
-            "stale_frames": self.measurement.gate.stale_frames if self.measurement else 0,
-            "reach_relaxed_ticks": self.reach_relaxed_ticks,
-            "frames_skipped": self.frames.skipped,
-            "region_views": self.frames.region_views,
-            "region_fraction_mean": (
-                float(np.mean(self.frames.region_fraction)) if self.frames.region_fraction else 1.0
-            ),
-            **self.guard.fields(),
-            **self.infeasible.fields(),
-            "wall_time_s": time.perf_counter() - self._t_wall0,
-        }
+        self.report.update(**loop_fields(self, t_end, stop, moved))
         if self.scoring is not None:
-            fields.update(truth_scores(self.scoring, self.servo.estimates(), status))
-        self.report.update(**fields)
+            self.report.update(**truth_scores(self.scoring, self.servo.estimates(), status))
         return self.report.finish(status, reason)

@@ -198,3 +198,12 @@ class CameraWatch:
                 self.holes.adopt(ev)
                 events.append(ev)
         return events
+
+
+def adopt_camera_motion(ev: CameraMotion, servo: Any, measurement: Any) -> None:
+    """A camera moved by ``ev.shift_px`` at the hole: its estimate is translated in the image
+    and re-opened (``servo.estimators[view].shift_image``), and the measurement's static hole
+    (and dead-reckoning anchor) moves with it (``measurement.camera_moved``)."""
+    shift = np.array(ev.shift_px)
+    servo.estimators[ev.view].shift_image(shift)
+    measurement.camera_moved(ev.view, shift)

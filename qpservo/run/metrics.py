@@ -223,16 +223,27 @@ class EpisodeMetrics:
         }
 
 
+def true_projections(scoring: Any) -> dict[str, np.ndarray] | None:
+    """The true cameras now, per view (scoring only; the loop never reads them), or None
+    when the world has no ground truth of them."""
+    true_projection = getattr(scoring, "true_projection", None)
+    if true_projection is None:
+        return None
+    return {s: true_projection(s) for s in SIDES}
+
+
+def estimate_error(estimates: Mapping[str, np.ndarray], scoring: Any) -> dict[str, float]:
+    """Each camera estimate's relative error against the true camera, per view (a world
+    with ground truth only: ``scoring.true_projection``)."""
+    return {s: relative_error(estimates[s], scoring.true_projection(s)) for s in SIDES}
+
+
 def truth_scores(
     scoring: Scoring, estimates: Mapping[str, np.ndarray], status: str
 ) -> dict[str, Any]:
     """Ground-truth figures of a finished run (a simulated world only): estimate error,
     success (only for a run that finished, ``status == "ok"``), depth, contacts and forces."""
-    out: dict[str, Any] = {
-        "estimate_error": {
-            s: relative_error(estimates[s], scoring.true_projection(s)) for s in SIDES
-        }
-    }
+    out: dict[str, Any] = {"estimate_error": estimate_error(estimates, scoring)}
     try:  # a run that did not finish is scored as it stands (no settling physics)
         sr = scoring.success(settle=status == "ok")
     except Exception as exc:  # scoring must not hide the run's own outcome

@@ -51,3 +51,15 @@ class PhaseLog:
         entry["end_s"], entry["reason"] = t, reason
         if score and self.estimate_error is not None:
             entry["estimate_error"] = self.estimate_error()
+
+    def follow(self, machine: Any, t: float) -> bool:
+        """Keep up with the phase machine at ``t`` [s]: when its phase changed, end the
+        last entry (with the machine's last event: its failure, or the last phase's
+        completion reason) and begin the new one. Returns whether a phase began."""
+        name, kind = machine.phase.name, machine.phase.kind
+        if self.current == name:
+            return False
+        done = machine.completions
+        self.end(t, machine.failed or (done[-1][2] if done else None))
+        self.begin(name, kind, t)
+        return True
