@@ -60,6 +60,7 @@ class LevelPoints:
     r_max: float
     key: np.ndarray  # (N,) bool: points whose normal is far from radial (tell the angle)
     round: np.ndarray  # (N,) bool: points on the template's circular part (see on_circle)
+    contour: np.ndarray  # (N,) int: which contour each point is on (in order along it)
 
 
 def _edge(c: EdgeContour) -> EdgeContour:
@@ -127,12 +128,13 @@ class ShapeModel:
 
     def _level(self, contours: list[EdgeContour], lv: int) -> LevelPoints:
         k = 2**lv
-        pts, nrm, rnd = [], [], []
+        pts, nrm, rnd, ids = [], [], [], []
         circles = {i: (c, r) for i, c, r in self.round_contours}
         for i, c in enumerate(map(_edge, contours)):
             p_c, n_c = (c.points[::k] - self.ref) / k, c.normals[::k]
             pts.append(p_c)
             nrm.append(n_c)
+            ids.append(np.full(len(p_c), i))
             if i in circles:
                 rnd.append(on_circle(p_c, n_c, circles[i][0] / k, circles[i][1] / k))
             else:
@@ -143,7 +145,7 @@ class ShapeModel:
             np.linalg.norm(d, axis=1), 1e-9
         )
         r_max = float(np.max(np.linalg.norm(p, axis=1)))
-        return LevelPoints(p, n, r_max, sine > 0.5, np.concatenate(rnd))
+        return LevelPoints(p, n, r_max, sine > 0.5, np.concatenate(rnd), np.concatenate(ids))
 
     def _weak_at_top(self, coverage: np.ndarray) -> bool:
         """Does the template look the same at every angle on the top level (a ring with a

@@ -25,6 +25,13 @@ def carry(pose: np.ndarray, pts: np.ndarray, normals: np.ndarray):
     return q, m
 
 
+def as_affine(pose: np.ndarray) -> np.ndarray:
+    """[x, y, angle, sx, sy] -> [x, y, a11, a12, a21, a22]."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
+    return np.concatenate([pose[:2], a.ravel()])
+
+
 def carry_many(poses: np.ndarray, pts: np.ndarray, normals: np.ndarray):
     """As :func:`carry` for poses (P, 5): -> points (P, N, 2), normals (P, N, 2)."""
     c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
@@ -62,6 +69,9 @@ def edge_offsets(level: Level, q: np.ndarray, m: np.ndarray, *, search_px: int, 
 
 AFFINE_STEP = 0.12  # largest change of the affine map's matrix per iteration (Frobenius)
 MIN_WEIGHT = 8.0  # a Gauss-Newton step needs at least this much total point weight
+# the weight of a trusted point (refine_pose's trusted): a penalty weight, so the trusted points'
+# edges are all but a hard constraint on the fit (the other points' robust weights are <= 1)
+TRUSTED_WEIGHT = 100.0
 
 
 def gauss_newton_step(j: np.ndarray, w: np.ndarray, r: np.ndarray, damping: np.ndarray):
@@ -121,8 +131,12 @@ def refine_pose(
     fix_angle: bool,
     anisotropic: bool,
     scale_bounds: tuple,
+    trusted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Refined pose (5,) and the fraction of template points that found an edge."""
+    """Refined pose (5,) and the fraction of template points that found an edge.
+    trusted (N,) bool: points weighted ``TRUSTED_WEIGHT`` whatever their residual (the
+    hypothesis that their edges are the object's, see :mod:`conflict`); None: robust
+    weights for all."""
     pose = np.array(pose, float)
     frac = 0.0
     for it in range(iterations):
@@ -147,6 +161,8 @@ def refine_pose(
             cols.append(np.sum(m * (dsx + dsy), axis=1))
         j = np.column_stack(cols)[ok]
         w = robust_weights(e[ok], it)
+        if trusted is not None:
+            w = np.where(trusted[ok], TRUSTED_WEIGHT, w)
         delta = gauss_newton_step(j, w, e[ok], np.zeros((j.shape[1], j.shape[1])))
         if delta is None:
             break
@@ -187,13 +203,15 @@ def refine_affine(
     search_px: int,
     sign: float,
     scale_bounds: tuple[float, float] = (0.05, 20.0),
+    trusted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least squares over a general affine map (t (2,), a (2, 2)): the fit for a nearly
     symmetric template before its angle is known, where R(angle) diag(sx, sy) is singular
     (a ring's rotation has no signal, yet its ellipse is fully determined). Damped, so the
     unobservable rotation part stays where it is. The map's singular values (the ellipse's
     semi-axes) are kept within ``scale_bounds`` (low, high): without it the fit to a ring
-    cut by a straight edge can collapse onto that edge (a line, every point aligned)."""
+    cut by a straight edge can collapse onto that edge (a line, every point aligned).
+    trusted: as :func:`refine_pose`'s."""
     t, a = np.array(t, float), np.array(a, float)
     for it in range(iterations):
         q, m = carry_affine(t, a, pts, normals)
@@ -214,6 +232,8 @@ def refine_affine(
         )[ok]
         r = e[ok]
         w = robust_weights(r, it)
+        if trusted is not None:
+            w = np.where(trusted[ok], TRUSTED_WEIGHT, w)
         damp = np.zeros((6, 6))
         damp[2:, 2:] = 1e-3 * np.trace((j[:, 2:] * w[:, None]).T @ j[:, 2:]) / 4 * np.eye(4)
         d = gauss_newton_step(j, w, r, damp)

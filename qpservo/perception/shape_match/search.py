@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpservo.perception.shape_match.coarse import coarse_candidates, scale_step
+from qpservo.perception.shape_match.conflict import resolve_conflicts
+from qpservo.perception.shape_match.keyed import similarity_fit, sweep
 from qpservo.perception.shape_match.match import Match
 from qpservo.perception.shape_match.model import ShapeModel
 from qpservo.perception.shape_match.perspective import apply_homography, better_homography
@@ -21,9 +23,9 @@ from qpservo.perception.shape_match.pyramid import (
     to_grey,
 )
 from qpservo.perception.shape_match.refine import (
+    as_affine,
     carry,
     carry_affine,
-    carry_many,
     ellipse_axes,
     refine_affine,
     refine_pose,
@@ -103,104 +105,6 @@ def _prune(cands, scores, ranks, *, keep: int, min_dist: float, floor: float):
     return out, sc
 
 
-def _sweep(level, lp, t, a, centre, arange, polarity, n_best: int = 3):
-    """Full angle sweep (weakly keyed templates) from an affine fit (t (2,), a (2, 2)),
-    turning the template about its symmetry centre (template px relative to ref, (2,)),
-    which stays where the fit puts it. At each angle phi the scales are those of
-    R(phi) diag(sx', sy') closest to the fitted ellipse a a^T. -> best poses (5,)."""
-    step = 1.0 / max(lp.r_max, 1.0)
-    span = arange[1] - arange[0]
-    n = max(1, int(np.ceil(span / step)))
-    angles = arange[0] + (np.arange(n) + 0.5) * span / n
-    mm = a @ a.T
-    ca, sa = np.cos(angles), np.sin(angles)
-    sx = np.sqrt(ca * ca * mm[0, 0] + 2 * ca * sa * mm[0, 1] + sa * sa * mm[1, 1])
-    sy = np.sqrt(sa * sa * mm[0, 0] - 2 * ca * sa * mm[0, 1] + ca * ca * mm[1, 1])
-    c_img = t + a @ centre
-    cx, cy = centre[0] * sx, centre[1] * sy
-    poses = np.column_stack(
-        [c_img[0] - (ca * cx - sa * cy), c_img[1] - (sa * cx + ca * cy), angles, sx, sy]
-    )
-    sub = np.zeros(len(lp.points), bool)
-    sub[::4] = True
-    pts, nrm = lp.points[sub | lp.key], lp.normals[sub | lp.key]
-    q, m = carry_many(poses, pts, nrm)
-    key = lp.key[sub | lp.key]
-    sc = score(level, q, m, polarity)
-    if key.any():
-        sc = sc + score(level, q[:, key], m[:, key], polarity)
-    out: list[np.ndarray] = []
-    for i in np.argsort(-sc):
-        if all(abs(np.angle(np.exp(1j * (angles[i] - o[2])))) > 20 * step for o in out):
-            out.append(poses[i].copy())
-        if len(out) >= n_best:
-            break
-    return out
-
-
-def _affine(pose: np.ndarray) -> np.ndarray:
-    """[x, y, angle, sx, sy] -> [x, y, a11, a12, a21, a22]."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    a = np.array([[c, -s], [s, c]]) @ np.diag(pose[3:5])
-    return np.concatenate([pose[:2], a.ravel()])
-
-
-def _track_down(model, level, lp, lv, c, *, it, rad, sign, fixed, bounds, affine, polarity):
-    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
-    A weakly keyed template's hypotheses are ranked by score + the score of its key
-    points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
-    if affine and model.rotation_weak and not model.anisotropic and lp.round.sum() >= 16:
-        return _similarity_fit(level, lp, c, it=it, rad=rad, sign=sign, bounds=bounds,
-                               polarity=polarity)  # fmt: skip
-    if affine:
-        # a weakly keyed template's ellipse comes from its circular part (its key is not
-        # placed yet); a symmetric one's from all its points
-        sel = lp.round if model.rotation_weak and lp.round.sum() >= 16 else slice(None)
-        pts, nrm = lp.points[sel], lp.normals[sel]
-        t, a = refine_affine(
-            level, pts, nrm, c[:2], c[2:].reshape(2, 2),
-            iterations=it, search_px=rad, sign=sign,
-            scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
-        )  # fmt: skip
-        q, m = carry_affine(t, a, pts, nrm)
-        s = float(score(level, q, m, polarity))
-        return np.concatenate([t, a.ravel()]), s, s
-    p, _ = refine_pose(
-        level, lp.points, lp.normals, c, iterations=it, search_px=rad, sign=sign,
-        fix_angle=fixed, anisotropic=model.anisotropic, scale_bounds=bounds,
-    )  # fmt: skip
-    q, m = carry(p, lp.points, lp.normals)
-    s = float(score(level, q, m, polarity))
-    if not model.rotation_weak:
-        return p, s, s
-    key = lp.key
-    return p, s, s + (float(score(level, q[key], m[key], polarity)) if key.any() else 0.0)
-
-
-def _similarity_fit(level, lp, c: np.ndarray, *, it, rad, sign, bounds, polarity):
-    """An isotropic, weakly keyed template above its sweep level (its angle not known
-    yet): the position and one scale of its circular part, the affine candidate c (6,)'s
-    rotation kept. -> (candidate (6,), eq. 2 score of the circular part, also its rank).
-
-    Not a free affine fit: with an occluder across the ring (the refuelling port under the
-    hose) a few-pixel ring on an upper level is two short arcs, which a free ellipse fits
-    squashed and shifted (measured: 12 px off at full resolution, the true pose scoring
-    0.71 and the found one 0.33). An isotropic model has no shear or anisotropy to fit;
-    an anisotropic one keeps the free ellipse (a ring scaled 0.85 x 1.15 is no circle)."""
-    a = c[2:].reshape(2, 2)
-    angle = float(np.arctan2(a[1, 0] - a[0, 1], a[0, 0] + a[1, 1]))  # a's polar rotation
-    s = float(np.sqrt(abs(np.linalg.det(a))))
-    pts, nrm = lp.points[lp.round], lp.normals[lp.round]
-    p, _ = refine_pose(
-        level, pts, nrm, np.array([c[0], c[1], angle, s, s]), iterations=it, search_px=rad,
-        sign=sign, fix_angle=True, anisotropic=False,
-        scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
-    )  # fmt: skip
-    q, m = carry(p, pts, nrm)
-    sc = float(score(level, q, m, polarity))
-    return _affine(p), sc, sc
-
-
 @dataclass(frozen=True)
 class _Plan:
     """What one search keeps fixed while it walks down the pyramid."""
@@ -222,6 +126,61 @@ class _Plan:
         return 1.0 if self.polarity == "same" else 0.0
 
 
+def _track_down(plan: _Plan, level, lp, lv: int, c, *, it: int, rad: int, affine: bool):
+    """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
+    A weakly keyed template's hypotheses are ranked by score + the score of its key
+    points alone (their share of eq. 2 is too small to tell the angle under occlusion).
+    On level 0 a candidate is checked for occlusion conflicts (see :mod:`conflict`)."""
+    model, polarity = plan.model, plan.polarity
+    if affine and model.rotation_weak and not model.anisotropic and lp.round.sum() >= 16:
+        return similarity_fit(level, lp, c, it=it, rad=rad, sign=plan.sign, bounds=plan.bounds,
+                              polarity=polarity)  # fmt: skip
+    # a weakly keyed template's ellipse comes from its circular part (its key is not placed
+    # yet); a symmetric one's from all its points
+    weak_ellipse = affine and model.rotation_weak and lp.round.sum() >= 16
+    sel = lp.round if weak_ellipse else slice(None)
+    pts, nrm = lp.points[sel], lp.normals[sel]
+    place = _place_affine if affine else carry
+
+    def fit(cand: np.ndarray, trusted: np.ndarray | None = None) -> np.ndarray:
+        return _fit(plan, level, pts, nrm, cand, it=it, rad=rad, affine=affine, trusted=trusted)
+
+    c = fit(c)
+    q, m = place(c, pts, nrm)
+    if lv == 0 and float(score(level, q, m, polarity)) >= plan.min_score:
+        c = resolve_conflicts(
+            level, pts, nrm, lp.contour[sel], c, fit=fit, place=place, sign=plan.sign,
+            polarity=polarity, min_score=plan.min_score,
+        )  # fmt: skip
+        q, m = place(c, pts, nrm)
+    s = float(score(level, q, m, polarity))
+    if affine or not model.rotation_weak or not lp.key.any():
+        return c, s, s
+    return c, s, s + float(score(level, q[lp.key], m[lp.key], polarity))
+
+
+def _place_affine(c: np.ndarray, pts: np.ndarray, nrm: np.ndarray):
+    """An affine candidate [x, y, a11, a12, a21, a22]'s image points and normals."""
+    return carry_affine(c[:2], c[2:].reshape(2, 2), pts, nrm)
+
+
+def _fit(plan: _Plan, level, pts, nrm, c, *, it: int, rad: int, affine: bool, trusted):
+    """One candidate (an affine fit (6,) or a pose (5,)) refined on one level."""
+    bounds = plan.bounds
+    if affine:
+        t, a = refine_affine(
+            level, pts, nrm, c[:2], c[2:].reshape(2, 2), iterations=it, search_px=rad,
+            sign=plan.sign, scale_bounds=(float(np.min(bounds[0])), float(np.max(bounds[1]))),
+            trusted=trusted,
+        )  # fmt: skip
+        return np.concatenate([t, a.ravel()])
+    p, _ = refine_pose(
+        level, pts, nrm, c, iterations=it, search_px=rad, sign=plan.sign, fix_angle=plan.fixed,
+        anisotropic=plan.model.anisotropic, scale_bounds=bounds, trusted=trusted,
+    )  # fmt: skip
+    return p
+
+
 def _level_step(plan: _Plan, level, lv: int, top: int, cands):
     """Carry candidates to level lv, sweep the angle there if it is a keyed ring's sweep
     level, refine each, prune. -> (candidates, scores)."""
@@ -236,7 +195,7 @@ def _level_step(plan: _Plan, level, lv: int, top: int, cands):
         cands = [
             p
             for c in cands
-            for p in _sweep(
+            for p in sweep(
                 level, lp, c[:2], c[2:].reshape(2, 2), centre, plan.arange, plan.polarity
             )
         ]
@@ -244,10 +203,8 @@ def _level_step(plan: _Plan, level, lv: int, top: int, cands):
     refined, scores, ranks = [], [], []
     for c in cands:
         p, sc, rank = _track_down(
-            model, level, lp, lv, c, it=it, rad=rad, sign=plan.sign, fixed=plan.fixed,
-            bounds=plan.bounds, affine=plan.fixed or (weak and lv > sweep_at),
-            polarity=plan.polarity,
-        )  # fmt: skip
+            plan, level, lp, lv, c, it=it, rad=rad, affine=plan.fixed or (weak and lv > sweep_at)
+        )
         refined.append(p)
         scores.append(sc)
         ranks.append(rank)
@@ -302,7 +259,7 @@ def find_matches(
         p0 = np.array(start, float)
         cands = [np.concatenate([(p0[:2] - offset) / 2**top, p0[2:]])]
     if model.rotation_weak or plan.fixed:  # no usable angle yet (weak) or ever: fit affine
-        cands = [_affine(c) for c in cands]
+        cands = [as_affine(c) for c in cands]
     scores: list[float] = []
     for lv in range(top, -1, -1):
         cands, scores = _level_step(plan, pyr[lv], lv, top, cands)
