@@ -34,6 +34,7 @@ from qpservo.perception.shape_match.region import Region
 
 SAME_SIZE = 0.2  # candidates whose area scales differ by more (log ratio) are distinct
 KEY_SEEN = 0.75  # a weakly keyed match whose key points score less: no angle (key hidden)
+LEVEL0 = (5, 2)  # level 0's refinement: iterations, edge search window [px]
 
 
 def _ranges(model: ShapeModel, angle_range_deg, scale_range):
@@ -129,8 +130,7 @@ class _Plan:
 def _track_down(plan: _Plan, level, lp, lv: int, c, *, it: int, rad: int, affine: bool):
     """Refine one candidate on one level; -> (candidate, eq. 2 score on this level, rank).
     A weakly keyed template's hypotheses are ranked by score + the score of its key
-    points alone (their share of eq. 2 is too small to tell the angle under occlusion).
-    On level 0 a candidate is checked for occlusion conflicts (see :mod:`conflict`)."""
+    points alone (their share of eq. 2 is too small to tell the angle under occlusion)."""
     model, polarity = plan.model, plan.polarity
     if affine and model.rotation_weak and not model.anisotropic and lp.round.sum() >= 16:
         return similarity_fit(level, lp, c, it=it, rad=rad, sign=plan.sign, bounds=plan.bounds,
@@ -140,23 +140,38 @@ def _track_down(plan: _Plan, level, lp, lv: int, c, *, it: int, rad: int, affine
     weak_ellipse = affine and model.rotation_weak and lp.round.sum() >= 16
     sel = lp.round if weak_ellipse else slice(None)
     pts, nrm = lp.points[sel], lp.normals[sel]
-    place = _place_affine if affine else carry
-
-    def fit(cand: np.ndarray, trusted: np.ndarray | None = None) -> np.ndarray:
-        return _fit(plan, level, pts, nrm, cand, it=it, rad=rad, affine=affine, trusted=trusted)
-
-    c = fit(c)
-    q, m = place(c, pts, nrm)
-    if lv == 0 and float(score(level, q, m, polarity)) >= plan.min_score:
-        c = resolve_conflicts(
-            level, pts, nrm, lp.contour[sel], c, fit=fit, place=place, sign=plan.sign,
-            polarity=polarity, min_score=plan.min_score,
-        )  # fmt: skip
-        q, m = place(c, pts, nrm)
+    c = _fit(plan, level, pts, nrm, c, it=it, rad=rad, affine=affine, trusted=None)
+    q, m = (_place_affine if affine else carry)(c, pts, nrm)
     s = float(score(level, q, m, polarity))
     if affine or not model.rotation_weak or not lp.key.any():
         return c, s, s
     return c, s, s + float(score(level, q[lp.key], m[lp.key], polarity))
+
+
+def _settle(plan: _Plan, level, cands, scores):
+    """The final candidates on level 0 checked for occlusion conflicts (see
+    :mod:`conflict`; not every level-0 hypothesis: a keyed ring's wrong-angle ones show
+    conflicts too, and testing them doubled the cold search's p95), re-scored and ordered
+    by eq. 2, best first. -> (candidates, scores)."""
+    lp = plan.model.levels[0]
+    out, sc = [], []
+    for c in cands:
+        affine = len(c) == 6
+        place = _place_affine if affine else carry
+
+        def fit(cand: np.ndarray, trusted: np.ndarray | None, affine: bool = affine):
+            return _fit(plan, level, lp.points, lp.normals, cand, it=LEVEL0[0], rad=LEVEL0[1],
+                        affine=affine, trusted=trusted)  # fmt: skip
+
+        c = resolve_conflicts(
+            level, lp.points, lp.normals, lp.contour, c, fit=fit, place=place, sign=plan.sign,
+            polarity=plan.polarity, min_score=plan.min_score,
+        )  # fmt: skip
+        q, m = place(c, lp.points, lp.normals)
+        out.append(c)
+        sc.append(float(score(level, q, m, plan.polarity)))
+    order = np.argsort(-np.asarray(sc), kind="stable")
+    return [out[i] for i in order], [sc[i] for i in order]
 
 
 def _place_affine(c: np.ndarray, pts: np.ndarray, nrm: np.ndarray):
@@ -199,7 +214,7 @@ def _level_step(plan: _Plan, level, lv: int, top: int, cands):
                 level, lp, c[:2], c[2:].reshape(2, 2), centre, plan.arange, plan.polarity
             )
         ]
-    it, rad = (5, 2) if lv == 0 else (1 if lv == top else 2, 3)
+    it, rad = LEVEL0 if lv == 0 else (1 if lv == top else 2, 3)
     refined, scores, ranks = [], [], []
     for c in cands:
         p, sc, rank = _track_down(
@@ -264,6 +279,7 @@ def find_matches(
     for lv in range(top, -1, -1):
         cands, scores = _level_step(plan, pyr[lv], lv, top, cands)
     cands, scores = _final(cands, scores, max_matches, 0.5 * model.r_max)
+    cands, scores = _settle(plan, pyr[0], cands, scores)
     return _matches(plan, pyr[0], cands, scores, offset, perspective=perspective)
 
 
