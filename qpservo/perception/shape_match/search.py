@@ -154,6 +154,9 @@ def _settle(plan: _Plan, level, cands, scores):
     conflicts too, and testing them doubled the cold search's p95), re-scored and ordered
     by eq. 2, best first. -> (candidates, scores)."""
     lp = plan.model.levels[0]
+    # a weakly keyed template's angle is its key's (the sweep's): held, else a refit on its
+    # ring's runs turns it freely (a port frame under the hose: 75 deg off, key "seen")
+    weak = plan.model.rotation_weak
     out, sc = [], []
     for c in cands:
         affine = len(c) == 6
@@ -161,7 +164,7 @@ def _settle(plan: _Plan, level, cands, scores):
 
         def fit(cand: np.ndarray, trusted: np.ndarray | None, affine: bool = affine):
             return _fit(plan, level, lp.points, lp.normals, cand, it=LEVEL0[0], rad=LEVEL0[1],
-                        affine=affine, trusted=trusted)  # fmt: skip
+                        affine=affine, trusted=trusted, hold_angle=weak)  # fmt: skip
 
         c = resolve_conflicts(
             level, lp.points, lp.normals, lp.contour, c, fit=fit, place=place, sign=plan.sign,
@@ -179,8 +182,10 @@ def _place_affine(c: np.ndarray, pts: np.ndarray, nrm: np.ndarray):
     return carry_affine(c[:2], c[2:].reshape(2, 2), pts, nrm)
 
 
-def _fit(plan: _Plan, level, pts, nrm, c, *, it: int, rad: int, affine: bool, trusted):
-    """One candidate (an affine fit (6,) or a pose (5,)) refined on one level."""
+def _fit(plan: _Plan, level, pts, nrm, c, *, it: int, rad: int, affine: bool, trusted,
+         hold_angle: bool = False):  # fmt: skip
+    """One candidate (an affine fit (6,) or a pose (5,), its angle held if hold_angle)
+    refined on one level."""
     bounds = plan.bounds
     if affine:
         t, a = refine_affine(
@@ -190,8 +195,9 @@ def _fit(plan: _Plan, level, pts, nrm, c, *, it: int, rad: int, affine: bool, tr
         )  # fmt: skip
         return np.concatenate([t, a.ravel()])
     p, _ = refine_pose(
-        level, pts, nrm, c, iterations=it, search_px=rad, sign=plan.sign, fix_angle=plan.fixed,
-        anisotropic=plan.model.anisotropic, scale_bounds=bounds, trusted=trusted,
+        level, pts, nrm, c, iterations=it, search_px=rad, sign=plan.sign,
+        fix_angle=plan.fixed or hold_angle, anisotropic=plan.model.anisotropic,
+        scale_bounds=bounds, trusted=trusted,
     )  # fmt: skip
     return p
 
