@@ -59,7 +59,8 @@ def _side_candidates(
     contour: np.ndarray, *, max_tilt_deg: float, min_len: float
 ) -> dict[str, list[_Edge]]:
     """The long near-vertical edges of the contour's (simplified) convex hull, left and
-    right of the contour's mean column."""
+    right of the contour's mean column. A hull edge shorter than ``min_len`` counts by the
+    straight contour run it lies on (``straight_run``), and is replaced by it."""
     hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2).astype(float)
     poly = cv2.approxPolyDP(hull.astype(np.float32).reshape(-1, 1, 2), 1.0, True)
     poly = poly.reshape(-1, 2).astype(float)
@@ -71,11 +72,54 @@ def _side_candidates(
         d = q - p
         length = np.hypot(*d)
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
-        if tilt > max_tilt_deg or length < min_len:
+        if tilt > max_tilt_deg:
             continue
+        if length < min_len:  # a side shortened by the simplification? (straight_run)
+            run = straight_run(contour, p, q)
+            if run is None or np.hypot(*(run[1] - run[0])) < min_len:
+                continue
+            p, q = run
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, fit_line(np.array([p, q]))))
     return cand
+
+
+def straight_run(
+    contour: np.ndarray, p: np.ndarray, q: np.ndarray, *, tol_px: float = 0.5, gap_px: float = 3.0
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The straight stretch of the contour (N, 2) that the hull edge (p, q) lies on, as its
+    two ends (2,) [px] (in the order p, q), or None: the line refitted to the contour
+    points along the edge, and the longest run of contour points within ``tol_px`` of it,
+    without a gap over ``gap_px`` along it, that overlaps the edge.
+
+    The simplified hull (``approxPolyDP``, 1 px) cuts a blunt corner (a side meeting the
+    bottom outline at ~20 deg) with a chord, so its edge can be several px shorter than
+    the straight side it comes from: a side that is short to begin with (its top hidden by
+    a finger) then fails a length test that the contour itself passes. A chord is not on
+    the contour (up to the simplification's 1 px off it), so its own run is short."""
+    d = q - p
+    length = float(np.hypot(*d))
+    if length == 0.0:
+        return None
+    e = d / length
+    rel = contour - p
+    s, off = rel @ e, rel[:, 0] * e[1] - rel[:, 1] * e[0]
+    along = (np.abs(off) < 1.0) & (s >= 0.0) & (s <= length)
+    if np.count_nonzero(along) < 3:
+        return None
+    line = fit_line(contour[along])
+    direction = line.direction * np.sign(line.direction @ e)  # from p towards q
+    near = np.abs(line.distance(contour)) < tol_px
+    t = np.sort((contour[near] - line.point) @ direction)
+    t_p, t_q = (p - line.point) @ direction, (q - line.point) @ direction
+    best = None
+    for run in np.split(t, np.nonzero(np.diff(t) > gap_px)[0] + 1):
+        if len(run) and run[-1] >= t_p and run[0] <= t_q:  # overlaps the edge
+            if best is None or run[-1] - run[0] > best[1] - best[0]:
+                best = (run[0], run[-1])
+    if best is None:
+        return None
+    return line.point + best[0] * direction, line.point + best[1] * direction
 
 
 def _lowest_vertical_pair(
