@@ -13,7 +13,8 @@
   against the exact moments of the true region.
 * ``--renders DIR``: the same accuracy and moment figures on a folder of rendered frames
   with ground truth (the MuJoCo refuelling-port renders, when they exist; see the docs
-  for the truth.json layout).
+  for the truth.json layout); ``--teach polygon`` adds templates taught from the taught
+  view's projected top-face polygons (the part's geometry, a CAD-style template).
 
     .venv/bin/python benchmarks/match_bench.py [--quick] [--json out.json] [--renders DIR]
 """
@@ -26,6 +27,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # one thread: process CPU time is then one core's
@@ -37,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from match_renders import renders, stats  # noqa: E402
+from match_renders import polygon_check, renders, report_polygon, stats  # noqa: E402
 from match_renders import report as report_renders  # noqa: E402
 
 from qpservo.perception.shape_match import (  # noqa: E402
@@ -133,7 +135,9 @@ def synthetic(n_per: int, seed: int) -> tuple[list[dict], dict]:
                     ms = model.find(img, min_score=MIN_SCORE)
                     dts.append(1e3 * (time.perf_counter() - t0))
                     cpu.append(1e3 * (time.process_time() - c0_))
-                row = {"shape": shape.name, "condition": cond, "ms": dts[0], "pose": vars(pose)}
+                row: dict[str, Any] = {
+                    "shape": shape.name, "condition": cond, "ms": dts[0], "pose": vars(pose)
+                }  # fmt: skip
                 row["ms_best"] = min(dts)
                 row["cpu_ms"] = cpu[0]
                 if ms:
@@ -348,8 +352,9 @@ def renders_only(args) -> None:
     res["reference_ms"] = reference_ms()
     src = None if args.sources is None else tuple(args.sources.split(","))
     res["renders"] = renders(
-        args.renders, sources=src, min_score=args.min_score, anisotropic=args.anisotropic
-    )
+        args.renders, sources=src, min_score=args.min_score, anisotropic=args.anisotropic,
+        teach=args.teach,
+    )  # fmt: skip
     res["reference_ms_end"] = reference_ms()
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
     print(
@@ -357,6 +362,11 @@ def renders_only(args) -> None:
         f"{res['reference_ms']:.1f} -> {res['reference_ms_end']:.1f} ms"
     )
     report_renders(res["renders"])
+    if args.teach == "polygon":
+        res["polygon_template"] = polygon_check(
+            args.renders, anisotropic=args.anisotropic is not False
+        )
+        report_polygon(res["polygon_template"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=1, default=float))
@@ -375,6 +385,11 @@ def main() -> None:
     ap.add_argument(
         "--isotropic", dest="anisotropic", action="store_false", default=None,
         help="renders: one scale per model (a tilt left to the homography), instead of truth's",
+    )  # fmt: skip
+    ap.add_argument(
+        "--teach", choices=("masks", "polygon"), default="masks",
+        help="renders: 'polygon' adds templates taught from the taught view's top-face "
+        "polygons (truth.json's template.region): unet@poly, threshold@poly, unet@polymask",
     )  # fmt: skip
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
@@ -400,8 +415,9 @@ def main() -> None:
     res["moments"] = moments_table(3 if args.quick else 10, args.seed)
     if args.renders:
         res["renders"] = renders(
-            args.renders, min_score=args.min_score, anisotropic=args.anisotropic
-        )
+            args.renders, min_score=args.min_score, anisotropic=args.anisotropic,
+            teach=args.teach,
+        )  # fmt: skip
     res["reference_ms_end"] = reference_ms()
     res["load_end"] = [round(v, 2) for v in os.getloadavg()]
     res["rows"] = rows
@@ -409,6 +425,9 @@ def main() -> None:
     if "renders" in res:
         print("\nrenders (regime x source):")
         report_renders(res["renders"])
+        if args.teach == "polygon":
+            res["polygon_template"] = polygon_check(args.renders)
+            report_polygon(res["polygon_template"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(res, indent=1, default=float))

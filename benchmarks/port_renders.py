@@ -156,7 +156,8 @@ def _save_masks(out: Path, name: str, masks: dict[str, np.ndarray]) -> dict[str,
 
 def template_entry(world, task, out: Path, seg, unet) -> dict:
     """The taught view (desired pose, nominal light): image, exact and chain masks, the
-    port centre's image as the reference point."""
+    port centre's image as the reference point, and the top face's polygons projected from
+    the port's geometry (``region``: ``match_bench.py --teach polygon``'s template)."""
     rgb, _ = world.desired_view()
     save_png(out / "template.png", rgb)
     save_png(out / "template_exact.png", world.region_mask(world.desired_q))
@@ -166,7 +167,34 @@ def template_entry(world, task, out: Path, seg, unet) -> dict:
         "mask": "template_exact.png",
         "masks": _save_masks(out, "template", chain_masks(rgb, seg, unet)),
         "ref": ref.tolist(),
+        "region": true_region(world, world.desired_q, task),
     }
+
+
+def add_template_region(folder: Path, task) -> None:
+    """``--template-region-only``: write the taught view's polygons (``template.region``)
+    into an existing folder's truth.json (rendered before they were written), after
+    checking that the folder's taught view is this task's: its exact mask must equal the
+    one rendered now. The old file is kept as truth_before_region.json."""
+    path = folder / "truth.json"
+    spec = json.loads(path.read_text())
+    with open_port_world(task, seed=0) as world:
+        now = world.region_mask(world.desired_q)
+        old = cv2.imread(str(folder / spec["template"]["mask"]), cv2.IMREAD_GRAYSCALE)
+        if old is None or old.shape != now.shape or np.any((old > 127) != now.astype(bool)):
+            raise SystemExit(
+                f"{folder}: its taught view's exact mask differs from task {task.name!r}'s; "
+                "pass the --task it was rendered with, or re-render the folder"
+            )
+        ref = port_centre_px(world, world.desired_q)
+        if not np.allclose(ref, spec["template"]["ref"], atol=1e-6):
+            raise SystemExit(f"{folder}: its taught view's centre differs from this task's")
+        region = true_region(world, world.desired_q, task)
+    if not (folder / "truth_before_region.json").exists():
+        (folder / "truth_before_region.json").write_text(path.read_text())
+    spec["template"]["region"] = region
+    path.write_text(json.dumps(spec))
+    print(f"wrote template.region into {path}")
 
 
 def regime_frames(task, regime: str, args, seg, unet, a0: float) -> list[dict]:
@@ -216,7 +244,14 @@ def main(argv=None) -> int:
     ap.add_argument("--lateral-mm", type=float, default=30.0, help="+- across the axis [mm]")
     ap.add_argument("--tilt-deg", type=float, default=5.0, help="+- of the optical axis [deg]")
     ap.add_argument("--starts", action="store_true", help="the episodes' start poses instead")
+    ap.add_argument(
+        "--template-region-only", action="store_true",
+        help="only add the taught view's polygons to --out's existing truth.json",
+    )  # fmt: skip
     args = ap.parse_args(argv)
+    if args.template_region_only:
+        add_template_region(args.out, EyeInHandTask.from_yaml(args.task))
+        return 0
     regimes = LIGHTING_PRESETS if args.lighting == "all" else tuple(args.lighting.split(","))
     bad = [r for r in regimes if r not in LIGHTING_PRESETS]
     if bad:
