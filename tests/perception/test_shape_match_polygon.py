@@ -128,3 +128,33 @@ def test_bench_teach_polygon_on_a_renders_folder(tmp_path: Path):
 def _cov(region: dict) -> np.ndarray:
     polys = [np.asarray(c) for c in (*region["outer"], *region["holes"])]
     return coverage(Shape("port", tuple(polys)), Pose(0.0, 0.0), (640, 480))
+
+
+@pytest.mark.parametrize(
+    "shape, angle",
+    [("disc", 0.0), ("ring", 0.0), ("square", 17.0), ("keyed", 33.0)],
+)
+def test_a_mask_template_s_region_has_the_mask_s_area(shape, angle):
+    """The region boundary of a mask template (``mask_contours``) has the mask's own area:
+    the 0.5 iso-line of the bilinear coverage alone lies outside a curved boundary (a
+    ring's polygon +0.14 %), which every matched region's area would carry."""
+    from qpservo.perception.shape_match.contour import mask_contours
+    from qpservo.testing.shapes import Shape, _circle, keyed_ring, ring
+
+    sq = np.array([[-30, -30], [30, -30], [30, 30], [-30, 30]], float)
+    shapes = {
+        "disc": Shape("disc", (_circle(50, 720),)),
+        "ring": ring(50, 30),
+        "square": Shape("square", (sq,)),
+        "keyed": keyed_ring(),
+    }
+    cov = coverage(shapes[shape], Pose(320.3, 240.7, angle), (640, 480))
+    cs = mask_contours(cov)
+
+    def area(p):
+        return 0.5 * abs(
+            np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))
+        )
+
+    region = sum(area(c.boundary) * (-1 if c.hole else 1) for c in cs)
+    assert region == pytest.approx(float(cov.sum()), rel=5e-5)

@@ -7,7 +7,7 @@ of an image where the masked object is brighter than its surroundings.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -26,9 +26,10 @@ class EdgeContour:
     hole: bool
     corner: np.ndarray | None = None  # (K,) bool: near a corner (normal unreliable)
     # (K, 2) the region's boundary: the 0.5 iso-line of the unsmoothed (bilinear) mask,
-    # whose polygon has the mask's own area and moments (the smoothed iso-line that the
-    # matching uses is pulled in by ~sigma^2 / 2r on curves and rounds the corners);
-    # None: the points themselves
+    # offset along the normals so that the boundaries' polygons have the mask's own area
+    # (``_area_true``; the iso-line alone lies ~0.01-0.02 px outside a curved boundary:
+    # a ring's polygon +0.14 %); the smoothed iso-line that the matching uses is pulled in
+    # by ~sigma^2 / 2r on curves and rounds the corners; None: the points themselves
     boundary: np.ndarray | None = None
 
 
@@ -78,9 +79,11 @@ def mask_contours(mask: np.ndarray, *, min_length_px: float = 12.0) -> list[Edge
     binary = (cov > 0.5).astype(np.uint8)
     found, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     out = []
+    skipped_px2 = 0.0  # the signed area of the contours too short to keep
     for c, h in zip(found, hier[0], strict=True):
         pts = c.reshape(-1, 2).astype(np.float64)
         if len(pts) < min_length_px:
+            skipped_px2 += cv2.contourArea(c) * (-1.0 if h[3] >= 0 else 1.0)
             continue
         p = pts
         for _ in range(3):  # project, re-estimate the normal there, project again
@@ -95,7 +98,39 @@ def mask_contours(mask: np.ndarray, *, min_length_px: float = 12.0) -> list[Edge
             f"shape model: no contour of at least {min_length_px} px in the mask; "
             "pass a larger region or lower min_length_px"
         )
-    return out
+    return _area_true(out, float(cov.sum()) - skipped_px2)
+
+
+#: the largest boundary offset :func:`_area_true` applies [px] (a larger one means the mask
+#: is not a coverage of this region: left as measured)
+MAX_AREA_OFFSET_PX = 0.5
+
+
+def _signed_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _area_true(contours: list[EdgeContour], area_px2: float) -> list[EdgeContour]:
+    """The contours with their boundaries moved along the inward normals by one offset
+    delta [px] so that the region (outer boundaries minus holes) has area ``area_px2`` (the
+    mask's coverage): delta = (A_polygons - area) / perimeter, to first order. The 0.5
+    iso-line of a bilinear coverage lies outside a curved boundary by ~0.01-0.02 px, which
+    would carry into every matched region's area (a ring +0.14 %)."""
+    bounds = [c.boundary for c in contours if c.boundary is not None]
+    if len(bounds) != len(contours):
+        return contours
+    a = sum(
+        abs(_signed_area(b)) * (-1.0 if c.hole else 1.0)
+        for b, c in zip(bounds, contours, strict=True)
+    )
+    per = sum(float(np.linalg.norm(np.roll(b, -1, axis=0) - b, axis=1).sum()) for b in bounds)
+    delta = (a - area_px2) / per if per > 0 else 0.0
+    if not abs(delta) <= MAX_AREA_OFFSET_PX:
+        return contours
+    return [
+        replace(c, boundary=b + delta * c.normals) for b, c in zip(bounds, contours, strict=True)
+    ]
 
 
 def snap_to_image(
