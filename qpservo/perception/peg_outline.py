@@ -59,15 +59,22 @@ def _side_candidates(
     contour: np.ndarray, *, max_tilt_deg: float, min_len: float
 ) -> dict[str, list[_Edge]]:
     """The long near-vertical edges of the contour's (simplified) convex hull, left and
-    right of the contour's mean column."""
+    right of the contour's mean column. A hull edge that bridges a dent of the contour
+    (a bump of a few px, such as a learned mask's stray pixels along a finger, tilts it)
+    is replaced by the longest straight run of the contour under it
+    (``_straight_run``); an edge the contour follows is kept as it is."""
     hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2).astype(float)
     poly = cv2.approxPolyDP(hull.astype(np.float32).reshape(-1, 1, 2), 1.0, True)
     poly = poly.reshape(-1, 2).astype(float)
     n = len(poly)
+    at = _contour_index(contour, poly)
     cu = contour[:, 0].mean()
     cand: dict[str, list[_Edge]] = {"left": [], "right": []}
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
+        arc = _arc_under(contour, at, i)
+        if len(arc) > 2 and np.abs(fit_line(np.array([p, q])).distance(arc)).max() > BRIDGE_PX:
+            p, q = _straight_run(arc)
         d = q - p
         length = np.hypot(*d)
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
@@ -76,6 +83,45 @@ def _side_candidates(
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, fit_line(np.array([p, q]))))
     return cand
+
+
+#: a hull edge farther than this from some contour point between its ends bridges a dent
+#: [px] (the side refit takes the contour within 1.5 px of the edge)
+BRIDGE_PX = 1.5
+#: tolerance of the straight runs under a bridging hull edge [px]
+RUN_TOL_PX = 1.0
+
+
+def _contour_index(contour: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """Index into ``contour`` (N, 2) of each hull vertex (K, 2) (the hull's vertices are
+    contour points, rounded to float32)."""
+    d = np.hypot(contour[None, :, 0] - verts[:, None, 0], contour[None, :, 1] - verts[:, None, 1])
+    return np.argmin(d, axis=1)
+
+
+def _arc_under(contour: np.ndarray, at: np.ndarray, i: int) -> np.ndarray:
+    """The contour points (M, 2) between hull vertices i and i + 1 (indices ``at``): the
+    arc between them that holds no other hull vertex."""
+    n, k = len(contour), len(at)
+    a, b = int(at[i]), int(at[(i + 1) % k])
+    fwd = np.arange(a, a + (b - a) % n + 1) % n
+    others = np.setdiff1d(at, [a, b])
+    if np.isin(others, fwd).any():
+        fwd = np.arange(b, b + (a - b) % n + 1) % n
+    return contour[fwd]
+
+
+def _straight_run(arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ends (2,), (2,) [px] of the longest straight run of a contour arc (M, 2): the
+    longest segment of its Douglas-Peucker polyline at ``RUN_TOL_PX``, its ends projected
+    onto the line fitted to the arc's points along it."""
+    poly = cv2.approxPolyDP(arc.astype(np.float32).reshape(-1, 1, 2), RUN_TOL_PX, False)
+    ends = _contour_index(arc, poly.reshape(-1, 2).astype(float))
+    j = int(np.argmax(np.hypot(*np.diff(arc[ends], axis=0).T)))
+    pts = arc[ends[j] : ends[j + 1] + 1]
+    line = fit_line(pts)
+    s = (pts - line.point) @ line.direction
+    return line.point + s.min() * line.direction, line.point + s.max() * line.direction
 
 
 def _lowest_vertical_pair(
