@@ -84,10 +84,18 @@ class UNetSegmenter:
     threads: OpenCV's thread count for inference (``None``: leave OpenCV's setting).
     refine: place the masks' edges by the image's colours in a band around the network's
     boundary (``unet_refine``; sub-pixel where the network is half a network pixel off).
+    chroma: refine by the pixels' chromaticity, with the band reaching half a network
+    pixel farther inside the masks (``unet_refine``: it takes off the network pixels of
+    dark grey finger or table it labels peg); the stereo family's setting.
     """
 
     def __init__(
-        self, model_path: str | Path, *, threads: int | None = None, refine: bool = True
+        self,
+        model_path: str | Path,
+        *,
+        threads: int | None = None,
+        refine: bool = True,
+        chroma: bool = False,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -111,6 +119,7 @@ class UNetSegmenter:
             cv2.setNumThreads(int(threads))
         self.path = path
         self.refine = bool(refine)
+        self.chroma = bool(chroma)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -119,7 +128,8 @@ class UNetSegmenter:
 
     @classmethod
     def for_task(cls, task, *, threads: int | None = None, refine: bool = True) -> UNetSegmenter:
-        """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``)."""
+        """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``); the
+        stereo family's refines by chromaticity."""
         family = task_family(task)
         path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
         if not path.is_file():
@@ -127,7 +137,7 @@ class UNetSegmenter:
                 f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
                 f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
             )
-        return cls(path, threads=threads, refine=refine)
+        return cls(path, threads=threads, refine=refine, chroma=family == "stereo")
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
         """Raw network output (1, C, h, w) float32 at the network's input size."""
@@ -152,12 +162,27 @@ class UNetSegmenter:
         if not self.refine:
             return masks
         w = lab.shape[1]
-        return refine_masks(image_rgb, masks, band_px=self.band_px(w), window_px=self.window_px(w))
+        return refine_masks(
+            image_rgb,
+            masks,
+            band_px=self.band_px(w),
+            window_px=self.window_px(w),
+            inner_band_px=self.inner_band_px(w),
+            chroma=self.chroma,
+        )
 
     def band_px(self, image_width: int) -> int:
         """Half-width [px] of the refined boundary band for an image this wide: 3/4 of a
         network pixel, at least 2."""
         return max(2, round(0.75 * image_width / self.info.input_size[0]))
+
+    def inner_band_px(self, image_width: int) -> int:
+        """How far [px] the refined band reaches inside the masks: the band, and with
+        ``chroma`` half a network pixel more (5 px at 640x480, 3 at 320x240)."""
+        band = self.band_px(image_width)
+        if not self.chroma:
+            return band
+        return band + round(0.5 * image_width / self.info.input_size[0])
 
     def window_px(self, image_width: int) -> int:
         """Side [px] of the box the local object and background colours are averaged in:
@@ -166,7 +191,8 @@ class UNetSegmenter:
         (a peg's lower edge against a dark background), a box spanning only the band
         takes its "object" colour from the wrongly labelled pixels."""
         scale = image_width / self.info.input_size[0]
-        return max(2 * self.band_px(image_width) + 3, round(3 * scale) + 1)
+        window = max(2 * self.band_px(image_width) + 3, round(3 * scale) + 1)
+        return window + 2 * (self.inner_band_px(image_width) - self.band_px(image_width))
 
 
 def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -13,6 +13,13 @@ anti-aliased edge is a linear blend of the two). Where ``f`` and ``b`` are close
 mask is kept. The refined mask is ``alpha >= 0.5``; a pixel claimed by two objects goes to
 the one covering more of it. The same unmixing as ``port_segmentation.coverage`` (the
 classical port segmenter's soft mask), restricted to a box around the object for speed.
+
+``chroma``: unmix the pixels' chromaticity (colour over brightness, ``chromaticity``)
+instead of their colour. The faces of a polyhedral peg differ in brightness, not in
+chromaticity, and the network's commonest error (a network pixel of dark grey finger or
+table labelled peg) differs from the peg in chromaticity by far more than in grey
+level. ``inner_band_px`` (default ``band_px``) reaches that far inside the mask, where
+those pixels are.
 """
 
 from __future__ import annotations
@@ -21,6 +28,17 @@ import cv2
 import numpy as np
 
 KERNEL = np.ones((3, 3), np.uint8)
+#: brightness floor of ``chromaticity`` (R + G + B, grey levels): darker pixels count as
+#: dark grey (their chromaticity is noise)
+DARK_SUM = 30.0
+
+
+def chromaticity(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) float32: each pixel's RGB over its brightness (R + G + B, at least
+    ``DARK_SUM``), x 300 so that a grey pixel is (100, 100, 100) and the contrast
+    threshold is in comparable units."""
+    img = np.asarray(image, np.float32)
+    return img * (300.0 / np.maximum(img.sum(axis=2, keepdims=True), DARK_SUM))
 
 
 def object_coverage(
@@ -30,24 +48,31 @@ def object_coverage(
     band_px: int = 2,
     window_px: int | None = None,
     min_contrast: float = 20.0,
+    inner_band_px: int | None = None,
+    chroma: bool = False,
 ) -> tuple[np.ndarray, tuple[slice, slice]]:
     """The covered fraction (h, w) float32 of the pixels of ``mask`` ((H, W) bool) in the
     box around it (returned as ``(rows, cols)`` slices of the image): 1 deeper inside
-    than the band, 0 farther out, unmixed colour on the band. window_px: the local
-    means' box side (default ``2 band_px + 3``: a pixel in the band's middle sees both
-    sides)."""
+    than the band, 0 farther out, unmixed colour on the band. The band reaches
+    ``inner_band_px`` inside the mask (default ``band_px``) and ``band_px`` outside.
+    window_px: the local means' box side (default ``2 band_px + 3``: a pixel in the
+    band's middle sees both sides). chroma: unmix ``chromaticity`` (``min_contrast`` in
+    its units) instead of RGB."""
     if window_px is None:
         window_px = 2 * band_px + 3
+    inner_band_px = band_px if inner_band_px is None else inner_band_px
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return np.zeros((0, 0), np.float32), (slice(0, 0), slice(0, 0))
     h, w = mask.shape
-    pad = band_px + window_px
+    pad = max(band_px, inner_band_px) + window_px
     rows = slice(max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, h))
     cols = slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
     m = mask[rows, cols].astype(np.uint8)
     img = image_rgb[rows, cols].astype(np.float32)
-    inner = cv2.erode(m, KERNEL, iterations=band_px, borderValue=0).astype(np.float32)
+    if chroma:
+        img = chromaticity(img)
+    inner = cv2.erode(m, KERNEL, iterations=inner_band_px, borderValue=0).astype(np.float32)
     outer = 1.0 - cv2.dilate(m, KERNEL, iterations=band_px).astype(np.float32)
     cov = inner.copy()
     band = (inner == 0) & (outer == 0)
@@ -75,16 +100,23 @@ def refine_masks(
     *,
     band_px: int = 2,
     window_px: int | None = None,
+    inner_band_px: int | None = None,
+    chroma: bool = False,
 ) -> dict[str, np.ndarray]:
     """{name: (H, W) bool} -> the same masks with their edges placed by the image
-    (``object_coverage`` >= 0.5); disjoint where the input masks are."""
+    (``object_coverage`` >= 0.5, its options); disjoint where the input masks are."""
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
     names = list(masks)
     for k, name in enumerate(names):
         cov, (rows, cols) = object_coverage(
-            image_rgb, masks[name], band_px=band_px, window_px=window_px
+            image_rgb,
+            masks[name],
+            band_px=band_px,
+            window_px=window_px,
+            inner_band_px=inner_band_px,
+            chroma=chroma,
         )
         if cov.size == 0:
             continue
