@@ -219,10 +219,17 @@ def main() -> int:
     ap.add_argument("--model", default=str(MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"))
     ap.add_argument("--json", default=None, help="write the figures here")
     ap.add_argument("--no-refine", action="store_true", help="the network's masks as they are")
+    ap.add_argument(
+        "--chroma",
+        action="store_true",
+        help="refine the peg by chromaticity (the stereo loop's setting, unet.CHROMA)",
+    )
     ap.add_argument("--time-model", default=None, help="also time this ONNX's network")
     ap.add_argument("--every", type=int, default=1, help="every k-th held-out sample")
     args = ap.parse_args()
-    seg = UNetSegmenter(args.model, threads=1, refine=not args.no_refine)
+    seg = UNetSegmenter(
+        args.model, threads=1, refine=not args.no_refine, chroma=("peg",) if args.chroma else ()
+    )
     res = evaluate(args.data, seg, every=args.every)
     res["refine"] = not args.no_refine
     res["timing"] = timing(seg, args.data, time_model=args.time_model)

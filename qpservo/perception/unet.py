@@ -29,6 +29,8 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 # task family -> the shipped model's file stem in MODELS_DIR
 FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
+#: the classes each family's segmenter refines by chromaticity (``UNetSegmenter(chroma=)``)
+CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
 
 
 class ModelFileError(QPServoError, RuntimeError):
@@ -84,9 +86,9 @@ class UNetSegmenter:
     threads: OpenCV's thread count for inference (``None``: leave OpenCV's setting).
     refine: place the masks' edges by the image's colours in a band around the network's
     boundary (``unet_refine``; sub-pixel where the network is half a network pixel off).
-    chroma: refine by the pixels' chromaticity, with the band reaching half a network
-    pixel farther inside the masks (``unet_refine``: it takes off the network pixels of
-    dark grey finger or table it labels peg); the stereo family's setting.
+    chroma: the classes refined by the pixels' chromaticity, with the band reaching half
+    a network pixel farther inside their masks (``unet_refine``: it takes off the network
+    pixels of dark grey finger or table labelled peg); the stereo family's is ``("peg",)``.
     """
 
     def __init__(
@@ -95,7 +97,7 @@ class UNetSegmenter:
         *,
         threads: int | None = None,
         refine: bool = True,
-        chroma: bool = False,
+        chroma: tuple[str, ...] = (),
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -119,7 +121,7 @@ class UNetSegmenter:
             cv2.setNumThreads(int(threads))
         self.path = path
         self.refine = bool(refine)
-        self.chroma = bool(chroma)
+        self.chroma = tuple(chroma)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -129,7 +131,7 @@ class UNetSegmenter:
     @classmethod
     def for_task(cls, task, *, threads: int | None = None, refine: bool = True) -> UNetSegmenter:
         """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``); the
-        stereo family's refines by chromaticity."""
+        stereo family's refines its peg by chromaticity."""
         family = task_family(task)
         path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
         if not path.is_file():
@@ -137,7 +139,7 @@ class UNetSegmenter:
                 f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
                 f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
             )
-        return cls(path, threads=threads, refine=refine, chroma=family == "stereo")
+        return cls(path, threads=threads, refine=refine, chroma=CHROMA[family])
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
         """Raw network output (1, C, h, w) float32 at the network's input size."""
@@ -167,8 +169,9 @@ class UNetSegmenter:
             masks,
             band_px=self.band_px(w),
             window_px=self.window_px(w),
-            inner_band_px=self.inner_band_px(w),
             chroma=self.chroma,
+            inner_band_px=self.inner_band_px(w),
+            chroma_window_px=self.chroma_window_px(w),
         )
 
     def band_px(self, image_width: int) -> int:
@@ -177,12 +180,15 @@ class UNetSegmenter:
         return max(2, round(0.75 * image_width / self.info.input_size[0]))
 
     def inner_band_px(self, image_width: int) -> int:
-        """How far [px] the refined band reaches inside the masks: the band, and with
-        ``chroma`` half a network pixel more (5 px at 640x480, 3 at 320x240)."""
-        band = self.band_px(image_width)
-        if not self.chroma:
-            return band
-        return band + round(0.5 * image_width / self.info.input_size[0])
+        """How far [px] the refined band reaches inside the masks of the ``chroma``
+        classes: the band and half a network pixel (5 px at 640x480, 3 at 320x240)."""
+        return self.band_px(image_width) + round(0.5 * image_width / self.info.input_size[0])
+
+    def chroma_window_px(self, image_width: int) -> int:
+        """The colour window [px] of the ``chroma`` classes: ``window_px`` widened by the
+        deeper band on each side (17 px at 640x480, 9 at 320x240)."""
+        extra = self.inner_band_px(image_width) - self.band_px(image_width)
+        return self.window_px(image_width) + 2 * extra
 
     def window_px(self, image_width: int) -> int:
         """Side [px] of the box the local object and background colours are averaged in:
@@ -191,8 +197,7 @@ class UNetSegmenter:
         (a peg's lower edge against a dark background), a box spanning only the band
         takes its "object" colour from the wrongly labelled pixels."""
         scale = image_width / self.info.input_size[0]
-        window = max(2 * self.band_px(image_width) + 3, round(3 * scale) + 1)
-        return window + 2 * (self.inner_band_px(image_width) - self.band_px(image_width))
+        return max(2 * self.band_px(image_width) + 3, round(3 * scale) + 1)
 
 
 def argmax_upsampled(logits: np.ndarray, size: tuple[int, int]) -> np.ndarray:

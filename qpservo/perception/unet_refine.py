@@ -24,6 +24,8 @@ those pixels are.
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import cv2
 import numpy as np
 
@@ -100,23 +102,27 @@ def refine_masks(
     *,
     band_px: int = 2,
     window_px: int | None = None,
+    chroma: Collection[str] = (),
     inner_band_px: int | None = None,
-    chroma: bool = False,
+    chroma_window_px: int | None = None,
 ) -> dict[str, np.ndarray]:
     """{name: (H, W) bool} -> the same masks with their edges placed by the image
-    (``object_coverage`` >= 0.5, its options); disjoint where the input masks are."""
+    (``object_coverage`` >= 0.5); disjoint where the input masks are. The objects named
+    in ``chroma`` are unmixed by chromaticity, their band reaching ``inner_band_px``
+    inside, their colours averaged over ``chroma_window_px`` (default ``window_px``)."""
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
     names = list(masks)
     for k, name in enumerate(names):
+        by_chroma = name in chroma
         cov, (rows, cols) = object_coverage(
             image_rgb,
             masks[name],
             band_px=band_px,
-            window_px=window_px,
-            inner_band_px=inner_band_px,
-            chroma=chroma,
+            window_px=(chroma_window_px or window_px) if by_chroma else window_px,
+            inner_band_px=inner_band_px if by_chroma else None,
+            chroma=by_chroma,
         )
         if cov.size == 0:
             continue
