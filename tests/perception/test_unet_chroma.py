@@ -1,0 +1,83 @@
+"""The peg's learned mask refined by chromaticity (``UNetSegmenter(chroma=("peg",))``, the
+stereo loop's setting): on rendered start views (MuJoCo, seed 0, 640x480) the network's
+dark-grey pixels along the fingers and under the peg go, so the mask is closer to the
+exact segmentation than the RGB refinement's, and the peg point is found and near its
+true projection in every view."""
+
+import numpy as np
+import pytest
+
+from qpservo.perception.observe import observe
+from qpservo.perception.segmentation import clean_mask, iou, largest_component, unet_segmenter
+from qpservo.perception.semantic import PEG_POINT
+from qpservo.perception.unet import CHROMA, MODELS_DIR, UNetSegmenter
+from qpservo.perception.unet_refine import chromaticity
+from qpservo.task.spec import Task
+
+PAIRS = ("cylinder", "square", "hexagon")
+
+
+@pytest.fixture(scope="module")
+def views():
+    """[(task, {view: image}, {view: true peg mask}, {view: true peg point})], trial 3
+    (the trial where the RGB refinement's worst view is: hexagon right, IoU 0.905)."""
+    import sim.world as sw
+
+    out = []
+    for pair in PAIRS:
+        task = Task.from_yaml(f"tasks/{pair}.yaml")
+        with sw.open_world(task, seed=0, trial=3) as w:
+            images = dict(zip(("left", "right"), w.capture(), strict=True))
+            masks = {v: w.segmentation(v)["peg"] for v in images}
+            out.append((task, images, masks, dict(w.truth().peg_px)))
+    return out
+
+
+def _peg(seg: UNetSegmenter, image: np.ndarray) -> np.ndarray:
+    raw = seg.segment(image)["peg"].astype(np.uint8) * 255
+    return largest_component(clean_mask(raw, kernel_px=3))[0]
+
+
+def test_chromaticity_is_brightness_free():
+    """A colour and the same colour at a third of the brightness map to one point; grey
+    is (100, 100, 100); a pixel darker than the floor is scaled as if at the floor."""
+    img = np.array([[[30, 150, 60], [10, 50, 20], [80, 80, 80], [3, 3, 3]]], np.uint8)
+    c = chromaticity(img)
+    np.testing.assert_allclose(c[0, 0], c[0, 1], rtol=1e-6)
+    np.testing.assert_allclose(c[0, 2], [100.0, 100.0, 100.0], rtol=1e-6)
+    np.testing.assert_allclose(c[0, 3], [30.0, 30.0, 30.0], rtol=1e-6)
+
+
+def test_loop_segmenter_refines_the_peg_by_chromaticity():
+    assert CHROMA["stereo"] == ("peg",)
+    assert unet_segmenter(None).chroma == ("peg",)
+
+
+def test_peg_masks_closer_to_the_truth(views):
+    """Peg IoU against the segmentation render over the 6 views: >= 0.98 in each with
+    chromaticity (measured 0.984-0.992), a higher mean and a worst view higher by 0.05
+    than with RGB (0.905-0.989). Elsewhere chromaticity can lose up to 0.01 where the
+    dark peg meets the bright floor (a blend pixel's chromaticity leans to the brighter
+    colour): cylinder trial 1 right, 0.992 -> 0.982."""
+    path = MODELS_DIR / "unet_stereo.onnx"
+    rgb, chroma = UNetSegmenter(path), UNetSegmenter(path, chroma=("peg",))
+    got = {"rgb": [], "chroma": []}
+    for _, images, truth, _ in views:
+        for v, im in images.items():
+            got["chroma"].append(iou(_peg(chroma, im), truth[v]))
+            got["rgb"].append(iou(_peg(rgb, im), truth[v]))
+    a, b = np.array(got["chroma"]), np.array(got["rgb"])
+    assert a.min() >= 0.98, got
+    assert a.mean() > b.mean() and a.min() > b.min() + 0.05, got
+
+
+def test_peg_point_found_in_every_start_view(views):
+    """``perception.segmenter: unet``: the peg point of every view within 1.5 px of its
+    true projection (measured 0.21-1.13 px; HSV 0.15-1.24 px). With the RGB refinement the
+    hexagon's right view had no peg point ("does not fit a polygon")."""
+    for task, images, _, truth in views:
+        st = task.perception.model_copy(update={"segmenter": "unet"})
+        obs = observe(task.model_copy(update={"perception": st}), images)
+        for v in images:
+            p = obs[v].semantic["peg"][PEG_POINT]
+            assert np.hypot(*(p - truth[v])) < 1.5, (task.name, v)
