@@ -224,11 +224,21 @@ def main() -> int:
         action="store_true",
         help="refine the peg by chromaticity (the stereo loop's setting, unet.CHROMA)",
     )
+    ap.add_argument(
+        "--max-residual",
+        type=float,
+        default=None,
+        help="the third-colour test of the refinement (the stereo loop's: 0.2)",
+    )
     ap.add_argument("--time-model", default=None, help="also time this ONNX's network")
     ap.add_argument("--every", type=int, default=1, help="every k-th held-out sample")
     args = ap.parse_args()
     seg = UNetSegmenter(
-        args.model, threads=1, refine=not args.no_refine, chroma=("peg",) if args.chroma else ()
+        args.model,
+        threads=1,
+        refine=not args.no_refine,
+        chroma=("peg",) if args.chroma else (),
+        max_residual=args.max_residual,
     )
     res = evaluate(args.data, seg, every=args.every)
     res["refine"] = not args.no_refine

@@ -322,13 +322,19 @@ def learned_masks(image: np.ndarray, settings: PerceptionSettings) -> dict | Non
 @functools.lru_cache(maxsize=4)
 def unet_segmenter(model_path: str | None):
     """The learned segmenter of ``perception.segmenter: unet``: the shipped stereo model or
-    ``model_path``, its peg refined by chromaticity (``unet.CHROMA``). Loaded once
-    per path (the loaded network is read-only; the cache keeps a run from reading the file
-    every frame)."""
-    from qpservo.perception.unet import CHROMA, FAMILY_MODELS, MODELS_DIR, UNetSegmenter
+    ``model_path``, with the stereo family's refinement (``unet.CHROMA``,
+    ``unet.MAX_RESIDUAL``). Loaded once per path (the loaded network is read-only; the
+    cache keeps a run from reading the file every frame)."""
+    from qpservo.perception.unet import (
+        CHROMA,
+        FAMILY_MODELS,
+        MAX_RESIDUAL,
+        MODELS_DIR,
+        UNetSegmenter,
+    )
 
     path = model_path or MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"
-    return UNetSegmenter(path, chroma=CHROMA["stereo"])
+    return UNetSegmenter(path, chroma=CHROMA["stereo"], max_residual=MAX_RESIDUAL["stereo"])
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -31,6 +31,8 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
 #: the classes each family's segmenter refines by chromaticity (``UNetSegmenter(chroma=)``)
 CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
+#: each family's third-colour test (``UNetSegmenter(max_residual=)``, ``unet_refine``)
+MAX_RESIDUAL: dict[str, float | None] = {"stereo": 0.2, "port": None}
 
 
 class ModelFileError(QPServoError, RuntimeError):
@@ -89,6 +91,9 @@ class UNetSegmenter:
     chroma: the classes refined by the pixels' chromaticity, with the band reaching half
     a network pixel farther inside their masks (``unet_refine``: it takes off the network
     pixels of dark grey finger or table labelled peg); the stereo family's is ``("peg",)``.
+    max_residual: a band pixel that is no blend of the object's and the background's local
+    colours is not the object's (``unet_refine.object_coverage``); the stereo family's is
+    0.2 (the black opening under a peg about to enter).
     """
 
     def __init__(
@@ -98,6 +103,7 @@ class UNetSegmenter:
         threads: int | None = None,
         refine: bool = True,
         chroma: tuple[str, ...] = (),
+        max_residual: float | None = None,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -122,6 +128,7 @@ class UNetSegmenter:
         self.path = path
         self.refine = bool(refine)
         self.chroma = tuple(chroma)
+        self.max_residual = max_residual
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -131,7 +138,7 @@ class UNetSegmenter:
     @classmethod
     def for_task(cls, task, *, threads: int | None = None, refine: bool = True) -> UNetSegmenter:
         """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``); the
-        stereo family's refines its peg by chromaticity."""
+        stereo family's refines its peg by chromaticity, with the third-colour test."""
         family = task_family(task)
         path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
         if not path.is_file():
@@ -139,7 +146,13 @@ class UNetSegmenter:
                 f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
                 f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
             )
-        return cls(path, threads=threads, refine=refine, chroma=CHROMA[family])
+        return cls(
+            path,
+            threads=threads,
+            refine=refine,
+            chroma=CHROMA[family],
+            max_residual=MAX_RESIDUAL[family],
+        )
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
         """Raw network output (1, C, h, w) float32 at the network's input size."""
@@ -172,6 +185,7 @@ class UNetSegmenter:
             chroma=self.chroma,
             inner_band_px=self.inner_band_px(w),
             chroma_window_px=self.chroma_window_px(w),
+            max_residual=self.max_residual,
         )
 
     def band_px(self, image_width: int) -> int:

@@ -19,7 +19,8 @@ instead of their colour. The faces of a polyhedral peg differ in brightness, not
 chromaticity, and the network's commonest error (a network pixel of dark grey finger or
 table labelled peg) differs from the peg in chromaticity by far more than in grey
 level. ``inner_band_px`` (default ``band_px``) reaches that far inside the mask, where
-those pixels are.
+those pixels are. ``max_residual``: a band pixel that is no blend of the two local
+colours (far off the line through them) is a third colour and not the object's.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def object_coverage(
     min_contrast: float = 20.0,
     inner_band_px: int | None = None,
     chroma: bool = False,
+    max_residual: float | None = None,
 ) -> tuple[np.ndarray, tuple[slice, slice]]:
     """The covered fraction (h, w) float32 of the pixels of ``mask`` ((H, W) bool) in the
     box around it (returned as ``(rows, cols)`` slices of the image): 1 deeper inside
@@ -59,7 +61,10 @@ def object_coverage(
     ``inner_band_px`` inside the mask (default ``band_px``) and ``band_px`` outside.
     window_px: the local means' box side (default ``2 band_px + 3``: a pixel in the
     band's middle sees both sides). chroma: unmix ``chromaticity`` (``min_contrast`` in
-    its units) instead of RGB."""
+    its units) instead of RGB. max_residual: a band pixel farther than this fraction of
+    ``|f - b|`` from the line through ``f`` and ``b`` is a third colour, neither a blend
+    of the object nor of its background (the black of the opening under the peg, between
+    the peg's green and the fixture's red), and is not the object's."""
     if window_px is None:
         window_px = 2 * band_px + 3
     inner_band_px = band_px if inner_band_px is None else inner_band_px
@@ -92,7 +97,12 @@ def object_coverage(
     dd = np.einsum("ij,ij->i", d, d)
     alpha = np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6)
     ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
-    cov[band] = np.where(ok, np.clip(alpha, 0.0, 1.0), m[band].astype(np.float32))
+    alpha = np.clip(alpha, 0.0, 1.0)
+    if max_residual is not None:  # a third colour, neither object nor background: not object
+        res = img[band] - b - alpha[:, None] * d
+        third = np.einsum("ij,ij->i", res, res) > max_residual**2 * dd
+        alpha = np.where(third, 0.0, alpha)
+    cov[band] = np.where(ok, alpha, m[band].astype(np.float32))
     return cov, (rows, cols)
 
 
@@ -105,11 +115,13 @@ def refine_masks(
     chroma: Collection[str] = (),
     inner_band_px: int | None = None,
     chroma_window_px: int | None = None,
+    max_residual: float | None = None,
 ) -> dict[str, np.ndarray]:
     """{name: (H, W) bool} -> the same masks with their edges placed by the image
     (``object_coverage`` >= 0.5); disjoint where the input masks are. The objects named
     in ``chroma`` are unmixed by chromaticity, their band reaching ``inner_band_px``
-    inside, their colours averaged over ``chroma_window_px`` (default ``window_px``)."""
+    inside, their colours averaged over ``chroma_window_px`` (default ``window_px``).
+    max_residual: see ``object_coverage`` (all objects)."""
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
@@ -123,6 +135,7 @@ def refine_masks(
             window_px=(chroma_window_px or window_px) if by_chroma else window_px,
             inner_band_px=inner_band_px if by_chroma else None,
             chroma=by_chroma,
+            max_residual=max_residual,
         )
         if cov.size == 0:
             continue
