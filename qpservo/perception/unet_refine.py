@@ -120,8 +120,9 @@ def refine_masks(
     """{name: (H, W) bool} -> the same masks with their edges placed by the image
     (``object_coverage`` >= 0.5); disjoint where the input masks are. The objects named
     in ``chroma`` are unmixed by chromaticity, their band reaching ``inner_band_px``
-    inside, their colours averaged over ``chroma_window_px`` (default ``window_px``).
-    max_residual: see ``object_coverage`` (all objects)."""
+    inside, their colours averaged over ``chroma_window_px`` (default ``window_px``),
+    with the third-colour test ``max_residual``; the others as without these options.
+    """
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
@@ -135,7 +136,7 @@ def refine_masks(
             window_px=(chroma_window_px or window_px) if by_chroma else window_px,
             inner_band_px=inner_band_px if by_chroma else None,
             chroma=by_chroma,
-            max_residual=max_residual,
+            max_residual=max_residual if by_chroma else None,
         )
         if cov.size == 0:
             continue
