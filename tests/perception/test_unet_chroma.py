@@ -81,3 +81,53 @@ def test_peg_point_found_in_every_start_view(views):
         for v in images:
             p = obs[v].semantic["peg"][PEG_POINT]
             assert np.hypot(*(p - truth[v])) < 1.5, (task.name, v)
+
+
+def _peg_point_near_rim(seg: UNetSegmenter, task: Task, view) -> dict:
+    """{side: peg point (2,) or None} of a rim view, measured as the tracker re-anchors it
+    (``measure_semantic`` with the start frame's rim and plane) on ``seg``'s masks."""
+    from qpservo.perception.measure import measure_semantic
+    from qpservo.perception.points import SemanticError
+    from qpservo.perception.segmentation import SegmentationError, segment_object
+    from qpservo.perception.tracking import start_plane
+
+    st = task.perception.model_copy(update={"segmenter": "unet"})
+    task = task.model_copy(update={"perception": st})
+    out = {}
+    for v in ("left", "right"):
+        masks = {
+            k: {n: m.astype(np.uint8) * 255 for n, m in seg.segment(im[v]).items()}
+            for k, im in (("start", view.start_images), ("now", view.images))
+        }
+        hole = segment_object(view.start_images[v], "hole", st, raw=masks["start"]["hole"])
+        rim = hole.inner[0]
+        plane = start_plane(task, view.start_images[v], rim, hole.outer, raw=masks["start"])
+        try:
+            out[v] = measure_semantic(
+                view.images[v], "peg", task, plane=plane, rim=rim, raw=masks["now"]
+            )
+        except (SegmentationError, SemanticError):
+            out[v] = None
+    return out
+
+
+@pytest.mark.parametrize("pair", ["square", "hexagon"])
+def test_third_colour_test_keeps_the_peg_above_the_opening(pair):
+    """The peg 5 px above the rim (``rim_view``, trial 1): the black of the opening under
+    it is neither peg green nor fixture red. With the third-colour test (the loop's
+    segmenter) the peg point is within 1 px of its true projection in both views
+    (measured 0.10-0.16 px); without it (``max_residual=None``) some view has no peg point
+    ("bottom edge hidden by the fixture", "does not fit a polygon") or one > 2 px off."""
+    import sim.world as sw
+    from qpservo.testing.rim_views import rim_view
+
+    task = Task.from_yaml(f"tasks/{pair}.yaml")
+    with sw.open_world(task, seed=0, trial=1) as w:
+        view = rim_view(w, hover_px=5.0, seed=0)
+    path = MODELS_DIR / "unet_stereo.onnx"
+    with_test = _peg_point_near_rim(unet_segmenter(None), task, view)
+    without = _peg_point_near_rim(UNetSegmenter(path, chroma=("peg",)), task, view)
+    for v, p in with_test.items():
+        assert p is not None and np.hypot(*(p - view.peg_px[v])) < 1.0, (v, p)
+    off = [p is None or np.hypot(*(p - view.peg_px[v])) > 2.0 for v, p in without.items()]
+    assert any(off), without
