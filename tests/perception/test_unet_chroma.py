@@ -55,7 +55,7 @@ def test_loop_segmenter_refines_the_peg_by_chromaticity():
 
 def test_peg_masks_closer_to_the_truth(views):
     """Peg IoU against the segmentation render over the 6 views: >= 0.98 in each with
-    chromaticity (measured 0.984-0.992), a higher mean and a worst view higher by 0.05
+    chromaticity, a higher mean and a worst view higher by 0.05
     than with RGB (0.905-0.989). Elsewhere chromaticity can lose up to 0.01 where the
     dark peg meets the bright floor (a blend pixel's chromaticity leans to the brighter
     colour): cylinder trial 1 right, 0.992 -> 0.982."""
@@ -73,7 +73,7 @@ def test_peg_masks_closer_to_the_truth(views):
 
 def test_peg_point_found_in_every_start_view(views):
     """``perception.segmenter: unet``: the peg point of every view within 1.5 px of its
-    true projection (measured 0.21-1.13 px; HSV 0.15-1.24 px). With the RGB refinement the
+    true projection (measured 0.19-1.06 px; HSV 0.15-1.24 px). With the RGB refinement the
     hexagon's right view had no peg point ("does not fit a polygon")."""
     for task, images, _, truth in views:
         st = task.perception.model_copy(update={"segmenter": "unet"})
