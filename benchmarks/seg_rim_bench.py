@@ -86,7 +86,8 @@ def sweep(lights: list[float], hovers: list[float | None]) -> list[dict]:
                         st = base.perception.model_copy(update={"segmenter": seg})
                         task = base.model_copy(update={"perception": st})
                         for v in VIEWS:
-                            e = peg_error(task, *got, v)
+                            images, start, truth = got
+                            e = peg_error(task, images, start, truth, v)
                             rows.append(
                                 {"pair": pair, "trial": trial, "hover": hover, "light": light}
                                 | {"view": v, "segmenter": seg, "peg_px": e}
