@@ -87,7 +87,12 @@ def measure_semantic(
         _check_peg_bottom_visible(m.outer + off, rim)
         hint = memo.get("face") if memo is not None else None
         geo = peg_geometry(
-            m.outer + off, task.peg.shape, plane=plane, image_size=size, face_hint=hint
+            m.outer + off,
+            task.peg.shape,
+            plane=plane,
+            image_size=size,
+            face_hint=hint,
+            learned_mask=rw.get("peg") is not None,
         )
         if memo is not None:
             memo["face"] = geo.face

@@ -101,6 +101,7 @@ def observe_view(task: Any, image: np.ndarray, view: str) -> ViewObservation:
             task.peg.shape,
             plane=plane,
             image_size=(image.shape[1], image.shape[0]),
+            learned_mask=settings.segmenter != "hsv",
         )
     except (SemanticError, np.linalg.LinAlgError) as exc:
         errors["peg"] = str(exc)

@@ -37,6 +37,7 @@ def peg_geometry(
     plane: HolePlane | None = None,
     image_size: tuple[int, int] | None = None,
     face_hint: np.ndarray | None = None,
+    learned_mask: bool = False,
 ) -> PegGeometry:
     """Semantic points of a peg from its outer contour (N, 2) [px] and its shape name.
 
@@ -47,11 +48,15 @@ def peg_geometry(
     single bottom edge (seen face-on) gets its centre half a side behind that edge.
     face_hint: the ``face`` of the previous frame's PegGeometry, to start the projective
     fit from (a tracker's warm start; the fit falls back to a full search).
+    learned_mask: the contour is a learned segmenter's (its side lines bridge the mask's
+    stray bumps, ``peg_outline.side_lines(bridge_dents=True)``).
     """
     conic = plane.conic if plane is not None else None
     if len(contour) < 20:
         raise SemanticError(f"peg contour too small ({len(contour)} points)")
-    (left, left_low), (right, right_low) = side_lines(contour, image_size=image_size)
+    (left, left_low), (right, right_low) = side_lines(
+        contour, image_size=image_size, bridge_dents=learned_mask
+    )
     v0, v1 = contour[:, 1].min(), contour[:, 1].max()
     axis = axis_of(left, right, (v0, v1))
     n_axis = np.array([-axis.direction[1], axis.direction[0]])
@@ -81,12 +86,16 @@ def peg_points(
     *,
     plane: HolePlane | None = None,
     image_size: tuple[int, int] | None = None,
+    learned_mask: bool = False,
 ) -> dict[str, np.ndarray]:
     """Named semantic points of a peg (see DESCRIPTIONS), each (2,) [px].
 
     image_size (width, height) [px] sharpens the test that the side lines are images of
     vertical edges (meeting below the image, near its vertical centre line)."""
-    return peg_geometry(contour, shape, plane=plane, image_size=image_size).points
+    geo = peg_geometry(
+        contour, shape, plane=plane, image_size=image_size, learned_mask=learned_mask
+    )
+    return geo.points
 
 
 def _cylinder_points(contour, chain, s, left: Line, right: Line, axis: Line, n_axis, conic):

@@ -24,6 +24,7 @@ def side_lines(
     max_tilt_deg: float = 40.0,
     min_len_frac: float = 0.15,
     max_roll_deg: float = 8.0,
+    bridge_dents: bool = False,
 ) -> tuple[tuple[Line, np.ndarray], tuple[Line, np.ndarray]]:
     """The two straight silhouette sides of a peg contour (N, 2): ((left, corner), (right,
     corner)) with a rough bottom corner a few px up each side.
@@ -35,10 +36,16 @@ def side_lines(
     boundaries (the gripper's fingers); steep edges of the bottom outline fail the
     vanishing-point test. With ``image_size`` (width, height) the vanishing point must
     also lie below the image centre within ``max_roll_deg`` (upright cameras).
+    ``bridge_dents``: the contour is a learned mask's (see ``_side_candidates``).
     """
     v_top, v_bot = contour[:, 1].min(), contour[:, 1].max()
     height = v_bot - v_top
-    cand = _side_candidates(contour, max_tilt_deg=max_tilt_deg, min_len=min_len_frac * height)
+    cand = _side_candidates(
+        contour,
+        max_tilt_deg=max_tilt_deg,
+        min_len=min_len_frac * height,
+        bridge_dents=bridge_dents,
+    )
     v_lim = float(image_size[1]) if image_size else v_bot + 2 * height
     best = _lowest_vertical_pair(cand, v_lim, image_size=image_size, max_roll_deg=max_roll_deg)
     if best is None:
@@ -56,19 +63,29 @@ _Edge = tuple[np.ndarray, np.ndarray, Line]
 
 
 def _side_candidates(
-    contour: np.ndarray, *, max_tilt_deg: float, min_len: float
+    contour: np.ndarray, *, max_tilt_deg: float, min_len: float, bridge_dents: bool = False
 ) -> dict[str, list[_Edge]]:
     """The long near-vertical edges of the contour's (simplified) convex hull, left and
-    right of the contour's mean column. A hull edge shorter than ``min_len`` counts by the
-    straight contour run it lies on (``straight_run``), and is replaced by it."""
+    right of the contour's mean column. With ``bridge_dents`` (a learned mask, whose stray
+    pixels along a finger make bumps of a few px that tilt a hull edge), a hull edge that
+    bridges a dent of the contour is replaced by the longest straight run of the contour
+    under it (``_longest_straight_arc``); an edge the contour follows is kept as it is. (An
+    HSV mask's dents are occlusions, a finger over a side: its hull edges are kept.) An
+    edge then shorter than ``min_len`` counts by the straight contour run it lies on
+    (``straight_run``), and is replaced by it."""
     hull = cv2.convexHull(contour.astype(np.float32)).reshape(-1, 2).astype(float)
     poly = cv2.approxPolyDP(hull.astype(np.float32).reshape(-1, 1, 2), 1.0, True)
     poly = poly.reshape(-1, 2).astype(float)
     n = len(poly)
+    at = _contour_index(contour, poly) if bridge_dents else None
     cu = contour[:, 0].mean()
     cand: dict[str, list[_Edge]] = {"left": [], "right": []}
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
+        if at is not None:
+            arc = _arc_under(contour, at, i)
+            if len(arc) > 2 and np.abs(fit_line(np.array([p, q])).distance(arc)).max() > BRIDGE_PX:
+                p, q = _longest_straight_arc(arc)
         d = q - p
         length = np.hypot(*d)
         tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
@@ -120,6 +137,45 @@ def straight_run(
     if best is None:
         return None
     return line.point + best[0] * direction, line.point + best[1] * direction
+
+
+#: a hull edge farther than this from some contour point between its ends bridges a dent
+#: [px] (the side refit takes the contour within 1.5 px of the edge)
+BRIDGE_PX = 1.5
+#: tolerance of the straight runs under a bridging hull edge [px]
+RUN_TOL_PX = 1.0
+
+
+def _contour_index(contour: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    """Index into ``contour`` (N, 2) of each hull vertex (K, 2) (the hull's vertices are
+    contour points, rounded to float32)."""
+    d = np.hypot(contour[None, :, 0] - verts[:, None, 0], contour[None, :, 1] - verts[:, None, 1])
+    return np.argmin(d, axis=1)
+
+
+def _arc_under(contour: np.ndarray, at: np.ndarray, i: int) -> np.ndarray:
+    """The contour points (M, 2) between hull vertices i and i + 1 (indices ``at``): the
+    arc between them that holds no other hull vertex."""
+    n, k = len(contour), len(at)
+    a, b = int(at[i]), int(at[(i + 1) % k])
+    fwd = np.arange(a, a + (b - a) % n + 1) % n
+    others = np.setdiff1d(at, [a, b])
+    if np.isin(others, fwd).any():
+        fwd = np.arange(b, b + (a - b) % n + 1) % n
+    return contour[fwd]
+
+
+def _longest_straight_arc(arc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ends (2,), (2,) [px] of the longest straight run of a contour arc (M, 2): the
+    longest segment of its Douglas-Peucker polyline at ``RUN_TOL_PX``, its ends projected
+    onto the line fitted to the arc's points along it."""
+    poly = cv2.approxPolyDP(arc.astype(np.float32).reshape(-1, 1, 2), RUN_TOL_PX, False)
+    ends = _contour_index(arc, poly.reshape(-1, 2).astype(float))
+    j = int(np.argmax(np.hypot(*np.diff(arc[ends], axis=0).T)))
+    pts = arc[ends[j] : ends[j + 1] + 1]
+    line = fit_line(pts)
+    s = (pts - line.point) @ line.direction
+    return line.point + s.min() * line.direction, line.point + s.max() * line.direction
 
 
 def _lowest_vertical_pair(

@@ -29,6 +29,10 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 # task family -> the shipped model's file stem in MODELS_DIR
 FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
+#: the classes each family's segmenter refines by chromaticity (``UNetSegmenter(chroma=)``)
+CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
+#: each family's third-colour test (``UNetSegmenter(max_residual=)``, ``unet_refine``)
+MAX_RESIDUAL: dict[str, float | None] = {"stereo": 0.2, "port": None}
 
 
 class ModelFileError(QPServoError, RuntimeError):
@@ -84,10 +88,22 @@ class UNetSegmenter:
     threads: OpenCV's thread count for inference (``None``: leave OpenCV's setting).
     refine: place the masks' edges by the image's colours in a band around the network's
     boundary (``unet_refine``; sub-pixel where the network is half a network pixel off).
+    chroma: the classes refined by the pixels' chromaticity, with the band reaching half
+    a network pixel farther inside their masks (``unet_refine``: it takes off the network
+    pixels of dark grey finger or table labelled peg); the stereo family's is ``("peg",)``.
+    max_residual: a band pixel that is no blend of the object's and the background's local
+    colours is not the object's (``unet_refine.object_coverage``); the stereo family's is
+    0.2 (the black opening under a peg about to enter).
     """
 
     def __init__(
-        self, model_path: str | Path, *, threads: int | None = None, refine: bool = True
+        self,
+        model_path: str | Path,
+        *,
+        threads: int | None = None,
+        refine: bool = True,
+        chroma: tuple[str, ...] = (),
+        max_residual: float | None = None,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -111,6 +127,8 @@ class UNetSegmenter:
             cv2.setNumThreads(int(threads))
         self.path = path
         self.refine = bool(refine)
+        self.chroma = tuple(chroma)
+        self.max_residual = max_residual
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -119,7 +137,8 @@ class UNetSegmenter:
 
     @classmethod
     def for_task(cls, task, *, threads: int | None = None, refine: bool = True) -> UNetSegmenter:
-        """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``)."""
+        """The shipped model of the task's family (``stereo`` peg-in-hole, ``port``); the
+        stereo family's refines its peg by chromaticity, with the third-colour test."""
         family = task_family(task)
         path = MODELS_DIR / f"{FAMILY_MODELS[family]}.onnx"
         if not path.is_file():
@@ -127,7 +146,13 @@ class UNetSegmenter:
                 f"no shipped U-Net for the {family!r} task family ({path.name} is not in "
                 f"{MODELS_DIR}); use perception.segmenter: hsv for this task"
             )
-        return cls(path, threads=threads, refine=refine)
+        return cls(
+            path,
+            threads=threads,
+            refine=refine,
+            chroma=CHROMA[family],
+            max_residual=MAX_RESIDUAL[family],
+        )
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
         """Raw network output (1, C, h, w) float32 at the network's input size."""
@@ -152,12 +177,32 @@ class UNetSegmenter:
         if not self.refine:
             return masks
         w = lab.shape[1]
-        return refine_masks(image_rgb, masks, band_px=self.band_px(w), window_px=self.window_px(w))
+        return refine_masks(
+            image_rgb,
+            masks,
+            band_px=self.band_px(w),
+            window_px=self.window_px(w),
+            chroma=self.chroma,
+            inner_band_px=self.inner_band_px(w),
+            chroma_window_px=self.chroma_window_px(w),
+            max_residual=self.max_residual,
+        )
 
     def band_px(self, image_width: int) -> int:
         """Half-width [px] of the refined boundary band for an image this wide: 3/4 of a
         network pixel, at least 2."""
         return max(2, round(0.75 * image_width / self.info.input_size[0]))
+
+    def inner_band_px(self, image_width: int) -> int:
+        """How far [px] the refined band reaches inside the masks of the ``chroma``
+        classes: the band and half a network pixel (5 px at 640x480, 3 at 320x240)."""
+        return self.band_px(image_width) + round(0.5 * image_width / self.info.input_size[0])
+
+    def chroma_window_px(self, image_width: int) -> int:
+        """The colour window [px] of the ``chroma`` classes: ``window_px`` widened by the
+        deeper band on each side (17 px at 640x480, 9 at 320x240)."""
+        extra = self.inner_band_px(image_width) - self.band_px(image_width)
+        return self.window_px(image_width) + 2 * extra
 
     def window_px(self, image_width: int) -> int:
         """Side [px] of the box the local object and background colours are averaged in:
