@@ -205,9 +205,14 @@ class StereoTracker:
         out: dict[str, Box | None] = {}
         for v in VIEWS:
             windows = [(self.uv[v][o], self._roi_half[v][o]) for o in OBJECTS]
-            lk = np.vstack([np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS])
+            lk = np.vstack(self._lk_points(v))
             out[v] = read_box(windows, lk, self.image_size, lk_reach=reach, motion_px=motion_px)
         return out
+
+    def _lk_points(self, v: str) -> list[np.ndarray]:
+        """Per object, the points LK tracks in view ``v``: (1 + S, 2), the point then its
+        S supporting points [px]."""
+        return [np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS]
 
     def points(self) -> dict[str, np.ndarray]:
         return {v: np.concatenate([self.uv[v]["peg"], self.uv[v]["hole"]]) for v in VIEWS}
@@ -232,7 +237,7 @@ class StereoTracker:
         way over all their points: LK tracks each point on its own, so a point's result
         does not depend on the others tracked with it, and the two image pyramids are
         built once a frame instead of once an object."""
-        sets = [np.vstack([self.uv[v][o][None], self.support[v][o]]) for o in OBJECTS]
+        sets = self._lk_points(v)
         new, ok, fb = self.lk.track(self.prev[v], gray, np.vstack(sets))
         out, i = {}, 0
         for o, pts in zip(OBJECTS, sets, strict=True):

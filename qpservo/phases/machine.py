@@ -276,7 +276,7 @@ class PhaseMachine:
         ``insertion_u_freeze_px`` above the hole point in both views (latched)."""
         freeze = self.settings.insertion_u_freeze_px
         if not self._frozen and freeze > 0:
-            self._frozen = all(y_hole[k][1] - y_peg[k][1] < freeze for k in SIDES)
+            self._frozen = _within_above(y_peg, y_hole, freeze)
         return self._frozen
 
     def _yaw_held(self, y_peg, y_hole) -> bool:
@@ -286,8 +286,7 @@ class PhaseMachine:
         on hexagon_tight trial 2)."""
         band = self.settings.insertion_yaw_hold_px
         if not self._yaw_hold and (
-            self._p_rim is not None
-            or (band > 0 and all(y_hole[k][1] - y_peg[k][1] < band for k in SIDES))
+            self._p_rim is not None or (band > 0 and _within_above(y_peg, y_hole, band))
         ):
             self._yaw_hold = True
         return self._yaw_hold
@@ -311,3 +310,8 @@ class PhaseMachine:
             self._enter(self.index + 1, t, p)
         else:
             self.status.done = True
+
+
+def _within_above(y_peg, y_hole, px: float) -> bool:
+    """The peg point less than ``px`` [px] above the hole point in every view (image v)."""
+    return all(y_hole[k][1] - y_peg[k][1] < px for k in SIDES)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from qpservo.perception.shape_match.pyramid import ShapeMatchError, bilinear, gradients
+from qpservo.perception.shape_match.region import signed_area
 
 CORNER_TURN_DEG = 20.0  # a point whose normal turns more than this over +-2 points
 
@@ -106,11 +107,6 @@ def mask_contours(mask: np.ndarray, *, min_length_px: float = 12.0) -> list[Edge
 MAX_AREA_OFFSET_PX = 0.5
 
 
-def _signed_area(p: np.ndarray) -> float:
-    x, y = p[:, 0], p[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-
-
 def _area_true(contours: list[EdgeContour], area_px2: float) -> list[EdgeContour]:
     """The contours with their boundaries moved along the inward normals by one offset
     delta [px] so that the region (outer boundaries minus holes) has area ``area_px2`` (the
@@ -121,7 +117,7 @@ def _area_true(contours: list[EdgeContour], area_px2: float) -> list[EdgeContour
     if len(bounds) != len(contours):
         return contours
     a = sum(
-        abs(_signed_area(b)) * (-1.0 if c.hole else 1.0)
+        abs(signed_area(b)) * (-1.0 if c.hole else 1.0)
         for b, c in zip(bounds, contours, strict=True)
     )
     per = sum(float(np.linalg.norm(np.roll(b, -1, axis=0) - b, axis=1).sum()) for b in bounds)
