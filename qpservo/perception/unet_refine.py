@@ -34,6 +34,10 @@ KERNEL = np.ones((3, 3), np.uint8)
 #: brightness floor of ``chromaticity`` (R + G + B, grey levels): darker pixels count as
 #: dark grey (their chromaticity is noise)
 DARK_SUM = 30.0
+#: the third-colour test's noise allowance: a band pixel is a third colour only if its
+#: distance off the object-background line exceeds ``max_residual |f - b|`` and this many
+#: standard deviations of the object's own colour in the window (dark, noisy frames)
+THIRD_NOISE_SIGMAS = 3.0
 
 
 def chromaticity(image: np.ndarray) -> np.ndarray:
@@ -77,6 +81,7 @@ def object_coverage(
     cols = slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
     m = mask[rows, cols].astype(np.uint8)
     img = image_rgb[rows, cols].astype(np.float32)
+    bright = np.maximum(img.sum(axis=2), DARK_SUM) if chroma else None
     if chroma:
         img = chromaticity(img)
     inner = cv2.erode(m, KERNEL, iterations=inner_band_px, borderValue=0).astype(np.float32)
@@ -86,21 +91,31 @@ def object_coverage(
     if not band.any():
         return cov, (rows, cols)
     size = (window_px, window_px)
-    n_f = cv2.boxFilter(inner, -1, size, normalize=False)
-    n_b = cv2.boxFilter(outer, -1, size, normalize=False)
-    f = cv2.boxFilter(img * inner[..., None], -1, size, normalize=False)[band]
-    b = cv2.boxFilter(img * outer[..., None], -1, size, normalize=False)[band]
-    nf, nb = n_f[band], n_b[band]
-    f /= np.maximum(nf, 1e-6)[:, None]
-    b /= np.maximum(nb, 1e-6)[:, None]
+
+    def local_mean(values: np.ndarray, weight: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """Mean of ``values`` ((h, w) or (h, w, k)) over the window's pixels of ``weight``
+        ((h, w), ``n`` of them) at the band's pixels: (m,) or (m, k)."""
+        if values.ndim == 3:
+            weight, n = weight[..., None], n[:, None]
+        return cv2.boxFilter(values * weight, -1, size, normalize=False)[band] / np.maximum(n, 1e-6)
+
+    nf = cv2.boxFilter(inner, -1, size, normalize=False)[band]
+    nb = cv2.boxFilter(outer, -1, size, normalize=False)[band]
+    f, b = local_mean(img, inner, nf), local_mean(img, outer, nb)
     d = f - b
     dd = np.einsum("ij,ij->i", d, d)
-    alpha = np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6)
+    alpha = np.clip(np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6), 0.0, 1.0)
     ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
-    alpha = np.clip(alpha, 0.0, 1.0)
+    third = None
     if max_residual is not None:  # a third colour, neither object nor background: not object
         res = img[band] - b - alpha[:, None] * d
-        third = np.einsum("ij,ij->i", res, res) > max_residual**2 * dd
+        var_f = np.maximum(local_mean((img * img).sum(axis=2), inner, nf) - (f * f).sum(1), 0)
+        floor = max_residual**2 * dd + THIRD_NOISE_SIGMAS**2 * var_f
+        third = np.einsum("ij,ij->i", res, res) > floor
+    if bright is not None:  # a blend's chromaticity weighs each colour by its brightness
+        s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)
+        alpha = alpha * s_b / np.maximum((1.0 - alpha) * s_f + alpha * s_b, 1e-6)
+    if third is not None:
         alpha = np.where(third, 0.0, alpha)
     cov[band] = np.where(ok, alpha, m[band].astype(np.float32))
     return cov, (rows, cols)

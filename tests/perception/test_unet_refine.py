@@ -64,3 +64,60 @@ def test_two_objects_stay_disjoint_and_an_empty_mask_stays_empty():
     out = refine_masks(img, {"peg": a & ~b, "hole": b, "none": np.zeros((H, W), bool)})
     assert not (out["peg"] & out["hole"]).any() and not out["none"].any()
     assert iou(out["peg"] | out["hole"], disc(20.3)) > 0.97
+
+
+def test_chromaticity_coverage_is_the_blend_fraction_of_a_dark_object_on_a_bright_floor():
+    """A blend pixel ``c = a F + (1 - a) B`` of a dark green object on a bright floor: its
+    chromaticity is the chromaticities' blend weighted by brightness, ``b = a S_F / (a S_F
+    + (1 - a) S_B)`` (0.12 for a = 0.4 here), so unmixing chromaticity alone puts the edge
+    far inside the object; the refinement maps it back to ``a`` (closed form, no blur)."""
+    F, B = np.array([15.0, 60.0, 20.0]), np.array([210.0, 200.0, 190.0])
+    img = np.zeros((40, 40, 3), np.float32)
+    img[:, :] = B
+    img[:, :20] = F
+    a = np.linspace(0.1, 0.9, 40)  # column 20: a different coverage on every row
+    img[:, 20] = a[:, None] * F + (1 - a[:, None]) * B
+    mask = np.zeros((40, 40), bool)
+    mask[:, :21] = True
+    cov, (rows, cols) = object_coverage(np.round(img).astype(np.uint8), mask, chroma=True)
+    full = np.zeros((40, 40), np.float32)
+    full[rows, cols] = cov
+    inner = slice(8, 32)  # rows whose windows see one edge only
+    np.testing.assert_allclose(full[inner, 20], a[inner], atol=0.02)
+    s_f, s_b = F.sum(), B.sum()
+    beta = a * s_f / (a * s_f + (1 - a) * s_b)
+    assert np.all(np.abs(beta[inner] - a[inner]) > 0.05)  # what chromaticity alone gives
+
+
+def test_third_colour_is_dropped_but_noise_is_not(monkeypatch):
+    """Beside a dark peg-green object on fixture red, a black stripe one pixel wide in the
+    band is a third colour (dropped, ``max_residual``); the object's own sensor noise
+    (sigma 5 grey levels on a dark object: its chromaticity is noisy) is not: the noise
+    allowance keeps the noisy band pixels that the plain residual test
+    (``THIRD_NOISE_SIGMAS = 0``) drops."""
+    import qpservo.perception.unet_refine as ur
+
+    rng = np.random.default_rng(3)
+    G, R = np.array([12.0, 50.0, 16.0]), np.array([120.0, 25.0, 25.0])
+    img = np.zeros((40, 40, 3), np.float32)
+    img[:, :] = R
+    img[:, :20] = G
+    img[:, :20] += rng.normal(0, 5, (40, 20, 3))
+    img[20:, 20] = (2, 2, 2)  # the opening's black, lower half of the edge column
+    img = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    mask = np.zeros((40, 40), bool)
+    mask[:, :21] = True
+
+    def coverage() -> np.ndarray:
+        cov, (rows, cols) = object_coverage(
+            img, mask, chroma=True, max_residual=0.2, inner_band_px=4, window_px=13
+        )
+        full = np.zeros((40, 40), np.float32)
+        full[rows, cols] = cov
+        return full
+
+    full = coverage()
+    assert np.all(full[24:36, 20] == 0.0)  # the black stripe: not the object
+    assert np.count_nonzero(full[4:36, 16:20] < 0.5) <= 1  # noisy object pixels: kept
+    monkeypatch.setattr(ur, "THIRD_NOISE_SIGMAS", 0.0)
+    assert np.count_nonzero(coverage()[4:36, 16:20] < 0.5) > 5  # without the allowance
