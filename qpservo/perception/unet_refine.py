@@ -36,8 +36,12 @@ KERNEL = np.ones((3, 3), np.uint8)
 DARK_SUM = 30.0
 #: the third-colour test's noise allowance: a band pixel is a third colour only if its
 #: distance off the object-background line exceeds ``max_residual |f - b|`` and this many
-#: standard deviations of the object's own colour in the window (dark, noisy frames)
+#: standard deviations of the image's noise there (``noise_sigma``, in chromaticity
+#: units for the pixel's brightness: dark, noisy frames)
 THIRD_NOISE_SIGMAS = 3.0
+#: uint8 rounding noise [grey levels]: 1/sqrt(12)
+QUANT_SIGMA = 12.0**-0.5
+NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
 def chromaticity(image: np.ndarray) -> np.ndarray:
@@ -46,6 +50,20 @@ def chromaticity(image: np.ndarray) -> np.ndarray:
     threshold is in comparable units."""
     img = np.asarray(image, np.float32)
     return img * (300.0 / np.maximum(img.sum(axis=2, keepdims=True), DARK_SUM))
+
+
+def noise_sigma(image: np.ndarray) -> float:
+    """The image's sensor noise [grey levels, per channel], robust to edges: per channel
+    the median absolute response to the 3x3 kernel [[1,-2,1],[-2,4,-2],[1,-2,1]] (which
+    cancels any linear ramp; its response to white noise of deviation s has deviation
+    6 s) over 0.6745 x 6 (Immerkaer's estimator, with a median for the mean), averaged
+    over the channels. image: (H, W) or (H, W, C)."""
+    img = np.asarray(image, np.float32)
+    if min(img.shape[:2]) < 3:
+        return 0.0
+    channels = img.shape[2] if img.ndim == 3 else 1
+    resp = cv2.filter2D(img, -1, NOISE_KERNEL)[1:-1, 1:-1].reshape(-1, channels)
+    return float(np.median(np.abs(resp), axis=0).mean()) / (0.6745 * 6.0)
 
 
 def object_coverage(
@@ -109,8 +127,9 @@ def object_coverage(
     third = None
     if max_residual is not None:  # a third colour, neither object nor background: not object
         res = img[band] - b - alpha[:, None] * d
-        var_f = np.maximum(local_mean((img * img).sum(axis=2), inner, nf) - (f * f).sum(1), 0)
-        floor = max_residual**2 * dd + THIRD_NOISE_SIGMAS**2 * var_f
+        sigma = np.hypot(noise_sigma(image_rgb[rows, cols]), QUANT_SIGMA)  # grey levels
+        scale = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's gain
+        floor = max_residual**2 * dd + 3.0 * (THIRD_NOISE_SIGMAS * sigma * scale) ** 2
         third = np.einsum("ij,ij->i", res, res) > floor
     if bright is not None:  # a blend's chromaticity weighs each colour by its brightness
         s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)

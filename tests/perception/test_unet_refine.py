@@ -89,35 +89,59 @@ def test_chromaticity_coverage_is_the_blend_fraction_of_a_dark_object_on_a_brigh
     assert np.all(np.abs(beta[inner] - a[inner]) > 0.05)  # what chromaticity alone gives
 
 
-def test_third_colour_is_dropped_but_noise_is_not(monkeypatch):
-    """Beside a dark peg-green object on fixture red, a black stripe one pixel wide in the
-    band is a third colour (dropped, ``max_residual``); the object's own sensor noise
-    (sigma 5 grey levels on a dark object: its chromaticity is noisy) is not: the noise
-    allowance keeps the noisy band pixels that the plain residual test
-    (``THIRD_NOISE_SIGMAS = 0``) drops."""
-    import qpservo.perception.unet_refine as ur
-
-    rng = np.random.default_rng(3)
-    G, R = np.array([12.0, 50.0, 16.0]), np.array([120.0, 25.0, 25.0])
+def _edge_image(sigma: float, *, black: bool, seed: int = 3) -> np.ndarray:
+    """A dark peg-green object (columns < 20) on fixture red, Gaussian noise of deviation
+    ``sigma`` grey levels; ``black``: the edge column's lower half is the opening's black."""
+    rng = np.random.default_rng(seed)
     img = np.zeros((40, 40, 3), np.float32)
-    img[:, :] = R
-    img[:, :20] = G
-    img[:, :20] += rng.normal(0, 5, (40, 20, 3))
-    img[20:, 20] = (2, 2, 2)  # the opening's black, lower half of the edge column
-    img = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    img[:, :] = (120.0, 25.0, 25.0)
+    img[:, :20] = (12.0, 50.0, 16.0)
+    img += rng.normal(0, sigma, img.shape)
+    if black:
+        img[20:, 20] = (2, 2, 2)
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def _coverage(img: np.ndarray) -> np.ndarray:
     mask = np.zeros((40, 40), bool)
     mask[:, :21] = True
+    cov, (rows, cols) = object_coverage(
+        img, mask, chroma=True, max_residual=0.2, inner_band_px=4, window_px=13
+    )
+    full = np.zeros((40, 40), np.float32)
+    full[rows, cols] = cov
+    return full
 
-    def coverage() -> np.ndarray:
-        cov, (rows, cols) = object_coverage(
-            img, mask, chroma=True, max_residual=0.2, inner_band_px=4, window_px=13
-        )
-        full = np.zeros((40, 40), np.float32)
-        full[rows, cols] = cov
-        return full
 
-    full = coverage()
-    assert np.all(full[24:36, 20] == 0.0)  # the black stripe: not the object
-    assert np.count_nonzero(full[4:36, 16:20] < 0.5) <= 1  # noisy object pixels: kept
+def test_third_colour_is_dropped_but_noise_is_not(monkeypatch):
+    """A black stripe one pixel wide in the band beside a dark peg-green object on fixture
+    red, in a frame with little noise (sigma 1), is a third colour (dropped,
+    ``max_residual``). In a noisy frame (sigma 5) the object's noisy band pixels are kept:
+    the plain residual test (``THIRD_NOISE_SIGMAS = 0``) drops them, their chromaticity
+    being noisy. (The price: in such a frame a near-black pixel's chromaticity is noise
+    too, and the test no longer calls it a third colour.)"""
+    import qpservo.perception.unet_refine as ur
+
+    assert np.all(_coverage(_edge_image(1.0, black=True))[24:36, 20] == 0.0)
+    noisy = _edge_image(5.0, black=False)
+    assert np.count_nonzero(_coverage(noisy)[4:36, 16:20] < 0.5) <= 1
     monkeypatch.setattr(ur, "THIRD_NOISE_SIGMAS", 0.0)
-    assert np.count_nonzero(coverage()[4:36, 16:20] < 0.5) > 5  # without the allowance
+    assert np.count_nonzero(_coverage(noisy)[4:36, 16:20] < 0.5) > 5
+
+
+def test_noise_sigma_recovers_a_known_deviation_and_ignores_ramps_and_edges():
+    """Gaussian noise of known deviation on a flat grey, on a steep ramp, and on a disc
+    image with edges: ``noise_sigma`` within 5 % (0 for a noise-free flat image)."""
+    from qpservo.perception.unet_refine import noise_sigma
+
+    rng = np.random.default_rng(0)
+    assert noise_sigma(np.full((50, 50, 3), 90, np.uint8)) == 0.0
+    ramp = np.linspace(0, 80, 160)[None, :, None]
+    for s in (2.0, 5.0, 10.0):
+        noise = rng.normal(0, s, (120, 160, 3))
+        for base in (np.full((120, 160, 3), 100.0), 60 + ramp + 0 * noise):
+            img = np.clip(np.round(base + noise), 0, 255).astype(np.uint8)
+            assert abs(noise_sigma(img) - s) < 0.05 * s, (s, noise_sigma(img))
+        edges = disc_image(20.3, blur=0.3).astype(np.float64) + noise
+        img = np.clip(np.round(edges), 0, 255).astype(np.uint8)
+        assert abs(noise_sigma(img) - s) < 0.05 * s + 0.1
