@@ -19,8 +19,13 @@ instead of their colour. The faces of a polyhedral peg differ in brightness, not
 chromaticity, and the network's commonest error (a network pixel of dark grey finger or
 table labelled peg) differs from the peg in chromaticity by far more than in grey
 level. ``inner_band_px`` (default ``band_px``) reaches that far inside the mask, where
-those pixels are. ``max_residual``: a band pixel that is no blend of the two local
-colours (far off the line through them) is a third colour and not the object's.
+those pixels are. A blend's chromaticity weighs each colour by its brightness
+(``c = a F + (1 - a) B`` has the chromaticity blend ``b = a S_F / (a S_F + (1 - a)
+S_B)``), so the unmixed fraction is mapped back to the covered area with the local mean
+brightnesses; against a brighter background the area is raised no further than the
+pixel's own brightness allows. ``max_residual``: a band pixel that is no blend of the two
+local colours (far off the line through them, by more than the image's noise there:
+``noise_sigma``) is a third colour and not the object's.
 """
 
 from __future__ import annotations
@@ -64,6 +69,22 @@ def noise_sigma(image: np.ndarray) -> float:
     channels = img.shape[2] if img.ndim == 3 else 1
     resp = cv2.filter2D(img, -1, NOISE_KERNEL)[1:-1, 1:-1].reshape(-1, channels)
     return float(np.median(np.abs(resp), axis=0).mean()) / (0.6745 * 6.0)
+
+
+def area_fraction(
+    beta: np.ndarray, s_f: np.ndarray, s_b: np.ndarray, bright: np.ndarray
+) -> np.ndarray:
+    """Covered area fraction (m,) of band pixels whose chromaticity is the blend ``beta``
+    (m,) of the object's and the background's, with local mean brightnesses ``s_f``,
+    ``s_b`` and own brightness ``bright`` (m,) [R + G + B]: ``c = a F + (1 - a) B`` has
+    the chromaticity blend ``beta = a s_f / (a s_f + (1 - a) s_b)``, so ``a = beta s_b /
+    ((1 - beta) s_f + beta s_b)``. Against a brighter background (where ``a > beta``) the
+    fraction is raised no further than the pixel's brightness allows, ``(s_b - bright) /
+    (s_b - s_f)``: a floor pixel beside a background of mixed colours is not object
+    however its chromaticity projects."""
+    area = beta * s_b / np.maximum((1.0 - beta) * s_f + beta * s_b, 1e-6)
+    by_brightness = np.clip((s_b - bright) / np.maximum(s_b - s_f, 1e-6), 0.0, 1.0)
+    return np.where(s_b > s_f, np.maximum(beta, np.minimum(area, by_brightness)), area)
 
 
 def object_coverage(
@@ -131,9 +152,9 @@ def object_coverage(
         scale = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's gain
         floor = max_residual**2 * dd + 3.0 * (THIRD_NOISE_SIGMAS * sigma * scale) ** 2
         third = np.einsum("ij,ij->i", res, res) > floor
-    if bright is not None:  # a blend's chromaticity weighs each colour by its brightness
+    if bright is not None:  # chromaticity blends weigh each colour by its brightness
         s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)
-        alpha = alpha * s_b / np.maximum((1.0 - alpha) * s_f + alpha * s_b, 1e-6)
+        alpha = area_fraction(alpha, s_f, s_b, bright[band])
     if third is not None:
         alpha = np.where(third, 0.0, alpha)
     cov[band] = np.where(ok, alpha, m[band].astype(np.float32))

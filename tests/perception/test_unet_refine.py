@@ -2,6 +2,8 @@
 with a known sub-pixel radius, a mask 1.5 px too large or too small comes back to the
 true edge; without contrast the mask is kept; two objects stay disjoint."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
@@ -9,6 +11,7 @@ from qpservo.perception.segmentation import iou
 from qpservo.perception.unet_refine import object_coverage, refine_masks
 
 H, W = 120, 160
+DATA = Path(__file__).parent / "data"
 
 
 def disc_image(radius: float, *, fg=(40, 200, 60), bg=(90, 90, 100), blur: float = 0.8):
@@ -145,3 +148,24 @@ def test_noise_sigma_recovers_a_known_deviation_and_ignores_ramps_and_edges():
         edges = disc_image(20.3, blur=0.3).astype(np.float64) + noise
         img = np.clip(np.round(edges), 0, 255).astype(np.uint8)
         assert abs(noise_sigma(img) - s) < 0.05 * s + 0.1
+
+
+def test_a_floor_pixel_beside_a_mixed_background_is_not_raised_into_the_object(monkeypatch):
+    """A rendered frame (square trial 3, lights x1.6, right view, tick 205 of
+    ``seg_episode_bench``): the peg's dark side face meets the white floor beside the red
+    fixture. Raising the chromaticity fraction by the floor's brightness alone took pure
+    floor pixels into the peg (and the peg fit failed for 46 frames); capped by the
+    pixel's own brightness, no floor-white pixel is peg."""
+    import qpservo.perception.unet_refine as ur
+    from qpservo.perception.unet import MODELS_DIR, UNetSegmenter
+
+    img = cv2.cvtColor(cv2.imread(str(DATA / "square_t3_x1.6_right_205.png")), cv2.COLOR_BGR2RGB)
+    seg = UNetSegmenter(MODELS_DIR / "unet_stereo.onnx", chroma=("peg",), max_residual=0.2)
+    white = img.min(axis=2) >= 250
+    assert np.count_nonzero(seg.segment(img)["peg"] & white) == 0
+
+    def uncapped(beta, s_f, s_b, bright):
+        return beta * s_b / np.maximum((1.0 - beta) * s_f + beta * s_b, 1e-6)
+
+    monkeypatch.setattr(ur, "area_fraction", uncapped)
+    assert np.count_nonzero(seg.segment(img)["peg"] & white) >= 3
