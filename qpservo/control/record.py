@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpservo.model.camera import SIDES
-from qpservo.qp import QPProblem, QPResult, RelationBarrier, TickContext
+from qpservo.qp import QPProblem, QPResult
 
 
 @dataclass(frozen=True)
@@ -50,17 +50,20 @@ class TickRecord:
 def tick_record(
     res: QPResult,
     problem: QPProblem,
-    ctx: TickContext,
+    depth: np.ndarray,
     dY: np.ndarray,
     qd_nom: np.ndarray,
     times: tuple[float, float, float, float],
-    barrier: RelationBarrier | None,
+    barrier_values: np.ndarray | None,
     reach_relaxed: bool = False,
 ) -> TickRecord:
-    """The tick's record: ``times`` (start, nominal done, built, solved) [s, perf_counter];
-    the barrier values are the ones its rows computed."""
+    """The tick's record: ``depth`` (2,) [m] and ``dY`` (2, 2) [px] per view in
+    :data:`SIDES` order; ``times`` (start, nominal done, built, solved) [s, perf_counter];
+    ``barrier_values`` the relation values ``b - A s`` (m,) [px] the rows computed (None:
+    no relation rows)."""
     t0, t1, t2, t3 = times
-    hmin = float(np.minimum.reduce(barrier.values(ctx))) if barrier else float("inf")
+    hv = barrier_values
+    hmin = float(np.minimum.reduce(hv)) if hv is not None and hv.size else float("inf")
     if res.status == "optimal":  # no slack
         max_slack, slack_px = 0.0, {}
     else:
@@ -70,7 +73,7 @@ def tick_record(
             for i in np.flatnonzero(res.slack > 0)
         }
     ul, vl, ur, vr = dY.ravel().tolist()
-    zl, zr = ctx.views.depth.tolist()
+    zl, zr = depth.tolist()
     return TickRecord(
         status=res.status,
         solver_status=res.solver_status,

@@ -20,7 +20,7 @@ sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -48,6 +48,7 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
+from qpservo.qp.plan import StackPlan, TickArrays, compile_plan
 from qpservo.qp.robot_limits import robot_limits
 from qpservo.qp.types import VIEW_MAJOR
 from qpservo.qp.yaw_rate import YawRate
@@ -55,6 +56,8 @@ from qpservo.settings.controller import ControllerSettings
 from relations.names import VIEWS
 
 _MIN_DEPTH_M = 1e-6
+#: a tick's problem for a reach row's qd_now (None: none): (problem, barrier values or None)
+_Make = Callable[[np.ndarray | None], tuple[QPProblem, np.ndarray | None]]
 #: the tick's (2, 4) points array, flattened, is the relations' variable vector
 _POINTS_ARE_COLUMNS = SIDES == VIEWS and VIEW_MAJOR
 
@@ -115,6 +118,7 @@ class StereoServo:
             self._static.append(OrientationHold())
         # per goal rows: (A, b, the barrier, the providers in order)
         self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier, list] | None = None
+        self._plan_cache: tuple[list, int, StackPlan | None] | None = None
         self._joint_weight_eye = s.joint_weight * np.eye(model.dof)
         self._cams: _Cameras | None = None
         self._K: np.ndarray | None = None
@@ -179,47 +183,42 @@ class StereoServo:
         qd_nom = self._nominal(cams, kin, views, dY, goal, yaw_rate)
         t1 = time.perf_counter()
         qd_meas = None if qd_now is None else np.asarray(qd_now, float)
-        ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size, qd_meas)
-        barrier, providers = self._providers_for(goal)
-        if yaw_rate is not None:  # the hold's row turns about the hole's axis
-            row = YawRate(self._yaw_axis, yaw_rate)
-            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
-        problem = self._build(ctx, qd_nom, providers)
+        make = self._builder(goal, q, kin, dt, views, qd_nom, yaw_rate)
+        problem, values = make(qd_meas)
         t2 = time.perf_counter()
         s = self.settings
-        problem, res, ctx, reach_relaxed = self._solve(problem, ctx, qd_nom, providers)
+        problem, res, values, reach_relaxed = self._solve(problem, values, make, qd_meas)
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
         times = (t0, t1, t2, t3)
-        rec = tick_record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
+        rec = tick_record(res, problem, views.depth, dY, qd_nom, times, values, reach_relaxed)
         if yaw_rate is not None:
             rec = replace(rec, yaw_rad=goal.yaw_rad, yaw_rate_rad_s=yaw_rate)
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
     def _solve(
-        self, problem: QPProblem, ctx: TickContext, qd_nom: np.ndarray, providers: list
-    ) -> tuple[QPProblem, QPResult, TickContext, bool]:
+        self, problem: QPProblem, values: np.ndarray | None, make: _Make, qd_now
+    ) -> tuple[QPProblem, QPResult, np.ndarray | None, bool]:
         """Solve the tick's QP. When its hard rows conflict within one tick's reach (e.g.
         the first tick, at rest, with the peg inside the field-of-view margin), plan past the
         reach row rather than stop: the speed rows still bound the velocity, the robot takes
-        longer to reach it. Returns the problem solved, its result, its context and whether
-        the reach row was dropped."""
+        longer to reach it. Returns the problem solved, its result, its barrier values and
+        whether the reach row was dropped."""
         s = self.settings
         res = solve(
             problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
-        if res.status != "failed" or ctx.qd_now is None:
-            return problem, res, ctx, False
-        ctx2 = replace(ctx, qd_now=None)
-        relaxed = self._build(ctx2, qd_nom, providers)
+        if res.status != "failed" or qd_now is None:
+            return problem, res, values, False
+        relaxed, values2 = make(None)
         res2 = solve(
             relaxed, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
         if res2.status == "failed":
-            return problem, res, ctx, False
-        return relaxed, res2, ctx2, True
+            return problem, res, values, False
+        return relaxed, res2, values2, True
 
     def _estimate(
         self, p: np.ndarray, Y: np.ndarray, dt: float, learn: Mapping[str, bool] | None = None
@@ -346,17 +345,49 @@ class StereoServo:
             self._K = laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, gain=s.gain)
         return self._K
 
-    def _build(self, ctx: TickContext, qd_nom: np.ndarray, providers: list[Provider]) -> QPProblem:
+    def _builder(self, goal, q, kin, dt, views, qd_nom, yaw_rate) -> _Make:
+        """The tick's problem as a function of the reach row's ``qd_now`` (None: no reach
+        row): through the compiled plan of the goal's providers when there is one, else
+        through the providers (``build``). It returns the problem and the relation
+        barrier's values ``b - A s`` [px] (None without relation rows)."""
+        barrier, providers = self._providers_for(goal)
+        plan = self._plan_of(providers, q.shape[0])
         s = self.settings
         W = None
         if s.objective == "task":
-            W = ctx.J_p.T @ ctx.J_p + self._joint_weight_eye
+            W = kin.J_p.T @ kin.J_p + self._joint_weight_eye
         objective = velocity_tracking(
             qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
         )
-        problem = build(objective, providers, ctx)
-        self.last_problem = problem
-        return problem
+        omega = None if yaw_rate is None else YawRate(self._yaw_axis, yaw_rate).omega
+        if plan is not None:
+            arrays = TickArrays(q, kin.J_p, kin.J_w, dt, views.B, views.s_vector())
+
+            def planned(qd_now):
+                P, values = plan.build(objective, arrays._replace(qd_now=qd_now), omega=omega)
+                self.last_problem = P
+                return P, None if barrier is None else plan.values_of(barrier, values)
+
+            return planned
+        if omega is not None:  # the hold's row turns about the hole's axis
+            row = YawRate(self._yaw_axis, yaw_rate)
+            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
+
+        def through_providers(qd_now):
+            ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, s.image_size, qd_now)
+            P = self.last_problem = build(objective, providers, ctx)
+            return P, None if barrier is None else barrier.values(ctx)
+
+        return through_providers
+
+    def _plan_of(self, providers: list[Provider], n: int) -> StackPlan | None:
+        """The compiled plan of ``providers`` (kept while the list is the same), or None
+        when one of them is of a kind the plan does not know."""
+        c = self._plan_cache
+        if c is None or c[0] is not providers or c[1] != n:
+            plan = compile_plan(providers, n=n, sides=SIDES, image_size=self.settings.image_size)
+            self._plan_cache = c = (providers, n, plan)
+        return c[2]
 
     def _providers_for(self, goal: Goal) -> tuple[RelationBarrier | None, list[Provider]]:
         """The relation rows of ``goal`` (rebuilt only when the goal's rows change) and the

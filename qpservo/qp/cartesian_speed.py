@@ -34,9 +34,9 @@ def circumradius(normals: np.ndarray) -> float:
     return best
 
 
-_N = _normals()
-_R = circumradius(_N)  # ~1.15 for the 26 directions
-_LABELS = tuple(f"speed[{i}]" for i in range(_N.shape[0]))
+NORMALS = _normals()  # (26, 3) the rows' unit normals
+_R = circumradius(NORMALS)  # ~1.15 for the 26 directions
+_LABELS = tuple(f"speed[{i}]" for i in range(NORMALS.shape[0]))
 
 
 class CartesianSpeed:
@@ -47,8 +47,9 @@ class CartesianSpeed:
         if max_speed_m_s <= 0:
             raise ValueError("max_speed_m_s must be positive")
         self.v_max = float(max_speed_m_s)
-        self._h = np.full(_N.shape[0], self.v_max / _R)
-        self._h.setflags(write=False)
+        #: (26,) the rows' right-hand side [m/s] (read-only)
+        self.rhs = np.full(NORMALS.shape[0], self.v_max / _R)
+        self.rhs.setflags(write=False)
 
     def rows(self, ctx: TickContext) -> Constraint:
-        return Constraint(_N @ ctx.J_p, self._h, _LABELS)
+        return Constraint(NORMALS @ ctx.J_p, self.rhs, _LABELS)

@@ -26,7 +26,9 @@ class FieldOfView:
         # per (views, image size): the block-diagonal selector S, the bounds c, the labels
         self._layout: dict[tuple, tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = {}
 
-    def _for(self, sides: tuple[str, ...], size: tuple[int, int]):
+    def layout(self, sides: tuple[str, ...], size: tuple[int, int]):
+        """``(S (4 views, 2 views), c (4 views,), labels)`` for ``sides`` and ``size``
+        (width, height) [px]: the rows are ``S B qd <= gamma (c - S y)``."""
         key = (sides, size)
         if key not in self._layout:
             S = np.kron(np.eye(len(sides)), _S)
@@ -40,7 +42,7 @@ class FieldOfView:
         if not ctx.views.sides:
             return None
         layout = self._layout.get((ctx.views.sides, ctx.image_size))
-        S, c, labels = layout or self._for(ctx.views.sides, ctx.image_size)
+        S, c, labels = layout or self.layout(ctx.views.sides, ctx.image_size)
         G = S @ ctx.peg_jacobian
         h = self.gamma * (c - S @ ctx.peg_points)
         return Constraint(G, h, labels)

@@ -157,7 +157,8 @@ def build(objective: Objective, providers: list[Provider], ctx: TickContext) -> 
 
 def _to_unit_rows(G: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Divide the rows of ``G x <= h`` by their norms, in place; return the norms (m,)."""
-    scale = np.sqrt(np.add.reduce(G * G, axis=1))
+    scale = np.vecdot(G, G)
+    np.sqrt(scale, out=scale)
     if scale.shape[0] and np.minimum.reduce(scale) < 1e-12:
         scale[scale < 1e-12] = 1.0  # an all-zero row keeps its own units
     G /= scale[:, None]

@@ -59,9 +59,12 @@ class RelationBarrier:
         self._last: tuple[TickContext, np.ndarray] | None = None
         self.labels = labels or tuple(f"{name}[{i}]" for i in range(self.A.shape[0]))
 
-    def _peg_columns_for(self, sides: tuple[str, ...]) -> np.ndarray:
+    def peg_columns(self, sides: tuple[str, ...]) -> np.ndarray:
         """The peg columns in the order of ``sides`` (m, 2 * views), kept per ``sides``;
         the views the rows use must be measured."""
+        A_peg = self._stacked.get(sides)
+        if A_peg is not None:
+            return A_peg
         for side in self._used:
             if side not in sides:
                 raise ValueError(f"relation rows use the {side} view, which has no measurement")
@@ -91,6 +94,6 @@ class RelationBarrier:
             return None
         A_peg = self._stacked.get(ctx.views.sides)
         if A_peg is None:
-            A_peg = self._peg_columns_for(ctx.views.sides)
+            A_peg = self.peg_columns(ctx.views.sides)
         G = A_peg @ ctx.peg_jacobian
         return Constraint(G, self.gamma * self.values(ctx), self.labels)

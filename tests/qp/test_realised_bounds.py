@@ -14,7 +14,8 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
-from qpservo.qp.cartesian_speed import _N, circumradius
+from qpservo.qp.cartesian_speed import NORMALS as _N
+from qpservo.qp.cartesian_speed import circumradius
 from qpservo.qp.types import Constraint, ViewStack
 
 
