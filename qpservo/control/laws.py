@@ -44,9 +44,8 @@ def eq21_sum(D: np.ndarray, p3: np.ndarray, dy: np.ndarray, K: np.ndarray) -> np
     measured pixels, ``p3`` (c, 3) the third rows' left blocks of the (estimated) matrices,
     ``dy`` (c, 2) image errors [px]; ``K`` (2, 2)."""
     Kdy = dy @ K.T  # (c, 2)
-    w = -(D.reshape(-1, 3).T @ Kdy.ravel())
-    w -= ((dy * Kdy) @ _HALF2) @ p3  # 1/2 dy_c^T K dy_c per view, times p3_c
-    return w
+    # sum_c D_c^T K dy_c, plus 1/2 dy_c^T K dy_c per view times p3_c
+    return -(Kdy.reshape(-1) @ D.reshape(-1, 3) + ((dy * Kdy) @ _HALF2) @ p3)
 
 
 def _stack(
@@ -91,8 +90,7 @@ def gauss_newton_matrix(
     when the caller has it already (the tick does: its image Jacobians are ``D / z J_p``)."""
     Dz = D / z[:, None, None] if D_over_z is None else D_over_z
     S = D.reshape(-1, 3).T @ Dz.reshape(-1, 3)
-    diag = S.ravel()[::4]  # a view of the diagonal (S is a new C-ordered array)
-    diag += eps * np.add.reduce(diag) / 3.0
+    S.ravel()[::4] += eps * S.trace() / 3.0  # the diagonal (S is a new C-ordered array)
     return S
 
 

@@ -62,6 +62,20 @@ _Make = Callable[[np.ndarray | None], tuple[QPProblem, np.ndarray | None]]
 _POINTS_ARE_COLUMNS = SIDES == VIEWS and VIEW_MAJOR
 
 
+def _points(y_peg: Mapping[str, np.ndarray], y_hole: Mapping[str, np.ndarray]) -> np.ndarray:
+    """(2, 4) [px]: per view (:data:`SIDES` order) u, v of the peg then of the hole (the
+    relation columns); points given with more than two entries are cut to (u, v)."""
+    a, b = SIDES
+    given = (y_peg[a], y_hole[a], y_peg[b], y_hole[b])
+    try:
+        pts = np.array(given, dtype=float)
+    except ValueError:  # points of different lengths
+        pts = None
+    if pts is None or pts.shape != (4, 2):
+        pts = np.array([np.asarray(y, float)[:2] for y in given])
+    return pts.reshape(2, 4)
+
+
 class _Cameras(NamedTuple):
     """The matrices in use, views stacked in :data:`SIDES` order, and the parts the tick
     reads (made again only when an estimate changes)."""
@@ -170,10 +184,7 @@ class StereoServo:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
         # (2, 4) [px]: per view u, v of the peg then of the hole (the relation columns)
-        pts = np.concatenate(
-            [y_peg[SIDES[0]][:2], y_hole[SIDES[0]][:2], y_peg[SIDES[1]][:2], y_hole[SIDES[1]][:2]],
-            dtype=float,
-        ).reshape(2, 4)
+        pts = _points(y_peg, y_hole)
         Y = pts[:, :2]  # (2, 2) [px]
         kin = self._kinematics(q)
         cams = self._estimate(kin.p, Y, dt, learn)
@@ -240,7 +251,10 @@ class StereoServo:
             for i, est in enumerate(self._estimator_list):
                 if learn is not None and not learn.get(SIDES[i], True):
                     continue  # a stale or held point: nothing new to learn
-                est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
+                if dY is None:
+                    est.update(p, Y[i], dt=dt)
+                else:
+                    est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=dY[i], K=self._K)
             Ms = (self._estimator_list[0].M, self._estimator_list[1].M)
         c = self._cams
         if c is None or c.Ms[0] is not Ms[0] or c.Ms[1] is not Ms[1]:
@@ -361,10 +375,11 @@ class StereoServo:
         )
         omega = None if yaw_rate is None else YawRate(self._yaw_axis, yaw_rate).omega
         if plan is not None:
-            arrays = TickArrays(q, kin.J_p, kin.J_w, dt, views.B, views.s_vector())
+            J_p, J_w, B, s_vec = kin.J_p, kin.J_w, views.B, views.s_vector()
 
             def planned(qd_now):
-                P, values = plan.build(objective, arrays._replace(qd_now=qd_now), omega=omega)
+                arrays = TickArrays(q, J_p, J_w, dt, B, s_vec, qd_now)
+                P, values = plan.build(objective, arrays, omega=omega)
                 self.last_problem = P
                 return P, None if barrier is None else plan.values_of(barrier, values)
 

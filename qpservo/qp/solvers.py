@@ -48,8 +48,8 @@ class DaqpSolver:
         x, _, flag, _ = self._daqp.solve(
             H, c, M, upper, lower, sense.copy(), primal_tol=self.primal_tol
         )
-        if flag in (1, 2):
-            return np.asarray(x, dtype=float), "optimal"
+        if flag == 1 or flag == 2:
+            return x if type(x) is np.ndarray else np.asarray(x, dtype=float), "optimal"
         return None, f"daqp exitflag {flag}"
 
 
