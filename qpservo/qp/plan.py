@@ -121,18 +121,19 @@ class StackPlan:
         C = self.C0.copy()
         upper = self.upper0.copy()
         lower = self.lower0.copy()
-        G, h = C[n:nm], upper[n:nm]
+        G, h, lb, ub = C[n:nm], upper[n:nm], lower[:n], upper[:n]
+        A, b = C[nm:], upper[nm:]
         if m:
             np.matmul(ineq.L, np.concatenate((t.B, t.J_p)), out=G)
             values = ineq.b - ineq.A_s @ t.s
             np.multiply(values, ineq.gamma, out=h)
         else:
             values = np.zeros(0)
-        self.bounds.fill(lower[:n], upper[:n], t)
-        for start, stop, b in self.eq_blocks:
-            C[nm + start : nm + stop] = t.J_w
-            if b is None and omega is not None:
-                upper[nm + start : nm + stop] = omega
+        self.bounds.fill(lb, ub, t)
+        for start, stop, rhs in self.eq_blocks:
+            A[start:stop] = t.J_w
+            if rhs is None and omega is not None:
+                b[start:stop] = omega
                 lower[nm + start : nm + stop] = omega
         scale = _to_unit_rows(G, h)
         problem = QPProblem(
@@ -140,10 +141,10 @@ class StackPlan:
             c=objective.c,
             G=G,
             h=h,
-            A=C[nm:],
-            b=upper[nm:],
-            lb=lower[:n],
-            ub=upper[:n],
+            A=A,
+            b=b,
+            lb=lb,
+            ub=ub,
             row_scale=scale,
             label_parts=self.label_parts,
             eq_label_parts=self.eq_label_parts,
