@@ -45,7 +45,7 @@ def eq21_sum(D: np.ndarray, p3: np.ndarray, dy: np.ndarray, K: np.ndarray) -> np
     ``dy`` (c, 2) image errors [px]; ``K`` (2, 2)."""
     Kdy = dy @ K.T  # (c, 2)
     # sum_c D_c^T K dy_c, plus 1/2 dy_c^T K dy_c per view times p3_c
-    return -(Kdy.reshape(-1) @ D.reshape(-1, 3) + ((dy * Kdy) @ _HALF2) @ p3)
+    return -(np.dot(Kdy.reshape(-1), D.reshape(-1, 3)) + np.dot(np.dot(dy * Kdy, _HALF2), p3))
 
 
 def _stack(
@@ -89,7 +89,7 @@ def gauss_newton_matrix(
     ``z`` (c,) [m]; the Gauss-Newton metric is ``S^-1``. ``D_over_z``: ``D / z`` (c, 2, 3)
     when the caller has it already (the tick does: its image Jacobians are ``D / z J_p``)."""
     Dz = D / z[:, None, None] if D_over_z is None else D_over_z
-    S = D.reshape(-1, 3).T @ Dz.reshape(-1, 3)
+    S = np.dot(D.reshape(-1, 3).T, Dz.reshape(-1, 3))
     S.ravel()[::4] += eps * S.trace() / 3.0  # the diagonal (S is a new C-ordered array)
     return S
 
@@ -172,7 +172,7 @@ def yaw_rate(yaw_rad: float, *, gain: float, max_rate_rad_s: float) -> float:
 
 def _damped_least_squares(J: np.ndarray, t: np.ndarray, damping: float) -> np.ndarray:
     """``J^T (J J^T + damping I)^-1 t`` (n,) for ``J`` (m, n), ``t`` (m,)."""
-    return J.T @ solve_spd(J @ J.T + _scaled_identity(J.shape[0], damping), t)
+    return np.dot(J.T, solve_spd(np.dot(J, J.T) + _scaled_identity(J.shape[0], damping), t))
 
 
 @lru_cache(maxsize=16)

@@ -269,7 +269,9 @@ class StereoServo:
         z = np.maximum(cams.p3 @ kin.p + cams.m34, _MIN_DEPTH_M)
         Dz = D / z[:, None, None]  # (2, 2, 3), also the Gauss-Newton metric's
         s = pts.reshape(-1) if _POINTS_ARE_COLUMNS else None
-        return ViewStack(SIDES, Y, pts[:, 2:], D, z, Dz.reshape(-1, 3) @ kin.J_p, s=s, D_over_z=Dz)
+        return ViewStack(
+            SIDES, Y, pts[:, 2:], D, z, np.dot(Dz.reshape(-1, 3), kin.J_p), s=s, D_over_z=Dz
+        )
 
     def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
         """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""
@@ -369,7 +371,7 @@ class StereoServo:
         s = self.settings
         W = None
         if s.objective == "task":
-            W = kin.J_p.T @ kin.J_p + self._joint_weight_eye
+            W = np.dot(kin.J_p.T, kin.J_p) + self._joint_weight_eye
         objective = velocity_tracking(
             qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
         )

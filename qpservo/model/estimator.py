@@ -64,6 +64,20 @@ def lyapunov_regressor(
     return Y
 
 
+def _rls_regressor(d: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``Phi`` (2, 11): the centred projection-error rows of the point ``d = p - p_ref`` (3,)
+    [m] seen at the pixel ``y`` (2,) [px] (``e = y - Phi theta`` with ``m'34 = 1``)."""
+    dx, dy, dz = d.tolist()
+    u, v = y.tolist()
+    nu, nv = -u, -v
+    return np.array(
+        [
+            [dx, dy, dz, 1.0, 0.0, 0.0, 0.0, 0.0, nu * dx, nu * dy, nu * dz],
+            [0.0, 0.0, 0.0, 0.0, dx, dy, dz, 1.0, nv * dx, nv * dy, nv * dz],
+        ]
+    )
+
+
 def _read_only(M: np.ndarray) -> np.ndarray:
     M.setflags(write=False)
     return M
@@ -259,38 +273,28 @@ class ProjectionEstimator:
         assert self._theta is not None and self._P is not None and self._p_ref is not None
         d = p - self._p_ref
         th = self._theta
-        Phi = np.zeros((2, 11))
-        Phi[0, 0:3] = d
-        Phi[0, 3] = 1.0
-        Phi[1, 4:7] = d
-        Phi[1, 7] = 1.0
-        Phi[0, 8:11] = -y[0] * d
-        Phi[1, 8:11] = -y[1] * d
+        Phi = _rls_regressor(d, y)
         zc = 1.0 + float(th[8:11] @ d)  # depth relative to p_ref's
         r2 = (s.pixel_noise_px * max(zc, 1e-3)) ** 2
         P = self._P
         if s.forgetting < 1.0:
             P = P / s.forgetting
         PPt = P @ Phi.T  # (11, 2)
-        S = Phi @ PPt
-        a, b, c, dd = S[0, 0] + r2, S[0, 1], S[1, 0], S[1, 1] + r2
+        (s00, s01), (s10, s11) = (Phi @ PPt).tolist()
+        a, b, c, dd = s00 + r2, s01, s10, s11 + r2
         det = a * dd - b * c
-        Sinv = np.array([[dd, -b], [-c, a]]) / det
+        Sinv = np.array([[dd / det, -b / det], [-c / det, a / det]])
         G = PPt @ Sinv  # (11, 2) gain
         th_new = th + G @ (y - Phi @ th)
         P_new = P - G @ PPt.T
-        P_new = 0.5 * (P_new + P_new.T)
+        P_new += P_new.T
+        P_new *= 0.5
         # back to base coordinates: M = Mc @ [[I, -p_ref], [0, 1]], then ||p3|| = 1
-        Mc = np.empty((3, 4))
-        Mc[0] = th_new[0:4]
-        Mc[1] = th_new[4:8]
-        Mc[2, :3] = th_new[8:11]
-        Mc[2, 3] = 1.0
-        M_new = Mc.copy()
-        M_new[:, 3] -= Mc[:, :3] @ self._p_ref
-        n3 = float(np.sqrt(th_new[8:11] @ th_new[8:11]))
+        M_new = np.append(th_new, 1.0).reshape(3, 4)  # Mc (m'34 = 1)
+        M_new[:, 3] -= M_new[:, :3] @ self._p_ref
+        n3 = math.sqrt(th_new[8:11] @ th_new[8:11])
         M_new /= n3
-        if not np.isfinite(n3) or n3 <= 0 or depth(M_new, p) < s.min_depth_m:
+        if not math.isfinite(n3) or n3 <= 0 or depth(M_new, p) < s.min_depth_m:
             return
         self._theta = th_new
         self._P = P_new

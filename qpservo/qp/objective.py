@@ -23,7 +23,7 @@ def velocity_tracking(
         if W.ndim == 1:
             W = np.diag(W)
     # W + regularisation * I: the identity's zeros leave the off-diagonal exactly as is
-    return Objective(W + _scaled_identity(n, regularisation), -(W @ qd_nom))
+    return Objective(W + _scaled_identity(n, regularisation), -np.dot(W, qd_nom))
 
 
 @lru_cache(maxsize=16)

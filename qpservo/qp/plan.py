@@ -124,8 +124,8 @@ class StackPlan:
         G, h, lb, ub = C[n:nm], upper[n:nm], lower[:n], upper[:n]
         A, b = C[nm:], upper[nm:]
         if m:
-            np.matmul(ineq.L, np.concatenate((t.B, t.J_p)), out=G)
-            values = ineq.b - ineq.A_s @ t.s
+            np.dot(ineq.L, np.concatenate((t.B, t.J_p)), out=G)
+            values = ineq.b - np.dot(ineq.A_s, t.s)
             np.multiply(values, ineq.gamma, out=h)
         else:
             values = np.zeros(0)

@@ -82,7 +82,7 @@ def _residual(P: QPProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
     if P.C is None or P.upper is None or P.lower is None:
         r = P.G @ x - P.h
         return r, _hard_violation(P, x, r)
-    Cx = P.C @ x
+    Cx = np.dot(P.C, x)  # (np.dot: less call overhead than @ on tiny arrays)
     over = Cx - P.upper
     v = float(np.maximum.reduce(np.maximum(over, P.lower - Cx)))
     n = x.shape[0]

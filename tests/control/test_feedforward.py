@@ -114,3 +114,36 @@ def test_frozen_u_keeps_the_descent_on_the_u_line_through_the_goals_neutral_rows
     p_dot = (model.point(q + 1e-4 * qd) - p) / 1e-4
     du = np.abs(_u_rows(Mt, p) @ p_dot)
     assert (du.max() < 0.05) if neutral else (du.max() > 0.2)
+
+
+def _pinv_reference(ff, J, max_tilt_rad):
+    """The turn by the SVD pseudo-inverse in the plane's projector (the first formulation)."""
+    n = np.linalg.norm(ff)
+    a = ff / n
+    P = np.eye(3) - np.outer(a, a)
+    d = P @ (-np.linalg.pinv(J @ P, rcond=1e-9) @ (J @ ff))
+    limit = np.tan(max_tilt_rad) * n
+    if np.linalg.norm(d) > limit:
+        d *= limit / np.linalg.norm(d)
+    return ff + d
+
+
+@pytest.mark.parametrize("rows", [1, 2, 3, 4])
+def test_the_closed_form_equals_the_pseudo_inverse(rows):
+    """Random feed-forwards and servoed rows (well conditioned, nearly dependent and exactly
+    dependent columns in the plane): the closed form (or its fallback) against pinv."""
+    rng = np.random.default_rng(rows)
+    for k in range(200):
+        ff = rng.normal(size=3) * rng.uniform(0.001, 0.05)
+        if k % 5 == 0:
+            ff = np.array([0.0, 0.0, -0.02]) if k % 2 else np.array([0.01, 0.0, 0.0])
+        J = rng.normal(scale=800, size=(rows, 3))
+        if k % 7 == 0 and rows > 1:  # rows dependent in the plane normal to ff
+            J[1:] = J[0] * rng.normal(size=(rows - 1, 1))
+            if k % 2:  # nearly: a small part of any direction
+                J[1:] += rng.normal(scale=800, size=(rows - 1, 3)) * 10.0 ** -rng.uniform(0, 12)
+        tilt = 0.05 if k % 3 else 1.2
+        got = image_neutral(ff, J, max_tilt_rad=tilt)
+        ref = _pinv_reference(ff, J, tilt)
+        assert abs((got - ff) @ ff) <= 1e-12 * (ff @ ff)  # normal to ff
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.linalg.norm(ff) + 1e-18)
