@@ -22,13 +22,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import NamedTuple
 
 import numpy as np
 
 from qpservo.control import feedforward, laws
 from qpservo.control.goal import Goal
 from qpservo.control.record import TickRecord, tick_record
+from qpservo.control.stacks import Cameras, points, stack_cameras
 from qpservo.model.camera import SIDES
 from qpservo.model.estimator import ProjectionEstimator
 from qpservo.model.kinematics import PointKinematics
@@ -60,37 +60,6 @@ _MIN_DEPTH_M = 1e-6
 _Make = Callable[[np.ndarray | None], tuple[QPProblem, np.ndarray | None]]
 #: the tick's (2, 4) points array, flattened, is the relations' variable vector
 _POINTS_ARE_COLUMNS = SIDES == VIEWS and VIEW_MAJOR
-
-
-def _points(y_peg: Mapping[str, np.ndarray], y_hole: Mapping[str, np.ndarray]) -> np.ndarray:
-    """(2, 4) [px]: per view (:data:`SIDES` order) u, v of the peg then of the hole (the
-    relation columns); points given with more than two entries are cut to (u, v)."""
-    a, b = SIDES
-    given = (y_peg[a], y_hole[a], y_peg[b], y_hole[b])
-    try:
-        pts = np.array(given, dtype=float)
-    except ValueError:  # points of different lengths
-        pts = None
-    if pts is None or pts.shape != (4, 2):
-        pts = np.array([np.asarray(y, float)[:2] for y in given])
-    return pts.reshape(2, 4)
-
-
-class _Cameras(NamedTuple):
-    """The matrices in use, views stacked in :data:`SIDES` order, and the parts the tick
-    reads (made again only when an estimate changes)."""
-
-    Ms: tuple[np.ndarray, ...]  # the (3, 4) matrices the stack was made from
-    P2: np.ndarray  # (2, 2, 3) left blocks of the first two rows
-    p3: np.ndarray  # (2, 3) left blocks of the third rows
-    p3b: np.ndarray  # (2, 1, 3) the same, broadcastable against (2, 2, 1)
-    m34: np.ndarray  # (2,) the third rows' last entries
-
-
-def _cameras(Ms: tuple[np.ndarray, ...]) -> _Cameras:
-    Mst = np.array(Ms)  # (2, 3, 4)
-    p3 = Mst[:, 2, :3]
-    return _Cameras(Ms, Mst[:, :2, :3], p3, p3[:, None, :], Mst[:, 2, 3])
 
 
 class StereoServo:
@@ -134,7 +103,7 @@ class StereoServo:
         self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier, list] | None = None
         self._plan_cache: tuple[list, int, StackPlan | None] | None = None
         self._joint_weight_eye = s.joint_weight * np.eye(model.dof)
-        self._cams: _Cameras | None = None
+        self._cams: Cameras | None = None
         self._K: np.ndarray | None = None
         self._p_prev: np.ndarray | None = None
         self._dy_prev: np.ndarray | None = None  # (2, 2) last tick's errors [px]
@@ -184,7 +153,7 @@ class StereoServo:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
         # (2, 4) [px]: per view u, v of the peg then of the hole (the relation columns)
-        pts = _points(y_peg, y_hole)
+        pts = points(y_peg, y_hole)
         Y = pts[:, :2]  # (2, 2) [px]
         kin = self._kinematics(q)
         cams = self._estimate(kin.p, Y, dt, learn)
@@ -233,7 +202,7 @@ class StereoServo:
 
     def _estimate(
         self, p: np.ndarray, Y: np.ndarray, dt: float, learn: Mapping[str, bool] | None = None
-    ) -> _Cameras:
+    ) -> Cameras:
         """Fold this tick's sample (``p`` (3,) [m], ``Y`` (2, 2) [px], views in
         :data:`SIDES` order) into the estimates of the views ``learn`` allows (the paper's
         Lyapunov term uses the last tick's error); return the matrices the law and the QP
@@ -258,10 +227,10 @@ class StereoServo:
             Ms = (self._estimator_list[0].M, self._estimator_list[1].M)
         c = self._cams
         if c is None or c.Ms[0] is not Ms[0] or c.Ms[1] is not Ms[1]:
-            self._cams = c = _cameras(Ms)
+            self._cams = c = stack_cameras(Ms)
         return c
 
-    def _views(self, cams: _Cameras, pts: np.ndarray, kin: PointKinematics) -> ViewStack:
+    def _views(self, cams: Cameras, pts: np.ndarray, kin: PointKinematics) -> ViewStack:
         """Both views at once (``pts`` (2, 4) [px] peg and hole points per view):
         ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians ``D_hat J_p / z_hat`` (4, n)."""
         Y = pts[:, :2]
@@ -298,7 +267,7 @@ class StereoServo:
 
     def _nominal(
         self,
-        cams: _Cameras,
+        cams: Cameras,
         kin: PointKinematics,
         vs: ViewStack,
         dY: np.ndarray,
@@ -349,7 +318,7 @@ class StereoServo:
         J = np.asarray(vs.D_over_z).reshape(-1, 3)[keep]
         return feedforward.image_neutral(ff, J, max_tilt_rad=tilt)
 
-    def _gain(self, cams: _Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _gain(self, cams: Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``K`` (2, 2): ``gain I`` for the Gauss-Newton metric, else fixed at the first tick."""
         s = self.settings
         if self._K is not None:
