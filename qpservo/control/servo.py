@@ -19,6 +19,7 @@ sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
@@ -290,14 +291,15 @@ class StereoServo:
             v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, gain=s.gain, mask=goal.mask)
         if goal.feedforward_m_s is not None:
             ff = self._feedforward(goal, vs)
-            nff = np.linalg.norm(ff)
+            nff = math.sqrt(ff @ ff)  # (np.linalg.norm's value, without its overhead)
             if nff > 0:
                 a = ff / nff
                 v = v - a * (a @ v) + ff
         if not s.hold_orientation:
             return laws.joint_velocity(v, kin.J_p)
         if yaw_rate is not None:
-            omega = yaw_rate * self._yaw_axis / np.linalg.norm(self._yaw_axis)
+            axis = self._yaw_axis
+            omega = yaw_rate * axis / math.sqrt(axis @ axis)
             J = kin.J if kin.J is not None else np.concatenate([kin.J_p, kin.J_w])
             return laws.held_joint_velocity(v, J, omega=omega)
         if kin.J is None:
@@ -312,7 +314,7 @@ class StereoServo:
         rows = goal.neutral if goal.neutral is not None else goal.mask
         if tilt <= 0.0 or rows is None:
             return ff
-        keep = np.array([np.asarray(rows.get(k, (1.0, 1.0))) > 0 for k in SIDES]).reshape(-1)
+        keep = np.array([rows.get(k, (1.0, 1.0)) for k in SIDES], dtype=float).reshape(-1) > 0
         if not keep.any():
             return ff
         J = np.asarray(vs.D_over_z).reshape(-1, 3)[keep]

@@ -64,6 +64,10 @@ def lyapunov_regressor(
     return Y
 
 
+_ONE = np.ones(1)
+_ONE.setflags(write=False)
+
+
 def _rls_regressor(d: np.ndarray, y: np.ndarray) -> np.ndarray:
     """``Phi`` (2, 11): the centred projection-error rows of the point ``d = p - p_ref`` (3,)
     [m] seen at the pixel ``y`` (2,) [px] (``e = y - Phi theta`` with ``m'34 = 1``)."""
@@ -274,25 +278,26 @@ class ProjectionEstimator:
         d = p - self._p_ref
         th = self._theta
         Phi = _rls_regressor(d, y)
-        zc = 1.0 + float(th[8:11] @ d)  # depth relative to p_ref's
+        zc = 1.0 + float(np.dot(th[8:11], d))  # depth relative to p_ref's
         r2 = (s.pixel_noise_px * max(zc, 1e-3)) ** 2
         P = self._P
         if s.forgetting < 1.0:
             P = P / s.forgetting
-        PPt = P @ Phi.T  # (11, 2)
-        (s00, s01), (s10, s11) = (Phi @ PPt).tolist()
+        PPt = np.dot(P, Phi.T)  # (11, 2)
+        (s00, s01), (s10, s11) = np.dot(Phi, PPt).tolist()
         a, b, c, dd = s00 + r2, s01, s10, s11 + r2
         det = a * dd - b * c
         Sinv = np.array([[dd / det, -b / det], [-c / det, a / det]])
-        G = PPt @ Sinv  # (11, 2) gain
-        th_new = th + G @ (y - Phi @ th)
-        P_new = P - G @ PPt.T
+        G = np.dot(PPt, Sinv)  # (11, 2) gain
+        th_new = th + np.dot(G, y - np.dot(Phi, th))
+        P_new = P - np.dot(G, PPt.T)
         P_new += P_new.T
         P_new *= 0.5
         # back to base coordinates: M = Mc @ [[I, -p_ref], [0, 1]], then ||p3|| = 1
-        M_new = np.append(th_new, 1.0).reshape(3, 4)  # Mc (m'34 = 1)
-        M_new[:, 3] -= M_new[:, :3] @ self._p_ref
-        n3 = math.sqrt(th_new[8:11] @ th_new[8:11])
+        M_new = np.concatenate((th_new, _ONE)).reshape(3, 4)  # Mc (m'34 = 1)
+        M_new[:, 3] -= np.dot(M_new[:, :3], self._p_ref)
+        p3 = th_new[8:11]
+        n3 = math.sqrt(np.dot(p3, p3))
         M_new /= n3
         if not math.isfinite(n3) or n3 <= 0 or depth(M_new, p) < s.min_depth_m:
             return
