@@ -19,16 +19,17 @@ sample into both cameras' estimates), :meth:`StereoServo._nominal` (the law of
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import NamedTuple
 
 import numpy as np
 
 from qpservo.control import feedforward, laws
 from qpservo.control.goal import Goal
 from qpservo.control.record import TickRecord, tick_record
+from qpservo.control.stacks import Cameras, points, stack_cameras
 from qpservo.model.camera import SIDES
 from qpservo.model.estimator import ProjectionEstimator
 from qpservo.model.kinematics import PointKinematics
@@ -48,6 +49,7 @@ from qpservo.qp import (
     solve,
     velocity_tracking,
 )
+from qpservo.qp.plan import StackPlan, TickArrays, compile_plan
 from qpservo.qp.robot_limits import robot_limits
 from qpservo.qp.types import VIEW_MAJOR
 from qpservo.qp.yaw_rate import YawRate
@@ -55,25 +57,10 @@ from qpservo.settings.controller import ControllerSettings
 from relations.names import VIEWS
 
 _MIN_DEPTH_M = 1e-6
+#: a tick's problem for a reach row's qd_now (None: none): (problem, barrier values or None)
+_Make = Callable[[np.ndarray | None], tuple[QPProblem, np.ndarray | None]]
 #: the tick's (2, 4) points array, flattened, is the relations' variable vector
 _POINTS_ARE_COLUMNS = SIDES == VIEWS and VIEW_MAJOR
-
-
-class _Cameras(NamedTuple):
-    """The matrices in use, views stacked in :data:`SIDES` order, and the parts the tick
-    reads (made again only when an estimate changes)."""
-
-    Ms: tuple[np.ndarray, ...]  # the (3, 4) matrices the stack was made from
-    P2: np.ndarray  # (2, 2, 3) left blocks of the first two rows
-    p3: np.ndarray  # (2, 3) left blocks of the third rows
-    p3b: np.ndarray  # (2, 1, 3) the same, broadcastable against (2, 2, 1)
-    m34: np.ndarray  # (2,) the third rows' last entries
-
-
-def _cameras(Ms: tuple[np.ndarray, ...]) -> _Cameras:
-    Mst = np.array(Ms)  # (2, 3, 4)
-    p3 = Mst[:, 2, :3]
-    return _Cameras(Ms, Mst[:, :2, :3], p3, p3[:, None, :], Mst[:, 2, 3])
 
 
 class StereoServo:
@@ -115,8 +102,9 @@ class StereoServo:
             self._static.append(OrientationHold())
         # per goal rows: (A, b, the barrier, the providers in order)
         self._barrier_cache: tuple[np.ndarray, np.ndarray, RelationBarrier, list] | None = None
+        self._plan_cache: tuple[list, int, StackPlan | None] | None = None
         self._joint_weight_eye = s.joint_weight * np.eye(model.dof)
-        self._cams: _Cameras | None = None
+        self._cams: Cameras | None = None
         self._K: np.ndarray | None = None
         self._p_prev: np.ndarray | None = None
         self._dy_prev: np.ndarray | None = None  # (2, 2) last tick's errors [px]
@@ -166,10 +154,7 @@ class StereoServo:
                 raise ValueError(f"missing {side} view measurement (peg and hole points needed)")
         q = np.asarray(q, float)
         # (2, 4) [px]: per view u, v of the peg then of the hole (the relation columns)
-        pts = np.concatenate(
-            [y_peg[SIDES[0]][:2], y_hole[SIDES[0]][:2], y_peg[SIDES[1]][:2], y_hole[SIDES[1]][:2]],
-            dtype=float,
-        ).reshape(2, 4)
+        pts = points(y_peg, y_hole)
         Y = pts[:, :2]  # (2, 2) [px]
         kin = self._kinematics(q)
         cams = self._estimate(kin.p, Y, dt, learn)
@@ -179,51 +164,46 @@ class StereoServo:
         qd_nom = self._nominal(cams, kin, views, dY, goal, yaw_rate)
         t1 = time.perf_counter()
         qd_meas = None if qd_now is None else np.asarray(qd_now, float)
-        ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, self.settings.image_size, qd_meas)
-        barrier, providers = self._providers_for(goal)
-        if yaw_rate is not None:  # the hold's row turns about the hole's axis
-            row = YawRate(self._yaw_axis, yaw_rate)
-            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
-        problem = self._build(ctx, qd_nom, providers)
+        make = self._builder(goal, q, kin, dt, views, qd_nom, yaw_rate)
+        problem, values = make(qd_meas)
         t2 = time.perf_counter()
         s = self.settings
-        problem, res, ctx, reach_relaxed = self._solve(problem, ctx, qd_nom, providers)
+        problem, res, values, reach_relaxed = self._solve(problem, values, make, qd_meas)
         t3 = time.perf_counter()
         if res.status != "optimal" and s.on_infeasible == "raise":
             raise InfeasibleTick(problem, res)
         times = (t0, t1, t2, t3)
-        rec = tick_record(res, problem, ctx, dY, qd_nom, times, barrier, reach_relaxed)
+        rec = tick_record(res, problem, views.depth, dY, qd_nom, times, values, reach_relaxed)
         if yaw_rate is not None:
             rec = replace(rec, yaw_rad=goal.yaw_rad, yaw_rate_rad_s=yaw_rate)
         return res.x, rec
 
     # ------------------------------------------------------------------ steps
     def _solve(
-        self, problem: QPProblem, ctx: TickContext, qd_nom: np.ndarray, providers: list
-    ) -> tuple[QPProblem, QPResult, TickContext, bool]:
+        self, problem: QPProblem, values: np.ndarray | None, make: _Make, qd_now
+    ) -> tuple[QPProblem, QPResult, np.ndarray | None, bool]:
         """Solve the tick's QP. When its hard rows conflict within one tick's reach (e.g.
         the first tick, at rest, with the peg inside the field-of-view margin), plan past the
         reach row rather than stop: the speed rows still bound the velocity, the robot takes
-        longer to reach it. Returns the problem solved, its result, its context and whether
-        the reach row was dropped."""
+        longer to reach it. Returns the problem solved, its result, its barrier values and
+        whether the reach row was dropped."""
         s = self.settings
         res = solve(
             problem, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
-        if res.status != "failed" or ctx.qd_now is None:
-            return problem, res, ctx, False
-        ctx2 = replace(ctx, qd_now=None)
-        relaxed = self._build(ctx2, qd_nom, providers)
+        if res.status != "failed" or qd_now is None:
+            return problem, res, values, False
+        relaxed, values2 = make(None)
         res2 = solve(
             relaxed, self.solver, on_infeasible=s.on_infeasible, slack_weight=s.slack_weight
         )
         if res2.status == "failed":
-            return problem, res, ctx, False
-        return relaxed, res2, ctx2, True
+            return problem, res, values, False
+        return relaxed, res2, values2, True
 
     def _estimate(
         self, p: np.ndarray, Y: np.ndarray, dt: float, learn: Mapping[str, bool] | None = None
-    ) -> _Cameras:
+    ) -> Cameras:
         """Fold this tick's sample (``p`` (3,) [m], ``Y`` (2, 2) [px], views in
         :data:`SIDES` order) into the estimates of the views ``learn`` allows (the paper's
         Lyapunov term uses the last tick's error); return the matrices the law and the QP
@@ -241,14 +221,17 @@ class StereoServo:
             for i, est in enumerate(self._estimator_list):
                 if learn is not None and not learn.get(SIDES[i], True):
                     continue  # a stale or held point: nothing new to learn
-                est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=None if dY is None else dY[i], K=self._K)
+                if dY is None:
+                    est.update(p, Y[i], dt=dt)
+                else:
+                    est.update(p, Y[i], dt=dt, p_dot=p_dot, dy=dY[i], K=self._K)
             Ms = (self._estimator_list[0].M, self._estimator_list[1].M)
         c = self._cams
         if c is None or c.Ms[0] is not Ms[0] or c.Ms[1] is not Ms[1]:
-            self._cams = c = _cameras(Ms)
+            self._cams = c = stack_cameras(Ms)
         return c
 
-    def _views(self, cams: _Cameras, pts: np.ndarray, kin: PointKinematics) -> ViewStack:
+    def _views(self, cams: Cameras, pts: np.ndarray, kin: PointKinematics) -> ViewStack:
         """Both views at once (``pts`` (2, 4) [px] peg and hole points per view):
         ``D_hat(y)`` (2, 2, 3), depths (2,) and image Jacobians ``D_hat J_p / z_hat`` (4, n)."""
         Y = pts[:, :2]
@@ -256,7 +239,9 @@ class StereoServo:
         z = np.maximum(cams.p3 @ kin.p + cams.m34, _MIN_DEPTH_M)
         Dz = D / z[:, None, None]  # (2, 2, 3), also the Gauss-Newton metric's
         s = pts.reshape(-1) if _POINTS_ARE_COLUMNS else None
-        return ViewStack(SIDES, Y, pts[:, 2:], D, z, Dz.reshape(-1, 3) @ kin.J_p, s=s, D_over_z=Dz)
+        return ViewStack(
+            SIDES, Y, pts[:, 2:], D, z, np.dot(Dz.reshape(-1, 3), kin.J_p), s=s, D_over_z=Dz
+        )
 
     def _errors(self, Y: np.ndarray, goal: Goal) -> np.ndarray:
         """``dy`` (2, 2) [px] per view (masked), also kept for the next tick's estimation."""
@@ -283,7 +268,7 @@ class StereoServo:
 
     def _nominal(
         self,
-        cams: _Cameras,
+        cams: Cameras,
         kin: PointKinematics,
         vs: ViewStack,
         dY: np.ndarray,
@@ -306,14 +291,15 @@ class StereoServo:
             v = laws.calibrated_ibvs(Ms, kin.p, yp, goal.y_star, gain=s.gain, mask=goal.mask)
         if goal.feedforward_m_s is not None:
             ff = self._feedforward(goal, vs)
-            nff = np.linalg.norm(ff)
+            nff = math.sqrt(ff @ ff)  # (np.linalg.norm's value, without its overhead)
             if nff > 0:
                 a = ff / nff
                 v = v - a * (a @ v) + ff
         if not s.hold_orientation:
             return laws.joint_velocity(v, kin.J_p)
         if yaw_rate is not None:
-            omega = yaw_rate * self._yaw_axis / np.linalg.norm(self._yaw_axis)
+            axis = self._yaw_axis
+            omega = yaw_rate * axis / math.sqrt(axis @ axis)
             J = kin.J if kin.J is not None else np.concatenate([kin.J_p, kin.J_w])
             return laws.held_joint_velocity(v, J, omega=omega)
         if kin.J is None:
@@ -328,13 +314,13 @@ class StereoServo:
         rows = goal.neutral if goal.neutral is not None else goal.mask
         if tilt <= 0.0 or rows is None:
             return ff
-        keep = np.array([np.asarray(rows.get(k, (1.0, 1.0))) > 0 for k in SIDES]).reshape(-1)
+        keep = np.array([rows.get(k, (1.0, 1.0)) for k in SIDES], dtype=float).reshape(-1) > 0
         if not keep.any():
             return ff
         J = np.asarray(vs.D_over_z).reshape(-1, 3)[keep]
         return feedforward.image_neutral(ff, J, max_tilt_rad=tilt)
 
-    def _gain(self, cams: _Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _gain(self, cams: Cameras, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``K`` (2, 2): ``gain I`` for the Gauss-Newton metric, else fixed at the first tick."""
         s = self.settings
         if self._K is not None:
@@ -346,17 +332,50 @@ class StereoServo:
             self._K = laws.normalised_gain(Ms, dict(zip(SIDES, Y, strict=True)), p, gain=s.gain)
         return self._K
 
-    def _build(self, ctx: TickContext, qd_nom: np.ndarray, providers: list[Provider]) -> QPProblem:
+    def _builder(self, goal, q, kin, dt, views, qd_nom, yaw_rate) -> _Make:
+        """The tick's problem as a function of the reach row's ``qd_now`` (None: no reach
+        row): through the compiled plan of the goal's providers when there is one, else
+        through the providers (``build``). It returns the problem and the relation
+        barrier's values ``b - A s`` [px] (None without relation rows)."""
+        barrier, providers = self._providers_for(goal)
+        plan = self._plan_of(providers, q.shape[0])
         s = self.settings
         W = None
         if s.objective == "task":
-            W = ctx.J_p.T @ ctx.J_p + self._joint_weight_eye
+            W = np.dot(kin.J_p.T, kin.J_p) + self._joint_weight_eye
         objective = velocity_tracking(
             qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
         )
-        problem = build(objective, providers, ctx)
-        self.last_problem = problem
-        return problem
+        omega = None if yaw_rate is None else YawRate(self._yaw_axis, yaw_rate).omega
+        if plan is not None:
+            J_p, J_w, B, s_vec = kin.J_p, kin.J_w, views.B, views.s_vector()
+
+            def planned(qd_now):
+                arrays = TickArrays(q, J_p, J_w, dt, B, s_vec, qd_now)
+                P, values = plan.build(objective, arrays, omega=omega)
+                self.last_problem = P
+                return P, None if barrier is None else plan.values_of(barrier, values)
+
+            return planned
+        if omega is not None:  # the hold's row turns about the hole's axis
+            row = YawRate(self._yaw_axis, yaw_rate)
+            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
+
+        def through_providers(qd_now):
+            ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, s.image_size, qd_now)
+            P = self.last_problem = build(objective, providers, ctx)
+            return P, None if barrier is None else barrier.values(ctx)
+
+        return through_providers
+
+    def _plan_of(self, providers: list[Provider], n: int) -> StackPlan | None:
+        """The compiled plan of ``providers`` (kept while the list is the same), or None
+        when one of them is of a kind the plan does not know."""
+        c = self._plan_cache
+        if c is None or c[0] is not providers or c[1] != n:
+            plan = compile_plan(providers, n=n, sides=SIDES, image_size=self.settings.image_size)
+            self._plan_cache = c = (providers, n, plan)
+        return c[2]
 
     def _providers_for(self, goal: Goal) -> tuple[RelationBarrier | None, list[Provider]]:
         """The relation rows of ``goal`` (rebuilt only when the goal's rows change) and the
