@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from qpservo.perception.area_edges import area_rim
 from qpservo.perception.segmentation import (
     SegmentationError,
     object_mask,
@@ -21,6 +22,14 @@ from qpservo.perception.semantic import (
     hole_points,
     peg_geometry,
 )
+
+POLYGON_OPENINGS = ("square", "hexagon")
+
+
+def _area_rim_or(rim: np.ndarray, mask: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """``area_rim`` of the fixture's mask, or ``rim`` when it has none."""
+    better = area_rim(mask, image)
+    return rim if better is None else better
 
 
 def _roi(center: np.ndarray, shape: tuple[int, int], half: int) -> tuple[int, int, int, int]:
@@ -140,12 +149,17 @@ def start_plane(
     outer: np.ndarray | None,
     *,
     raw: dict | None = None,
+    mask: np.ndarray | None = None,
 ) -> HolePlane | None:
     """The hole's plane in one view from the start frame's fixture rim and outer contour
     (the peg masked out of the outer edge), or None when it cannot be measured. ``raw``:
-    as ``measure_semantic``'s."""
+    as ``measure_semantic``'s. ``mask``: the fixture's (H, W) bool mask; a polygonal
+    opening's homography is then fitted to its rim measured by area along the pixel grid
+    (``area_edges.area_rim``: no staircase offset on the steep edges), not to ``rim``."""
     if rim is None:
         return None
+    if mask is not None and task.hole.shape in POLYGON_OPENINGS:
+        rim = _area_rim_or(rim, mask, image)
     try:
         peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))
     except SegmentationError:

@@ -160,6 +160,7 @@ class StereoTracker:
         self.image_size = (images[VIEWS[0]].shape[1], images[VIEWS[0]].shape[0])
         self.rims: dict[str, np.ndarray | None] = {}
         outers: dict[str, np.ndarray | None] = {}
+        masks: dict[str, np.ndarray | None] = {}
         # the learned segmenter's masks of the current frame per view (None: HSV)
         self._raw = {v: learned_masks(images[v], self.settings) for v in VIEWS}
         for v in VIEWS:  # the opening's rim, while no peg is over it (static afterwards)
@@ -167,12 +168,14 @@ class StereoTracker:
                 raw = (self._raw[v] or {}).get("hole")
                 m = segment_object(images[v], "hole", self.settings, raw=raw)
                 self.rims[v] = m.inner[0] if m.inner else None
-                outers[v] = m.outer
+                outers[v], masks[v] = m.outer, m.mask
             except SegmentationError:
-                self.rims[v] = outers[v] = None
+                self.rims[v] = outers[v] = masks[v] = None
         if planes is None:  # the opening's plane (see semantic.hole_plane)
             planes = {
-                v: start_plane(task, images[v], self.rims[v], outers[v], raw=self._raw[v])
+                v: start_plane(
+                    task, images[v], self.rims[v], outers[v], raw=self._raw[v], mask=masks[v]
+                )
                 for v in VIEWS
             }
         self.planes = planes

@@ -1,0 +1,84 @@
+"""Sub-pixel edge points by area along the pixel grid: each contour pixel's edge position
+along the image axis nearest its normal, from the summed colour coverage of the pixels
+across the edge.
+
+A straight edge rendered with a box (or multisample) filter covers each pixel of a row in
+proportion to the area on the object's side, so along a row (or a column) the edge sits
+at the window's start plus the summed coverage: exact for any edge phase, with no
+interpolation. ``segmentation.refine_contour`` instead finds the 50 % crossing of the
+bilinearly interpolated coverage along the contour's own normal; on a steep, short edge
+(the square opening's rim, ~30 px) that crossing follows the pixel staircase and leaves a
+systematic 0.2-0.4 px offset on whole edges (measured against the true projection of the
+rim, docs/precision.md), which bends the opening's homography and with it the peg's
+bottom-face fit (``peg_projective``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpservo.perception.segmentation import SCORE_WEIGHTS, outward_normals
+
+MIN_STEP = 20.0  # colour-score step across the edge for a point to count
+MAX_OFFSET_PX = 1.5  # an edge farther than this from its contour pixel is not its own
+
+
+def area_edge_points(
+    contour: np.ndarray,
+    image: np.ndarray,
+    name: str,
+    *,
+    inward: float,
+    reach_px: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel edge points of a mask contour through boundary pixels' centres.
+
+    contour: (N, 2) [px], integer pixel centres in contour order (``contours_of``);
+    image: the (H, W, 3) RGB image; name: 'hole' or 'peg' (the colour score,
+    ``SCORE_WEIGHTS``); inward: +1 for an outer contour, -1 for a hole's contour.
+    Returns the points (N, 2) [px], each moved along the image axis nearest its outward
+    normal, and a bool mask (N,) of those with a clear colour step whose edge lies within
+    ``MAX_OFFSET_PX`` (the rest keep their pixel centre)."""
+    if reach_px < 2:
+        raise ValueError(f"area_edge_points: reach_px must be >= 2, got {reach_px}")
+    c = np.asarray(contour, float)
+    if c.ndim != 2 or c.shape[1] != 2:
+        raise ValueError(f"area_edge_points: contour must be (N, 2), got {c.shape}")
+    if len(c) < 8:
+        return c.copy(), np.zeros(len(c), bool)
+    n = outward_normals(c, inward=inward)
+    along_u = np.abs(n[:, 0]) >= np.abs(n[:, 1])
+    sign = np.sign(np.where(along_u, n[:, 0], n[:, 1]))
+    step = np.where(along_u[:, None], [[1.0, 0.0]], [[0.0, 1.0]]) * sign[:, None]
+    j = np.arange(-reach_px, reach_px + 1)
+    pix = np.rint(c[:, None, :] + j[None, :, None] * step[:, None, :]).astype(int)
+    h, w = image.shape[:2]
+    pix[..., 0] = pix[..., 0].clip(0, w - 1)
+    pix[..., 1] = pix[..., 1].clip(0, h - 1)
+    score = image[pix[..., 1], pix[..., 0]].astype(float) @ SCORE_WEIGHTS[name]  # (N, K)
+    inside, outside = score[:, :2].mean(axis=1), score[:, -2:].mean(axis=1)
+    span = inside - outside
+    clear = np.abs(span) > MIN_STEP
+    cov = np.clip((score - outside[:, None]) / np.where(clear, span, 1.0)[:, None], 0.0, 1.0)
+    # the object's side runs from half a pixel before the window's first pixel
+    offset = cov.sum(axis=1) - reach_px - 0.5
+    ok = clear & (np.abs(offset) <= MAX_OFFSET_PX)
+    out = c.copy()
+    out[ok] += offset[ok, None] * step[ok]
+    return out, ok
+
+
+def area_rim(mask: np.ndarray, image: np.ndarray, *, min_ok: float = 0.6) -> np.ndarray | None:
+    """The fixture opening's rim (M, 2) [px] by area (``area_edge_points``): the largest
+    inner contour of the fixture's (H, W) bool ``mask``, only its points with a clear edge,
+    in contour order; None when there is no opening or fewer than ``min_ok`` of its points
+    have one (then the caller keeps its own rim)."""
+    from qpservo.perception.segmentation import contours_of
+
+    _, inner = contours_of(mask)
+    if not inner:
+        return None
+    pts, ok = area_edge_points(inner[0], image, "hole", inward=-1.0)
+    if len(pts) < 8 or ok.mean() < min_ok:
+        return None
+    return pts[ok]
