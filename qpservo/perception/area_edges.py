@@ -33,12 +33,14 @@ def area_edge_points(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel edge points of a mask contour through boundary pixels' centres.
 
-    contour: (N, 2) [px], integer pixel centres in contour order (``contours_of``);
+    contour: (N, 2) [px] in contour order, a mask's boundary pixel centres
+    (``contours_of``) or a sub-pixel contour near them (each point is first taken to its
+    nearest pixel centre; its normal is the contour's own);
     image: the (H, W, 3) RGB image; name: 'hole' or 'peg' (the colour score,
     ``SCORE_WEIGHTS``); inward: +1 for an outer contour, -1 for a hole's contour.
     Returns the points (N, 2) [px], each moved along the image axis nearest its outward
     normal, and a bool mask (N,) of those with a clear colour step whose edge lies within
-    ``MAX_OFFSET_PX`` (the rest keep their pixel centre)."""
+    ``MAX_OFFSET_PX`` (the rest are left at their pixel centre)."""
     if reach_px < 2:
         raise ValueError(f"area_edge_points: reach_px must be >= 2, got {reach_px}")
     c = np.asarray(contour, float)
@@ -47,6 +49,7 @@ def area_edge_points(
     if len(c) < 8:
         return c.copy(), np.zeros(len(c), bool)
     n = outward_normals(c, inward=inward)
+    c = np.rint(c)
     along_u = np.abs(n[:, 0]) >= np.abs(n[:, 1])
     sign = np.sign(np.where(along_u, n[:, 0], n[:, 1]))
     step = np.where(along_u[:, None], [[1.0, 0.0]], [[0.0, 1.0]]) * sign[:, None]
@@ -82,3 +85,10 @@ def area_rim(mask: np.ndarray, image: np.ndarray, *, min_ok: float = 0.6) -> np.
     if len(pts) < 8 or ok.mean() < min_ok:
         return None
     return pts[ok]
+
+
+def area_refined(rim: np.ndarray, image: np.ndarray, *, min_ok: float = 0.6) -> np.ndarray:
+    """The opening's rim contour (M, 2) [px] re-measured by area (its points with a clear
+    edge, in order), or ``rim`` itself when fewer than ``min_ok`` of them have one."""
+    pts, ok = area_edge_points(rim, image, "hole", inward=-1.0)
+    return pts[ok] if len(pts) >= 8 and ok.mean() >= min_ok else rim

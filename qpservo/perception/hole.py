@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from qpservo.perception.area_edges import area_refined
 from qpservo.perception.geometry import (
     apply_homography,
     circle_homography,
@@ -136,6 +137,7 @@ def hole_points(
     occlusion_margin_px: int = 3,
     min_visible: float = 0.6,
     horizon: np.ndarray | None = None,
+    image: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Named semantic points of the hole opening from the red mask's inner contours.
 
@@ -147,6 +149,10 @@ def hole_points(
     round opening's centre is then the pole of that line, exact under perspective (without
     it, the ellipse's centre, a few tenths of a pixel below the true centre's image).
     Raises SemanticError when the opening is not visible enough.
+
+    image: the (H, W, 3) RGB image the contours come from; a fully visible polygonal
+    opening's rim is then re-measured by area along the pixel grid
+    (``area_edges.area_refined``) before its homography gives the centre.
 
     The opening closed with the peg's pixels is traced on the pixel grid (no sub-pixel
     edge). When that trace fails (e.g. the polygon test) while the peg does not reach the
@@ -163,6 +169,7 @@ def hole_points(
             occlusion_margin_px=occlusion_margin_px,
             min_visible=min_visible,
             horizon=horizon,
+            image=image,
         )
 
     if mask is None:
@@ -215,6 +222,7 @@ def _opening_points(
     occlusion_margin_px: int,
     min_visible: float,
     horizon: np.ndarray | None,
+    image: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """:func:`hole_points` on given inner contours (largest first)."""
     if not inner or len(inner[0]) < 12:
@@ -235,8 +243,9 @@ def _opening_points(
     pts: dict[str, np.ndarray] = {}
     n_sides = {"square": 4, "hexagon": 6}.get(shape)
     if frac > 0.995 and n_sides is not None:
+        fit_rim = rim if image is None else area_refined(rim, image)
         try:  # the whole rim's homography: less noisy than the corners' diagonals
-            center = apply_homography(plane_homography(rim, n_sides), np.zeros((1, 2)))[0]
+            center = apply_homography(plane_homography(fit_rim, n_sides), np.zeros((1, 2)))[0]
         except SemanticError:
             center = diagonals_intersection(closed_polygon_vertices(rim, n_sides))
         vis = rim

@@ -131,6 +131,7 @@ def _hole_center(img: np.ndarray, task: Any, *, raw: dict, horizon: np.ndarray |
         mask=m.mask,
         occlusion_margin_px=st.occlusion_margin_px,
         horizon=horizon,
+        image=img,
     )
     return pts["hole_top_center"]
 

@@ -91,6 +91,7 @@ def observe_view(task: Any, image: np.ndarray, view: str) -> ViewObservation:
             mask=masks["hole"].mask,
             occlusion_margin_px=settings.occlusion_margin_px,
             horizon=hole_pl.horizon,
+            image=image,
         )
         plane = hole_pl  # (an occluded opening's rim does not give the plane)
     except (SemanticError, np.linalg.LinAlgError) as exc:

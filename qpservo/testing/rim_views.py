@@ -81,7 +81,7 @@ def tracked_points(task, view: RimView) -> dict:
         try:
             m = segment_object(view.start_images[v], "hole", task.perception)
             rim = m.inner[0] if m.inner else None
-            plane = start_plane(task, view.start_images[v], rim, m.outer)
+            plane = start_plane(task, view.start_images[v], rim, m.outer, mask=m.mask)
         except SegmentationError:
             pass
         out[v] = {}

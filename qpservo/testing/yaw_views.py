@@ -73,7 +73,7 @@ def measured_view_yaws(task, view: YawView) -> dict[str, ViewYaw | None]:
         try:
             m = segment_object(view.start_images[v], "hole", task.perception)
             rim = m.inner[0] if m.inner else None
-            plane = start_plane(task, view.start_images[v], rim, m.outer)
+            plane = start_plane(task, view.start_images[v], rim, m.outer, mask=m.mask)
             memo: dict = {}
             measure_semantic(view.images[v], "peg", task, plane=plane, rim=rim, memo=memo)
         except (SegmentationError, SemanticError):
