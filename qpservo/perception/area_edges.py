@@ -3,14 +3,19 @@ along the image axis nearest its normal, from the summed colour coverage of the 
 across the edge.
 
 A straight edge rendered with a box (or multisample) filter covers each pixel of a row in
-proportion to the area on the object's side, so along a row (or a column) the edge sits
-at the window's start plus the summed coverage: exact for any edge phase, with no
-interpolation. ``segmentation.refine_contour`` instead finds the 50 % crossing of the
-bilinearly interpolated coverage along the contour's own normal; on a steep, short edge
-(the square opening's rim, ~30 px) that crossing follows the pixel staircase and leaves a
-systematic 0.2-0.4 px offset on whole edges (measured against the true projection of the
-rim, docs/precision.md), which bends the opening's homography and with it the peg's
-bottom-face fit (``peg_projective``).
+proportion to the area on the object's side, so along a row (or a column) the edge sits at
+the window's start plus the summed coverage, for any edge phase. The coverage is the
+object's colour score (``SCORE_WEIGHTS``: red excess for the fixture), which is zero for
+any grey, so a grey strip at the edge does not move it.
+
+Why (measured, docs/precision.md): ``segmentation.refine_contour`` finds the 50 % crossing
+of a free-brightness unmixing of (inside, outside) colours along the contour's normal. At
+the fixture's rim the render puts a third colour between the red top and the dark inside
+(the lining's lit top, ~0.3 mm), which that unmixing reads as the opening: the crossing
+moves 0.15-0.4 px into the red on the edges where the lining shows. The opening's
+homography, fitted to those points, is then bent (its corners 0.2-0.5 px off their true
+images), and with it the peg's bottom-face fit (``peg_projective``) and the hole point,
+in opposite directions in the two views.
 """
 
 from __future__ import annotations
