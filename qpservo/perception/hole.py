@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from qpservo.perception.area_edges import area_refined
+from qpservo.perception.area_edges import area_edge_points, area_refined
 from qpservo.perception.geometry import (
     apply_homography,
     circle_homography,
@@ -150,9 +150,9 @@ def hole_points(
     it, the ellipse's centre, a few tenths of a pixel below the true centre's image).
     Raises SemanticError when the opening is not visible enough.
 
-    image: the (H, W, 3) RGB image the contours come from; a fully visible polygonal
-    opening's rim is then re-measured by area along the pixel grid
-    (``area_edges.area_refined``) before its homography gives the centre.
+    image: the (H, W, 3) RGB image the contours come from; the rim is then re-measured
+    by area along the pixel grid (``area_edges``) before a polygonal opening's homography
+    or a round one's ellipse gives the centre.
 
     The opening closed with the peg's pixels is traced on the pixel grid (no sub-pixel
     edge). When that trace fails (e.g. the polygon test) while the peg does not reach the
@@ -257,6 +257,10 @@ def _opening_points(
         vis = rim
     elif shape == "cylinder" and frac >= min_visible and visible.sum() >= 12:
         vis = rim[visible]
+        if image is not None:  # the visible rim re-measured by area, if most has an edge
+            by_area, ok = area_edge_points(rim, image, "hole", inward=-1.0)
+            if (visible & ok).sum() >= max(12, 0.6 * visible.sum()):
+                vis = by_area[visible & ok]
         center, q = fit_ellipse(vis)
         if horizon is not None:
             center = pole_center(center, q, horizon)

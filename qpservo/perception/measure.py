@@ -23,8 +23,6 @@ from qpservo.perception.semantic import (
     peg_geometry,
 )
 
-POLYGON_OPENINGS = ("square", "hexagon")
-
 
 def _area_rim_or(rim: np.ndarray, mask: np.ndarray, image: np.ndarray) -> np.ndarray:
     """``area_rim`` of the fixture's mask, or ``rim`` when it has none."""
@@ -154,12 +152,13 @@ def start_plane(
 ) -> HolePlane | None:
     """The hole's plane in one view from the start frame's fixture rim and outer contour
     (the peg masked out of the outer edge), or None when it cannot be measured. ``raw``:
-    as ``measure_semantic``'s. ``mask``: the fixture's (H, W) bool mask; a polygonal
-    opening's homography is then fitted to its rim measured by area along the pixel grid
-    (``area_edges.area_rim``: no staircase offset on the steep edges), not to ``rim``."""
+    as ``measure_semantic``'s. ``mask``: the fixture's (H, W) bool mask; the opening's
+    homography (a round one's ellipse and horizon) is then fitted to its rim measured by
+    area along the pixel grid (``area_edges.area_rim``: the lining's grey band at the rim
+    does not move it), not to ``rim``."""
     if rim is None:
         return None
-    if mask is not None and task.hole.shape in POLYGON_OPENINGS:
+    if mask is not None:
         rim = _area_rim_or(rim, mask, image)
     try:
         peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))

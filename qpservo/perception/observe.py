@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from qpservo.perception.area_edges import area_refined
 from qpservo.perception.candidates import object_candidates
 from qpservo.perception.segmentation import ObjectMask, segment
 from qpservo.perception.semantic import (
@@ -79,7 +80,7 @@ def observe_view(task: Any, image: np.ndarray, view: str) -> ViewObservation:
         if not masks["hole"].inner:
             raise SemanticError("hole fixture mask has no inner contour")
         hole_pl = hole_plane(
-            masks["hole"].inner[0],
+            area_refined(masks["hole"].inner[0], image),
             task.hole.shape,
             outer=masks["hole"].outer,
             occluder=masks["peg"].mask,

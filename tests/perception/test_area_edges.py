@@ -113,7 +113,7 @@ def _start_frame(pair: str, trial: int, seed: int):
     """The start frame's images, the true projections of the opening's corners {view:
     (n, 2)} [px] and of the hole point {view: (2,)} (the world's 3D geometry)."""
     task = Task.from_yaml(f"tasks/{pair}.yaml")
-    n = {"square": 4, "hexagon": 6}[pair]
+    n = {"square": 4, "hexagon": 6, "cylinder": 24}[pair]
     with sw.open_world(task, seed=seed, trial=trial) as w:
         images = dict(zip(("left", "right"), w.capture(), strict=True))
         rot = w.data.site_xmat[w.ids.hole_site].reshape(3, 3).copy()
@@ -160,11 +160,24 @@ def test_polygonal_hole_point_by_area_has_no_stereo_depth_bias(pair, trial, seed
     """The selection's hole point (``observe``): within 0.1 px of the true projection in
     each view, and its u errors' antisymmetric part (what moves the peg along the stereo
     depth direction, ~2.8 mm per px at the rim) under 0.03 px."""
+    task, _, images, _, hole_px = _start_frame(pair, trial, seed)
+    _assert_hole_point(task, images, hole_px, within_px=0.1, antisym_px=0.03)
+
+
+def _assert_hole_point(task, images, hole_px, *, within_px: float, antisym_px: float):
     from qpservo.perception.observe import observe
 
-    task, _, images, _, hole_px = _start_frame(pair, trial, seed)
     obs = observe(task, images)
     err = {v: obs.views[v].semantic["hole"]["hole_top_center"] - hole_px[v] for v in images}
     for v, e in err.items():
-        assert np.hypot(*e) < 0.1, (v, e)
-    assert abs(err["left"][0] - err["right"][0]) / 2 < 0.03, err
+        assert np.hypot(*e) < within_px, (v, e)
+    assert abs(err["left"][0] - err["right"][0]) / 2 < antisym_px, err
+
+
+@pytest.mark.parametrize(("trial", "seed"), [(1, 2745229729), (2, 0)])
+def test_round_hole_point_by_area(trial, seed):
+    """The round opening's selection point (the pole of the horizon with respect to the
+    rim's ellipse, both from the rim by area): within 0.15 px of the true projection (the
+    crossing refinement's rim: +0.17 px v bias on average, up to 0.29 px)."""
+    task, _, images, _, hole_px = _start_frame("cylinder", trial, seed)
+    _assert_hole_point(task, images, hole_px, within_px=0.15, antisym_px=0.05)
