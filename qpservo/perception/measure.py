@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from qpservo.perception.area_edges import area_rim
 from qpservo.perception.segmentation import (
     SegmentationError,
     object_mask,
@@ -21,6 +22,12 @@ from qpservo.perception.semantic import (
     hole_points,
     peg_geometry,
 )
+
+
+def _area_rim_or(rim: np.ndarray, mask: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """``area_rim`` of the fixture's mask, or ``rim`` when it has none."""
+    better = area_rim(mask, image)
+    return rim if better is None else better
 
 
 def _roi(center: np.ndarray, shape: tuple[int, int], half: int) -> tuple[int, int, int, int]:
@@ -122,6 +129,7 @@ def _hole_center(img: np.ndarray, task: Any, *, raw: dict, horizon: np.ndarray |
         mask=m.mask,
         occlusion_margin_px=st.occlusion_margin_px,
         horizon=horizon,
+        image=img,
     )
     return pts["hole_top_center"]
 
@@ -140,12 +148,18 @@ def start_plane(
     outer: np.ndarray | None,
     *,
     raw: dict | None = None,
+    mask: np.ndarray | None = None,
 ) -> HolePlane | None:
     """The hole's plane in one view from the start frame's fixture rim and outer contour
     (the peg masked out of the outer edge), or None when it cannot be measured. ``raw``:
-    as ``measure_semantic``'s."""
+    as ``measure_semantic``'s. ``mask``: the fixture's (H, W) bool mask; the opening's
+    homography (a round one's ellipse and horizon) is then fitted to its rim measured by
+    area along the pixel grid (``area_edges.area_rim``: the lining's grey band at the rim
+    does not move it), not to ``rim``."""
     if rim is None:
         return None
+    if mask is not None:
+        rim = _area_rim_or(rim, mask, image)
     try:
         peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))
     except SegmentationError:
