@@ -87,6 +87,24 @@ def area_fraction(
     return np.where(s_b > s_f, np.maximum(beta, np.minimum(area, by_brightness)), area)
 
 
+def third_colour(
+    res: np.ndarray, dd: np.ndarray, max_residual: float, noise: np.ndarray | float
+) -> np.ndarray:
+    """(m,) bool: band pixels whose residual ``res`` (m, 3) off the object-background line
+    exceeds ``max_residual |f - b|`` (``dd`` (m,) = ``|f - b|^2``) and
+    ``THIRD_NOISE_SIGMAS`` standard deviations of the noise (``noise`` per channel, in the
+    residual's units)."""
+    floor = max_residual**2 * dd + 3.0 * (THIRD_NOISE_SIGMAS * np.asarray(noise)) ** 2
+    return np.einsum("ij,ij->i", res, res) > floor
+
+
+def _box(ys: np.ndarray, xs: np.ndarray, shape: tuple[int, ...], pad: int) -> tuple[slice, slice]:
+    """The (rows, cols) slices of the pixels ``ys, xs`` grown by ``pad``, inside ``shape``."""
+    h, w = shape[:2]
+    rows = slice(max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, h))
+    return rows, slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
+
+
 def object_coverage(
     image_rgb: np.ndarray,
     mask: np.ndarray,
@@ -114,10 +132,7 @@ def object_coverage(
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return np.zeros((0, 0), np.float32), (slice(0, 0), slice(0, 0))
-    h, w = mask.shape
-    pad = max(band_px, inner_band_px) + window_px
-    rows = slice(max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, h))
-    cols = slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
+    rows, cols = _box(ys, xs, mask.shape, max(band_px, inner_band_px) + window_px)
     m = mask[rows, cols].astype(np.uint8)
     img = image_rgb[rows, cols].astype(np.float32)
     bright = np.maximum(img.sum(axis=2), DARK_SUM) if chroma else None
@@ -147,11 +162,9 @@ def object_coverage(
     ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
     third = None
     if max_residual is not None:  # a third colour, neither object nor background: not object
-        res = img[band] - b - alpha[:, None] * d
-        sigma = np.hypot(noise_sigma(image_rgb[rows, cols]), QUANT_SIGMA)  # grey levels
-        scale = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's gain
-        floor = max_residual**2 * dd + 3.0 * (THIRD_NOISE_SIGMAS * sigma * scale) ** 2
-        third = np.einsum("ij,ij->i", res, res) > floor
+        gain = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's
+        noise = np.hypot(noise_sigma(image_rgb[rows, cols]), QUANT_SIGMA) * gain
+        third = third_colour(img[band] - b - alpha[:, None] * d, dd, max_residual, noise)
     if bright is not None:  # chromaticity blends weigh each colour by its brightness
         s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)
         alpha = area_fraction(alpha, s_f, s_b, bright[band])
