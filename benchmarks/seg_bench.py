@@ -230,6 +230,11 @@ def main() -> int:
         default=None,
         help="the third-colour test of the refinement (the stereo loop's: 0.2)",
     )
+    ap.add_argument(
+        "--by-area",
+        action="store_true",
+        help="with --chroma: the brightness-weighted unmixing (unet_refine.area_fraction)",
+    )
     ap.add_argument("--time-model", default=None, help="also time this ONNX's network")
     ap.add_argument("--every", type=int, default=1, help="every k-th held-out sample")
     args = ap.parse_args()
@@ -239,6 +244,7 @@ def main() -> int:
         refine=not args.no_refine,
         chroma=("peg",) if args.chroma else (),
         max_residual=args.max_residual,
+        by_area=args.by_area,
     )
     res = evaluate(args.data, seg, every=args.every)
     res["refine"] = not args.no_refine

@@ -33,6 +33,9 @@ FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
 CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
 #: each family's third-colour test (``UNetSegmenter(max_residual=)``, ``unet_refine``)
 MAX_RESIDUAL: dict[str, float | None] = {"stereo": 0.2, "port": None}
+#: each family's brightness-weighted chromaticity unmixing (``UNetSegmenter(by_area=)``):
+#: off in the stereo loop (it cost 3 of 180 U-Net bench episodes, docs/segmentation.md)
+BY_AREA: dict[str, bool] = {"stereo": False, "port": False}
 
 
 class ModelFileError(QPServoError, RuntimeError):
@@ -94,6 +97,8 @@ class UNetSegmenter:
     max_residual: a band pixel that is no blend of the object's and the background's local
     colours is not the object's (``unet_refine.object_coverage``); the stereo family's is
     0.2 (the black opening under a peg about to enter).
+    by_area: the ``chroma`` classes' unmixed fraction mapped back to covered area by the
+    local brightnesses (``unet_refine.area_fraction``); off in the stereo loop.
     """
 
     def __init__(
@@ -104,6 +109,7 @@ class UNetSegmenter:
         refine: bool = True,
         chroma: tuple[str, ...] = (),
         max_residual: float | None = None,
+        by_area: bool = False,
     ) -> None:
         path = Path(model_path)
         if not path.is_file():
@@ -129,6 +135,7 @@ class UNetSegmenter:
         self.refine = bool(refine)
         self.chroma = tuple(chroma)
         self.max_residual = max_residual
+        self.by_area = bool(by_area)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -152,6 +159,7 @@ class UNetSegmenter:
             refine=refine,
             chroma=CHROMA[family],
             max_residual=MAX_RESIDUAL[family],
+            by_area=BY_AREA[family],
         )
 
     def logits(self, image_rgb: np.ndarray) -> np.ndarray:
@@ -186,6 +194,7 @@ class UNetSegmenter:
             inner_band_px=self.inner_band_px(w),
             chroma_window_px=self.chroma_window_px(w),
             max_residual=self.max_residual,
+            by_area=self.by_area,
         )
 
     def band_px(self, image_width: int) -> int:

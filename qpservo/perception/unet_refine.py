@@ -44,8 +44,6 @@ DARK_SUM = 30.0
 #: standard deviations of the image's noise there (``noise_sigma``, in chromaticity
 #: units for the pixel's brightness: dark, noisy frames)
 THIRD_NOISE_SIGMAS = 3.0
-#: uint8 rounding noise [grey levels]: 1/sqrt(12)
-QUANT_SIGMA = 12.0**-0.5
 NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
@@ -115,6 +113,7 @@ def object_coverage(
     inner_band_px: int | None = None,
     chroma: bool = False,
     max_residual: float | None = None,
+    by_area: bool = False,
 ) -> tuple[np.ndarray, tuple[slice, slice]]:
     """The covered fraction (h, w) float32 of the pixels of ``mask`` ((H, W) bool) in the
     box around it (returned as ``(rows, cols)`` slices of the image): 1 deeper inside
@@ -125,7 +124,11 @@ def object_coverage(
     its units) instead of RGB. max_residual: a band pixel farther than this fraction of
     ``|f - b|`` from the line through ``f`` and ``b`` is a third colour, neither a blend
     of the object nor of its background (the black of the opening under the peg, between
-    the peg's green and the fixture's red), and is not the object's."""
+    the peg's green and the fixture's red), and is not the object's.
+    by_area: with ``chroma``, map the unmixed chromaticity fraction back to the
+    covered area by the local brightnesses (``area_fraction``; better on blurred and noisy
+    frames, fragile on a multi-faced peg against grey backgrounds of several brightnesses:
+    off in the stereo loop, ``unet.BY_AREA``)."""
     if window_px is None:
         window_px = 2 * band_px + 3
     inner_band_px = band_px if inner_band_px is None else inner_band_px
@@ -163,9 +166,9 @@ def object_coverage(
     third = None
     if max_residual is not None:  # a third colour, neither object nor background: not object
         gain = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's
-        noise = np.hypot(noise_sigma(image_rgb[rows, cols]), QUANT_SIGMA) * gain
+        noise = noise_sigma(image_rgb[rows, cols]) * gain
         third = third_colour(img[band] - b - alpha[:, None] * d, dd, max_residual, noise)
-    if bright is not None:  # chromaticity blends weigh each colour by its brightness
+    if bright is not None and by_area:  # chromaticity blends weigh colours by brightness
         s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)
         alpha = area_fraction(alpha, s_f, s_b, bright[band])
     if third is not None:
@@ -184,13 +187,15 @@ def refine_masks(
     inner_band_px: int | None = None,
     chroma_window_px: int | None = None,
     max_residual: float | None = None,
+    by_area: bool = False,
 ) -> dict[str, np.ndarray]:
     """{name: (H, W) bool} -> the same masks with their edges placed by the image
     (``object_coverage`` >= 0.5); disjoint where the input masks are. The objects named
     in ``chroma`` are unmixed by chromaticity, their band reaching ``inner_band_px``
     inside, their colours averaged over ``chroma_window_px`` (default ``window_px``),
     with the third-colour test ``max_residual``; the others as without these options.
-    """
+     ``by_area``
+    (``object_coverage``) for the ``chroma`` objects."""
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
@@ -205,6 +210,7 @@ def refine_masks(
             inner_band_px=inner_band_px if by_chroma else None,
             chroma=by_chroma,
             max_residual=max_residual if by_chroma else None,
+            by_area=by_area and by_chroma,
         )
         if cov.size == 0:
             continue

@@ -82,7 +82,9 @@ def test_chromaticity_coverage_is_the_blend_fraction_of_a_dark_object_on_a_brigh
     img[:, 20] = a[:, None] * F + (1 - a[:, None]) * B
     mask = np.zeros((40, 40), bool)
     mask[:, :21] = True
-    cov, (rows, cols) = object_coverage(np.round(img).astype(np.uint8), mask, chroma=True)
+    cov, (rows, cols) = object_coverage(
+        np.round(img).astype(np.uint8), mask, chroma=True, by_area=True
+    )
     full = np.zeros((40, 40), np.float32)
     full[rows, cols] = cov
     inner = slice(8, 32)  # rows whose windows see one edge only
@@ -160,7 +162,9 @@ def test_a_floor_pixel_beside_a_mixed_background_is_not_raised_into_the_object(m
     from qpservo.perception.unet import MODELS_DIR, UNetSegmenter
 
     img = cv2.cvtColor(cv2.imread(str(DATA / "square_t3_x1.6_right_205.png")), cv2.COLOR_BGR2RGB)
-    seg = UNetSegmenter(MODELS_DIR / "unet_stereo.onnx", chroma=("peg",), max_residual=0.2)
+    seg = UNetSegmenter(
+        MODELS_DIR / "unet_stereo.onnx", chroma=("peg",), max_residual=0.2, by_area=True
+    )
     white = img.min(axis=2) >= 250
     assert np.count_nonzero(seg.segment(img)["peg"] & white) == 0
 
