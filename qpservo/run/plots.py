@@ -83,7 +83,15 @@ def plot_error(
     """Feature error norm per view over time with phase boundaries (the paper's Fig. 4).
 
     ``t`` (n,) [s]; ``err_px[side]`` (n,) [px]; ``phases``: dicts with name/start_s/end_s.
+    Series of unequal length (a run stopped between one tick's log appends, e.g. by a
+    signal) are plotted over their common first samples.
     """
+    series = [*err_px.values(), *((true_err_px or {}).values())]
+    n = min([len(t), *(len(v) for v in series)])
+    t = np.asarray(t)[:n]
+    err_px = {k: np.asarray(v)[:n] for k, v in err_px.items()}
+    if true_err_px is not None:
+        true_err_px = {k: np.asarray(v)[:n] for k, v in true_err_px.items()}
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
     colors = {"left": "tab:blue", "right": "tab:orange"}

@@ -126,3 +126,14 @@ def test_tasks_outside_the_paper_get_no_paper_figures():
     md = markdown_tables(aggregate([(j, rep) for j in jobs]))
     assert "100% (–) | 100% (–)" in md and "0.10 / – (–)" in md
     assert "(90%)" not in md and "(2.50)" not in md
+
+
+def test_error_plot_of_a_run_stopped_between_log_appends(tmp_path):
+    """A signal between one tick's appends leaves ``t`` one sample longer than the errors
+    (seen in CI: SIGTERM mid-tick, "x and y must have same first dimension, (11,) and
+    (10,)", the run exiting 2 instead of 143): the plot takes the common samples."""
+    t = np.linspace(0, 1, 11)
+    err = {"left": np.full(10, 5.0), "right": np.full(10, 4.0)}
+    true_err = {"left": np.full(10, 5.5), "right": np.full(11, 4.5)}
+    plot_error(tmp_path / "error.png", t, err, [], true_err_px=true_err)
+    assert (tmp_path / "error.png").stat().st_size > 0
