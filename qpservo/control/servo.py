@@ -346,7 +346,8 @@ class StereoServo:
         objective = velocity_tracking(
             qd_nom, weight=W, regularisation=s.velocity_weight_regularisation
         )
-        omega = None if yaw_rate is None else YawRate(self._yaw_axis, yaw_rate).omega
+        yaw_row = None if yaw_rate is None else YawRate(self._yaw_axis, yaw_rate)
+        omega = None if yaw_row is None else yaw_row.omega
         if plan is not None:
             J_p, J_w, B, s_vec = kin.J_p, kin.J_w, views.B, views.s_vector()
 
@@ -357,9 +358,8 @@ class StereoServo:
                 return P, None if barrier is None else plan.values_of(barrier, values)
 
             return planned
-        if omega is not None:  # the hold's row turns about the hole's axis
-            row = YawRate(self._yaw_axis, yaw_rate)
-            providers = [row if isinstance(p, OrientationHold) else p for p in providers]
+        if yaw_row is not None:  # the hold's row turns about the hole's axis
+            providers = [yaw_row if isinstance(p, OrientationHold) else p for p in providers]
 
         def through_providers(qd_now):
             ctx = TickContext(q, kin.J_p, kin.J_w, dt, views, s.image_size, qd_now)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpservo.perception.segmentation import SCORE_WEIGHTS, outward_normals
+from qpservo.perception.segmentation import SCORE_WEIGHTS, contours_of, outward_normals
 
 MIN_STEP = 20.0  # colour-score step across the edge for a point to count
 MAX_OFFSET_PX = 1.5  # an edge farther than this from its contour pixel is not its own
@@ -76,24 +76,24 @@ def area_edge_points(
     return out, ok
 
 
+def _by_area(rim: np.ndarray, image: np.ndarray, min_ok: float) -> np.ndarray | None:
+    """The rim's points with a clear edge, measured by area, in order; None when fewer
+    than ``min_ok`` of them have one."""
+    pts, ok = area_edge_points(rim, image, "hole", inward=-1.0)
+    return pts[ok] if len(pts) >= 8 and ok.mean() >= min_ok else None
+
+
 def area_rim(mask: np.ndarray, image: np.ndarray, *, min_ok: float = 0.6) -> np.ndarray | None:
     """The fixture opening's rim (M, 2) [px] by area (``area_edge_points``): the largest
     inner contour of the fixture's (H, W) bool ``mask``, only its points with a clear edge,
     in contour order; None when there is no opening or fewer than ``min_ok`` of its points
-    have one (then the caller keeps its own rim)."""
-    from qpservo.perception.segmentation import contours_of
-
+    have one (the caller keeps its own rim)."""
     _, inner = contours_of(mask)
-    if not inner:
-        return None
-    pts, ok = area_edge_points(inner[0], image, "hole", inward=-1.0)
-    if len(pts) < 8 or ok.mean() < min_ok:
-        return None
-    return pts[ok]
+    return _by_area(inner[0], image, min_ok) if inner else None
 
 
 def area_refined(rim: np.ndarray, image: np.ndarray, *, min_ok: float = 0.6) -> np.ndarray:
     """The opening's rim contour (M, 2) [px] re-measured by area (its points with a clear
     edge, in order), or ``rim`` itself when fewer than ``min_ok`` of them have one."""
-    pts, ok = area_edge_points(rim, image, "hole", inward=-1.0)
-    return pts[ok] if len(pts) >= 8 and ok.mean() >= min_ok else rim
+    got = _by_area(rim, image, min_ok)
+    return rim if got is None else got

@@ -207,11 +207,26 @@ def despurred_rim(mask: np.ndarray, *, disc_px: int = 5) -> list[np.ndarray]:
     return contours_of(comp)[1]
 
 
+def _near(occluder: np.ndarray, margin_px: int) -> np.ndarray:
+    """(H, W) bool: the pixels within ``margin_px`` + 1 of the occluder (H, W) bool."""
+    k = 2 * margin_px + 3
+    return cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+
+
 def _touches(occluder: np.ndarray, mask: np.ndarray, margin_px: int) -> bool:
     """Whether the occluder (H, W) bool comes within ``margin_px`` + 1 of the mask (H, W)."""
-    k = 2 * margin_px + 3
-    near = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
-    return bool(np.any(near & mask))
+    return bool(np.any(_near(occluder, margin_px) & mask))
+
+
+def _visible(rim: np.ndarray, occluder: np.ndarray | None, margin_px: int) -> np.ndarray:
+    """(M,) bool: the rim points (M, 2) [px] not within ``margin_px`` + 1 of the occluder."""
+    if occluder is None or not occluder.any():
+        return np.ones(len(rim), bool)
+    occ = _near(occluder, margin_px)
+    h, w = occ.shape
+    ui = np.clip(np.round(rim[:, 0]).astype(int), 0, w - 1)
+    vi = np.clip(np.round(rim[:, 1]).astype(int), 0, h - 1)
+    return ~occ[vi, ui]
 
 
 def _opening_points(
@@ -231,14 +246,7 @@ def _opening_points(
             "hole's walls are segmented as red too)"
         )
     rim = inner[0]
-    visible = np.ones(len(rim), bool)
-    if occluder is not None and occluder.any():
-        k = 2 * occlusion_margin_px + 3
-        occ = cv2.dilate(occluder.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
-        h, w = occ.shape
-        ui = np.clip(np.round(rim[:, 0]).astype(int), 0, w - 1)
-        vi = np.clip(np.round(rim[:, 1]).astype(int), 0, h - 1)
-        visible = ~occ[vi, ui]
+    visible = _visible(rim, occluder, occlusion_margin_px)
     frac = visible.mean()
     pts: dict[str, np.ndarray] = {}
     n_sides = {"square": 4, "hexagon": 6}.get(shape)

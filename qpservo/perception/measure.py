@@ -24,12 +24,6 @@ from qpservo.perception.semantic import (
 )
 
 
-def _area_rim_or(rim: np.ndarray, mask: np.ndarray, image: np.ndarray) -> np.ndarray:
-    """``area_rim`` of the fixture's mask, or ``rim`` when it has none."""
-    better = area_rim(mask, image)
-    return rim if better is None else better
-
-
 def _roi(center: np.ndarray, shape: tuple[int, int], half: int) -> tuple[int, int, int, int]:
     h, w = shape[:2]
     u, v = int(round(center[0])), int(round(center[1]))
@@ -159,7 +153,8 @@ def start_plane(
     if rim is None:
         return None
     if mask is not None:
-        rim = _area_rim_or(rim, mask, image)
+        by_area = area_rim(mask, image)
+        rim = rim if by_area is None else by_area
     try:
         peg = object_mask(image, "peg", task.perception, raw=(raw or {}).get("peg"))
     except SegmentationError:

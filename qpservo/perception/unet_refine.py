@@ -21,11 +21,11 @@ table labelled peg) differs from the peg in chromaticity by far more than in gre
 level. ``inner_band_px`` (default ``band_px``) reaches that far inside the mask, where
 those pixels are. A blend's chromaticity weighs each colour by its brightness
 (``c = a F + (1 - a) B`` has the chromaticity blend ``b = a S_F / (a S_F + (1 - a)
-S_B)``), so the unmixed fraction is mapped back to the covered area with the local mean
-brightnesses; against a brighter background the area is raised no further than the
-pixel's own brightness allows. ``max_residual``: a band pixel that is no blend of the two
-local colours (far off the line through them, by more than the image's noise there:
-``noise_sigma``) is a third colour and not the object's.
+S_B)``); ``by_area`` maps the unmixed fraction back to the covered area with the local
+mean brightnesses (against a brighter background no further than the pixel's own
+brightness allows; off in the stereo loop, ``unet.BY_AREA``). ``max_residual``: a band
+pixel that is no blend of the two local colours (far off the line through them, by more
+than the image's noise there: ``noise_sigma``) is a third colour and not the object's.
 """
 
 from __future__ import annotations
@@ -193,9 +193,8 @@ def refine_masks(
     (``object_coverage`` >= 0.5); disjoint where the input masks are. The objects named
     in ``chroma`` are unmixed by chromaticity, their band reaching ``inner_band_px``
     inside, their colours averaged over ``chroma_window_px`` (default ``window_px``),
-    with the third-colour test ``max_residual``; the others as without these options.
-     ``by_area``
-    (``object_coverage``) for the ``chroma`` objects."""
+    with the third-colour test ``max_residual`` and ``by_area`` (``object_coverage``); the
+    others as without these options."""
     h, w = image_rgb.shape[:2]
     best = np.zeros((h, w), np.float32)
     owner = np.full((h, w), -1, np.int16)
