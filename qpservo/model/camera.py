@@ -78,18 +78,34 @@ def relative_error(M_hat: np.ndarray, M: np.ndarray) -> float:
     return float(np.linalg.norm(s * a - b) / np.linalg.norm(b))
 
 
-def triangulate(Ms: Mapping[str, np.ndarray], ys: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Linear (DLT) triangulation of one point seen as ``ys[side]`` (2,) by ``Ms[side]``
-    (3, 4), two or more views. Returns the base-frame point (3,)."""
-    rows = []
-    for side, M in Ms.items():
-        Mn = normalise(M)
-        u, v = ys[side][0], ys[side][1]
-        rows.append(Mn[0] - u * Mn[2])
-        rows.append(Mn[1] - v * Mn[2])
-    A = np.asarray(rows)
-    sol, *_ = np.linalg.lstsq(A[:, :3], -A[:, 3], rcond=None)
-    return sol
+def triangulate(
+    Ms: Mapping[str, np.ndarray], ys: Mapping[str, np.ndarray], *, iterations: int = 1
+) -> np.ndarray:
+    """The base-frame point (3,) that best explains ``ys[side]`` (2,) [px] seen through
+    ``Ms[side]`` (3, 4), two or more views: the one with the least squared pixel
+    reprojection error, by ``iterations`` Gauss-Newton steps from the linear (DLT)
+    solution (0: the DLT alone; one step is within 1e-8 m of the minimum for the bench's
+    cylinder trial 3 target, 5e-7 m for views at 0.4 and 1.6 m in the tests).
+
+    The DLT's algebraic error weights each view by the point's depth in it; for a target
+    no point reaches exactly (a per-view offset), that weighting decides how the residual
+    is split between the views, and an estimated matrix's depth is not the true one: the
+    split then differs from the true cameras' by ~0.4 px per view (measured, cylinder
+    trial 3, docs/precision.md). The pixel error does not depend on it."""
+    M = np.stack([normalise(np.asarray(m, float)) for m in Ms.values()])  # (V, 3, 4)
+    y = np.stack([np.asarray(ys[side][:2], float) for side in Ms])  # (V, 2)
+    A = (M[:, :2, :] - y[:, :, None] * M[:, None, 2, :]).reshape(-1, 4)  # DLT rows
+    X = np.linalg.solve(A[:, :3].T @ A[:, :3], -A[:, :3].T @ A[:, 3])
+    for _ in range(iterations):
+        h = M[:, :, :3] @ X + M[:, :, 3]  # (V, 3)
+        if np.any(h[:, 2] <= 0.0):
+            return X  # behind a camera: the caller's projection raises
+        uv = h[:, :2] / h[:, 2:]
+        J = ((M[:, :2, :3] - uv[:, :, None] * M[:, None, 2, :3]) / h[:, 2, None, None]).reshape(
+            -1, 3
+        )
+        X = X + np.linalg.solve(J.T @ J, J.T @ (y - uv).ravel())
+    return X
 
 
 # --------------------------------------------------------------------------- building cameras

@@ -1,14 +1,8 @@
-"""Sub-pixel edge points by area along the pixel grid: each contour pixel's edge position
-along the image axis nearest its normal, from the summed colour coverage of the pixels
-across the edge.
+"""The fixture opening's rim measured by area along the pixel grid
+(``subpixel.area_edge_points``: red excess, zero for any grey), for the opening's
+homography, the selection's plane and the hole point.
 
-A straight edge rendered with a box (or multisample) filter covers each pixel of a row in
-proportion to the area on the object's side, so along a row (or a column) the edge sits at
-the window's start plus the summed coverage, for any edge phase. The coverage is the
-object's colour score (``SCORE_WEIGHTS``: red excess for the fixture), which is zero for
-any grey, so a grey strip at the edge does not move it.
-
-Why (measured, docs/precision.md): ``segmentation.refine_contour`` finds the 50 % crossing
+Why (measured, docs/precision.md): ``subpixel.refine_contour`` finds the 50 % crossing
 of a free-brightness unmixing of (inside, outside) colours along the contour's normal. At
 the fixture's rim the render puts a third colour between the red top and the dark inside
 (the lining's lit top, ~0.3 mm), which that unmixing reads as the opening: the crossing
@@ -22,58 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpservo.perception.segmentation import SCORE_WEIGHTS, contours_of, outward_normals
-
-MIN_STEP = 20.0  # colour-score step across the edge for a point to count
-MAX_OFFSET_PX = 1.5  # an edge farther than this from its contour pixel is not its own
-
-
-def area_edge_points(
-    contour: np.ndarray,
-    image: np.ndarray,
-    name: str,
-    *,
-    inward: float,
-    reach_px: int = 3,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel edge points of a mask contour through boundary pixels' centres.
-
-    contour: (N, 2) [px] in contour order, a mask's boundary pixel centres
-    (``contours_of``) or a sub-pixel contour near them (each point is first taken to its
-    nearest pixel centre; its normal is the contour's own);
-    image: the (H, W, 3) RGB image; name: 'hole' or 'peg' (the colour score,
-    ``SCORE_WEIGHTS``); inward: +1 for an outer contour, -1 for a hole's contour.
-    Returns the points (N, 2) [px], each moved along the image axis nearest its outward
-    normal, and a bool mask (N,) of those with a clear colour step whose edge lies within
-    ``MAX_OFFSET_PX`` (the rest are left at their pixel centre)."""
-    if reach_px < 2:
-        raise ValueError(f"area_edge_points: reach_px must be >= 2, got {reach_px}")
-    c = np.asarray(contour, float)
-    if c.ndim != 2 or c.shape[1] != 2:
-        raise ValueError(f"area_edge_points: contour must be (N, 2), got {c.shape}")
-    if len(c) < 8:
-        return c.copy(), np.zeros(len(c), bool)
-    n = outward_normals(c, inward=inward)
-    c = np.rint(c)
-    along_u = np.abs(n[:, 0]) >= np.abs(n[:, 1])
-    sign = np.sign(np.where(along_u, n[:, 0], n[:, 1]))
-    step = np.where(along_u[:, None], [[1.0, 0.0]], [[0.0, 1.0]]) * sign[:, None]
-    j = np.arange(-reach_px, reach_px + 1)
-    pix = np.rint(c[:, None, :] + j[None, :, None] * step[:, None, :]).astype(int)
-    h, w = image.shape[:2]
-    pix[..., 0] = pix[..., 0].clip(0, w - 1)
-    pix[..., 1] = pix[..., 1].clip(0, h - 1)
-    score = image[pix[..., 1], pix[..., 0]].astype(float) @ SCORE_WEIGHTS[name]  # (N, K)
-    inside, outside = score[:, :2].mean(axis=1), score[:, -2:].mean(axis=1)
-    span = inside - outside
-    clear = np.abs(span) > MIN_STEP
-    cov = np.clip((score - outside[:, None]) / np.where(clear, span, 1.0)[:, None], 0.0, 1.0)
-    # the object's side runs from half a pixel before the window's first pixel
-    offset = cov.sum(axis=1) - reach_px - 0.5
-    ok = clear & (np.abs(offset) <= MAX_OFFSET_PX)
-    out = c.copy()
-    out[ok] += offset[ok, None] * step[ok]
-    return out, ok
+from qpservo.perception.segmentation import contours_of
+from qpservo.perception.subpixel import area_edge_points
 
 
 def _by_area(rim: np.ndarray, image: np.ndarray, min_ok: float) -> np.ndarray | None:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from qpservo.perception.area_edges import area_edge_points, area_refined
+from qpservo.perception.area_edges import area_refined
 from qpservo.perception.geometry import (
     apply_homography,
     circle_homography,
@@ -32,6 +32,7 @@ from qpservo.perception.geometry import (
 )
 from qpservo.perception.points import SemanticError
 from qpservo.perception.segmentation import contours_of, largest_component
+from qpservo.perception.subpixel import area_edge_points
 
 
 @dataclass(frozen=True)

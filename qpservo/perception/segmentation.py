@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from qpservo.errors import QPServoError
+from qpservo.perception.subpixel import object_edges, outward_normals
 from qpservo.settings import PerceptionSettings
 
 OBJECTS = ("peg", "hole")
@@ -102,20 +103,6 @@ def contours_of(mask: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     )
 
 
-def outward_normals(contour: np.ndarray, *, inward: float = 1.0, k: int = 3) -> np.ndarray:
-    """Unit normals (N, 2) of a closed contour (N, 2) pointing out of the region
-    (``inward`` +1 for an outer contour, -1 for a hole's contour), from the chord over
-    2 k neighbours."""
-    c = contour.astype(np.float64)
-    tang = np.roll(c, -k, axis=0) - np.roll(c, k, axis=0)
-    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-9)
-    normal = np.column_stack([tang[:, 1], -tang[:, 0]])  # one side; fix the sign below
-    area2 = np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1])
-    if area2 < 0:
-        normal = -normal
-    return normal * inward
-
-
 def boundary_contours(mask: np.ndarray, *, supersample: int = 1) -> tuple[np.ndarray, list]:
     """``contours_of`` a bool mask, moved from the boundary pixels' centres onto the
     mask's edge (half a pixel outwards) and, for a mask rendered ``supersample`` times
@@ -133,81 +120,6 @@ def _on_edge(contour: np.ndarray, inward: float) -> np.ndarray:
     if len(contour) < 8:
         return contour.astype(np.float64)
     return contour + 0.5 * outward_normals(contour, inward=inward)
-
-
-SCORE_WEIGHTS = {  # per RGB channel: a colour-excess channel linear in coverage
-    "peg": np.array([-0.5, 1.0, -0.5]),  # G - (R+B)/2: the green peg
-    "hole": np.array([1.0, -0.5, -0.5]),  # R - (G+B)/2: the red fixture
-}
-
-
-def _coverage(rgb: np.ndarray) -> np.ndarray:
-    """Object coverage of colour profiles rgb (N, K, 3), inside first, outside last ->
-    (N, K), about 0..1, NaN rows where the colours inside and outside cannot be told
-    apart this way.
-
-    Each sample is unmixed as ``alpha * k * c_in + (1 - alpha) * c_out``: c_in is the
-    object's colour just inside, c_out the colour just outside, and the brightness k is
-    free, so the shading that darkens a curved object towards its silhouette (a
-    cylinder's limbs) does not move the edge, as it does for a fixed colour threshold."""
-    c_in = rgb[:, 1:4].mean(axis=1)
-    c_out = rgb[:, -4:-2].mean(axis=1)
-    a = np.stack([c_in, -c_out], axis=2)  # (N, 3, 2): (k alpha, alpha) -> colour - c_out
-    ata = np.einsum("nci,ncj->nij", a, a)
-    det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] ** 2
-    rhs = np.einsum("nci,nkc->nki", a, rgb - c_out[:, None, :])  # (N, K, 2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        alpha = (ata[:, 0, 0, None] * rhs[..., 1] - ata[:, 0, 1, None] * rhs[..., 0]) / det[:, None]
-    parallel = det < 0.05 * ata[:, 0, 0] * ata[:, 1, 1] + 1e-9
-    alpha[parallel] = np.nan
-    return alpha
-
-
-def refine_contour(
-    contour: np.ndarray,
-    image: np.ndarray,
-    name: str,
-    *,
-    reach_px: float = 3.0,
-    inward: float = 1.0,
-) -> np.ndarray:
-    """Sub-pixel edge positions of a pixel contour (N, 2) of object ``name``'s region in
-    an RGB image.
-
-    Along each point's normal the colours are sampled from ``reach_px`` inside to
-    ``reach_px`` outside; where the object's colour score steps across the contour, the
-    edge is where the coverage (``_coverage``; the score's midpoint when the colours
-    cannot be unmixed) crosses 50 %. ``inward`` is +1 for an outer contour (region
-    inside), -1 for a hole's contour. Points without a clear step keep their pixel
-    position shifted half a pixel outwards (a mask's contour runs through pixel centres)."""
-    if len(contour) < 8:
-        return contour.copy()
-    c = contour.astype(np.float64)
-    normal = outward_normals(c, inward=inward)
-    offs = np.linspace(-reach_px, reach_px, int(4 * reach_px) + 1)
-    pts = (c[:, None, :] + offs[None, :, None] * normal[:, None, :]).astype(np.float32)
-    rgb = cv2.remap(
-        image, pts[..., 0], pts[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-    ).astype(np.float64)  # (N, K, 3)
-    prof = rgb @ SCORE_WEIGHTS[name]
-    inside = prof[:, :3].mean(axis=1)
-    outside = prof[:, -3:].mean(axis=1)
-    edge = np.abs(inside - outside) > 20.0  # a clear colour step across the contour
-    prof = (prof - 0.5 * (inside + outside)[:, None]) * np.sign(inside - outside)[:, None]
-    cov = _coverage(rgb)
-    unmixed = np.isfinite(cov).all(axis=1)
-    prof[unmixed] = cov[unmixed] - 0.5  # > 0 inside, < 0 outside
-    # the crossing from inside to outside nearest the pixel contour, per point
-    cross = (prof[:, :-1] >= 0) & (prof[:, 1:] < 0)
-    j = np.argmin(np.where(cross, np.abs(offs[:-1]), np.inf), axis=1)
-    rows = np.arange(len(c))
-    p0, p1 = prof[rows, j], prof[rows, j + 1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        off = offs[j] + p0 / (p0 - p1) * (offs[1] - offs[0])
-    ok = edge & cross[rows, j] & (np.abs(off) <= 1.5)
-    out = c + 0.5 * normal
-    out[ok] = c[ok] + off[ok, None] * normal[ok]
-    return out
 
 
 def segment_object(
@@ -232,11 +144,11 @@ def segment_object(
     # sub-pixel where the semantic points need it: the peg's outline, the opening's rim
     sub = settings.subpixel_contours
     if sub and refine_outer:  # the peg's outline; the fixture's (its far top edge: horizon)
-        outer = refine_contour(outer, image, name, inward=1.0)
+        outer = object_edges(outer, image, name, inward=1.0)
     else:
         outer = _on_edge(outer, 1.0)
     if sub and name == "hole" and refine_inner:
-        inner = [refine_contour(c, image, name, inward=-1.0) for c in inner]
+        inner = [object_edges(c, image, name, inward=-1.0) for c in inner]
     else:
         inner = [_on_edge(c, -1.0) for c in inner]
     return ObjectMask(name=name, mask=mask, outer=outer, inner=inner, area_px=area)

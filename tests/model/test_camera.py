@@ -49,6 +49,33 @@ def test_relative_error_is_scale_invariant_and_triangulation_exact():
     np.testing.assert_allclose(camera.triangulate(cams, ys), p, atol=1e-9)
 
 
+def test_triangulation_minimises_the_pixel_error_of_an_inconsistent_target():
+    """Two cameras at 0.4 m and 1.6 m, a target 1 px off any point's images: the
+    triangulated point is where the pixel reprojection error's finite-difference gradient
+    vanishes (an independent check of the Gauss-Newton step), and its error is below the
+    DLT's (``iterations=0``), which weights the views by depth and splits the residual
+    differently."""
+    cams = {
+        "left": camera.look_at(np.array([-0.4, 0.05, 0.1]), np.zeros(3)).M,
+        "right": camera.look_at(np.array([0.3, -1.5, 0.5]), np.zeros(3)).M,
+    }
+    p = np.array([0.01, -0.02, 0.015])
+    ys = {s: camera.project(M, p) for s, M in cams.items()}
+    ys["left"] = ys["left"] + np.array([0.0, 1.0])
+
+    def err(x: np.ndarray) -> float:
+        return sum(float(np.sum((ys[s] - camera.project(M, x)) ** 2)) for s, M in cams.items())
+
+    x = camera.triangulate(cams, ys, iterations=3)
+    h = 1e-7
+    grad = [(err(x + e) - err(x - e)) / (2 * h) for e in np.eye(3) * h]
+    dlt = camera.triangulate(cams, ys, iterations=0)
+    grad_dlt = [(err(dlt + e) - err(dlt - e)) / (2 * h) for e in np.eye(3) * h]
+    assert np.abs(grad).max() < 0.01 < 100.0 < np.abs(grad_dlt).max()
+    assert err(x) < 0.5 * err(dlt)  # 0.057 against 0.230 px^2
+    np.testing.assert_allclose(camera.triangulate(cams, ys), x, atol=1e-6)  # one step
+
+
 def test_perturbed_nominal_camera_has_requested_errors():
     cam = camera.look_at(np.array([-1.0, 0.2, 0.5]), np.zeros(3), f_px=700)
     nom = camera.perturbed(cam, seed=1, focal_error=0.3, rotation_deg=15, translation_m=0.1)

@@ -6,9 +6,10 @@ from which the peg's bottom-face fit and the hole point are taken)."""
 import numpy as np
 import pytest
 
-from qpservo.perception.area_edges import area_edge_points, area_rim
+from qpservo.perception.area_edges import area_rim
 from qpservo.perception.geometry import apply_homography, polyline_distance, unit_polygon
 from qpservo.perception.segmentation import contours_of
+from qpservo.perception.subpixel import area_edge_points
 from qpservo.task.spec import Task
 
 RED, DARK = np.array([255.0, 35.0, 35.0]), np.array([29.0, 29.0, 31.0])
@@ -86,7 +87,7 @@ def test_the_crossing_refinement_is_pulled_by_the_grey_band():
     coverage takes the grey band for the opening, and its points sit 0.14-0.26 px into the
     red on every edge (the rendered rim: 0.2-0.4 px on the edges where the lining's top
     shows)."""
-    from qpservo.perception.segmentation import refine_contour
+    from qpservo.perception.subpixel import refine_contour
 
     corners = _square(13.0)
     img = _opening(corners, band_px=0.25)

@@ -78,14 +78,18 @@ def test_learned_mask_sides_match_the_hsv_sides(name):
 @pytest.mark.parametrize("name", sorted(CROPS))
 def test_clean_mask_sides_unchanged(name):
     """On the HSV masks of the same views the lines and corners are those of the fit on
-    the raw hull edges (stored above) to float32 rounding, with the dent bridging on too
-    (the loop turns it on for learned masks only)."""
+    the raw hull edges (stored above), with the dent bridging on too (the loop turns it on
+    for learned masks only): the same columns over each side's lower 40 px and the same
+    corners within 0.02 px. (They were equal to float32 rounding; the peg's outline
+    measured by area against a dark background, ``subpixel.object_edges``, has since
+    moved the cylinder view's right side by up to 0.012 px.)"""
     _, hsv = _contours(name)
     got = side_lines(hsv, image_size=IMAGE_SIZE, bridge_dents=True)
     for (line, corner), (p, d, c) in zip(got, BEFORE_HSV[name], strict=True):
-        np.testing.assert_allclose(line.point, p, atol=1e-5)
-        np.testing.assert_allclose(line.direction, d, atol=1e-7)
-        np.testing.assert_allclose(corner, c, atol=1e-5)
+        before = Line(np.array(p), np.array(d))
+        v = np.linspace(c[1] - 40.0, c[1], 9)
+        assert np.abs(_u_at(line, v) - _u_at(before, v)).max() < 0.02
+        np.testing.assert_allclose(corner, c, atol=0.02)
 
 
 def _polyline(verts: list[tuple[float, float]], step: float = 0.5) -> np.ndarray:

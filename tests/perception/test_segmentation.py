@@ -74,7 +74,7 @@ def test_format_is_the_papers():
 
 
 def test_subpixel_refinement_finds_a_straight_anti_aliased_edge():
-    from qpservo.perception.segmentation import refine_contour
+    from qpservo.perception.subpixel import refine_contour
 
     # a green half-plane with its edge at u = 100.3 (exact coverage, linear mixing)
     w, h, edge = 200, 60, 100.3
