@@ -53,7 +53,9 @@ def test_gauss_newton_metric_and_spd_solve(seed):
 
 
 def test_tick_reproduces_the_recorded_commands():
-    """The UR3e loop's commands equal those recorded before the tick was restructured."""
+    """The UR3e loop's commands equal the recorded ones (recorded before the tick was
+    restructured; again when the stereo-consistent target became the least-pixel-error
+    point)."""
     ref = np.load(ROOT / "benchmarks" / "data" / "ur3e_loop_qd_reference.npy")
     rec = ur3e_loop.record(ROOT / "sim" / "assets" / "ur3e.urdf", 300)
     qd = np.array([r.qd for r in rec.records])
