@@ -12,11 +12,11 @@ Two measurements of where an object's edge lies between a contour's pixels:
   between the object and its background does not move it.
 
 :func:`object_edges` is what the segmentation's outlines use: the unmixing, and for the
-peg the count by area where its background is dark. There the free brightness cannot
-tell the dark opening from the peg's own shading (with ``c_out`` near black, ``k alpha``
-and ``alpha`` are one unknown), and the crossing moved 0.3-0.45 px into the peg on the
-square's bottom edges over the opening (measured against supersampled segmentation
-renders, docs/precision.md).
+peg the count by area on its downward-facing edges where its background is dark. There
+the free brightness cannot tell the dark opening from the peg's own shading (with
+``c_out`` near black, ``k alpha`` and ``alpha`` are one unknown), and the crossing moved
+0.3-0.45 px into the peg on the square's bottom edges over the opening (measured against
+supersampled segmentation renders, docs/precision.md).
 """
 
 from __future__ import annotations
@@ -190,12 +190,17 @@ def dark_beyond(contour: np.ndarray, image: np.ndarray, *, inward: float, reach_
 
 def object_edges(contour: np.ndarray, image: np.ndarray, name: str, *, inward: float = 1.0):
     """The sub-pixel outline (N, 2) [px] of a contour through ``name``'s boundary pixel
-    centres (N, 2): ``refine_contour``, and for the peg ``area_edge_points`` where its
-    background is dark (``dark_beyond``) and the count has a clear step."""
+    centres (N, 2): ``refine_contour``, and for the peg ``area_edge_points`` on the edges
+    that face down in the image (outward normal within 45 degrees of +v: the bottom face's
+    edges) where the background is dark (``dark_beyond``) and the count has a clear step.
+    Not on the sides: there a prism's grazing faces are narrower than the window, the
+    count's inside colour is another face's, and it read 0.19-0.29 px into the peg over
+    the opening (hexagon trial 2, docs/precision.md)."""
     out = refine_contour(contour, image, name, inward=inward)
     if name != "peg" or len(contour) < 8:
         return out
     pts, ok = area_edge_points(contour, image, name, inward=inward)
-    ok &= dark_beyond(contour, image, inward=inward)
+    n = outward_normals(np.asarray(contour, float), inward=inward)
+    ok &= dark_beyond(contour, image, inward=inward) & (n[:, 1] > np.abs(n[:, 0]))
     out[ok] = pts[ok]
     return out

@@ -40,9 +40,10 @@ def equality_target(spec: PhaseSpec, y_peg, y_hole) -> np.ndarray | None:
 def stereo_consistent(target: np.ndarray, Ms: Mapping[str, np.ndarray]) -> np.ndarray:
     """The reprojection (4,) ``[u_l, v_l, u_r, v_r]`` [px] by ``Ms`` {side: (3, 4)} of the
     3-D point that best explains ``target`` (4,) in both views (``camera.triangulate``:
-    the least pixel reprojection error): the pair of pixels one 3-D point can reach. A target written per view ("30 px above the
-    hole" in each) generally has none: ``30 px`` is a different height in each view. Raises
-    ValueError when the point falls behind a camera."""
+    the least pixel reprojection error): the pair of pixels one 3-D point can reach. A
+    target written per view ("30 px above the hole" in each) generally has none: ``30 px``
+    is a different height in each view. Raises ValueError when the point falls behind a
+    camera."""
     ys = {"left": target[0:2], "right": target[2:4]}
     X = triangulate(Ms, ys)
     return np.concatenate([project(Ms[s], X) for s in SIDES])

@@ -85,3 +85,16 @@ def test_the_hole_outline_is_never_counted():
     np.testing.assert_array_equal(
         object_edges(contour, img, "hole"), refine_contour(contour, img, "hole")
     )
+
+
+def test_a_side_over_the_dark_is_the_unmixing():
+    """The same render turned a quarter (the band and the dark beside the peg's side, the
+    edge's normal along u): not counted by area (a prism's grazing side faces are
+    narrower than the window), ``object_edges`` is ``refine_contour`` point for point."""
+    img, cov = _render(40.35, 0.6, DARK)
+    img, cov = np.ascontiguousarray(np.rot90(img)), np.rot90(cov)
+    contour, _ = contours_of(cov >= 0.5)
+    assert dark_beyond(contour, img, inward=1.0).any()
+    np.testing.assert_array_equal(
+        object_edges(contour, img, "peg"), refine_contour(contour, img, "peg")
+    )
