@@ -34,6 +34,7 @@ from collections.abc import Collection
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 KERNEL = np.ones((3, 3), np.uint8)
 #: brightness floor of ``chromaticity`` (R + G + B, grey levels): darker pixels count as
@@ -44,6 +45,9 @@ DARK_SUM = 30.0
 #: standard deviations of the image's noise there (``noise_sigma``, in chromaticity
 #: units for the pixel's brightness: dark, noisy frames)
 THIRD_NOISE_SIGMAS = 3.0
+#: ``by_area``'s brightnesses: the mean over the side's pixels within this radius [px]
+#: (a (2 r + 1)^2 box) of the band pixel's nearest pixel on that side (``nearest_mean``)
+LOCAL_RADIUS_PX = 1
 NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
@@ -70,19 +74,65 @@ def noise_sigma(image: np.ndarray) -> float:
 
 
 def area_fraction(
-    beta: np.ndarray, s_f: np.ndarray, s_b: np.ndarray, bright: np.ndarray
+    beta: np.ndarray, s_f: np.ndarray, bright: np.ndarray, s_b_max: np.ndarray
 ) -> np.ndarray:
     """Covered area fraction (m,) of band pixels whose chromaticity is the blend ``beta``
-    (m,) of the object's and the background's, with local mean brightnesses ``s_f``,
-    ``s_b`` and own brightness ``bright`` (m,) [R + G + B]: ``c = a F + (1 - a) B`` has
-    the chromaticity blend ``beta = a s_f / (a s_f + (1 - a) s_b)``, so ``a = beta s_b /
-    ((1 - beta) s_f + beta s_b)``. Against a brighter background (where ``a > beta``) the
-    fraction is raised no further than the pixel's brightness allows, ``(s_b - bright) /
-    (s_b - s_f)``: a floor pixel beside a background of mixed colours is not object
-    however its chromaticity projects."""
-    area = beta * s_b / np.maximum((1.0 - beta) * s_f + beta * s_b, 1e-6)
-    by_brightness = np.clip((s_b - bright) / np.maximum(s_b - s_f, 1e-6), 0.0, 1.0)
-    return np.where(s_b > s_f, np.maximum(beta, np.minimum(area, by_brightness)), area)
+    (m,) of the object's and the background's, with the object's brightness ``s_f`` there,
+    the pixel's own brightness ``bright`` and the brightest background nearby ``s_b_max``
+    (m,) [R + G + B].
+
+    A blend ``c = a F + (1 - a) B`` has brightness ``S = a s_f + (1 - a) S_B`` and
+    chromaticity ``beta = a s_f / S``, so ``a = beta S / s_f`` whatever the background's
+    brightness ``S_B`` (a dark gap inside the band, a finger of another grey). The
+    background that blend implies, ``S_B = S (1 - beta) / (1 - a)``, is no brighter than
+    ``s_b_max``: ``a <= 1 - S (1 - beta) / s_b_max`` (a floor pixel beside a background of
+    mixed colours is not object however its chromaticity projects), where the pixel is no
+    brighter than ``s_b_max`` itself (brighter than every background pixel near it, its
+    brightness is the object's: a highlight). The fraction is never lowered below
+    ``beta``: a pixel darker than the object's nearest pixels is as likely the object's
+    shading falling toward its silhouette as a blend with a darker background."""
+    area = beta * bright / np.maximum(s_f, 1e-6)
+    cap = np.where(
+        bright <= s_b_max, 1.0 - (1.0 - beta) * bright / np.maximum(s_b_max, 1e-6), np.inf
+    )
+    return np.clip(np.maximum(beta, np.minimum(area, cap)), 0.0, 1.0)
+
+
+def nearest_mean(
+    values: np.ndarray, side: np.ndarray, at: np.ndarray, *, radius_px: int = LOCAL_RADIUS_PX
+) -> np.ndarray:
+    """(m,): at each pixel of ``at`` ((h, w) bool, m of them), the mean of ``values``
+    ((h, w)) over the pixels of ``side`` ((h, w) bool) within ``radius_px`` (a box) of the
+    pixel's nearest ``side`` pixel (exact Euclidean distance transform): the brightness of
+    the face or background the pixel's own edge meets, along its normal, not a window's
+    mix of faces and backgrounds. NaN where ``side`` is empty."""
+    if not side.any():
+        return np.full(np.count_nonzero(at), np.nan, np.float32)
+    near = ndimage.distance_transform_edt(~side, return_distances=False, return_indices=True)
+    k = (2 * radius_px + 1,) * 2
+    weight = side.astype(np.float32)
+    num = cv2.boxFilter(values.astype(np.float32) * weight, -1, k, normalize=False)
+    den = cv2.boxFilter(weight, -1, k, normalize=False)
+    ys, xs = near[0][at], near[1][at]
+    return num[ys, xs] / den[ys, xs]
+
+
+def band_area(
+    beta: np.ndarray,
+    bright: np.ndarray,
+    inner: np.ndarray,
+    outer: np.ndarray,
+    band: np.ndarray,
+    *,
+    window_px: int,
+) -> np.ndarray:
+    """``area_fraction`` of the band's pixels (``band`` (h, w) bool, m of them; ``beta``
+    (m,) their chromaticity fractions; ``bright`` (h, w) brightness) with the object's
+    brightness of the nearest object pixels (``nearest_mean`` over ``inner``) and the
+    brightest background pixel (``outer``) in the ``window_px`` box."""
+    s_f = nearest_mean(bright, inner, band)
+    s_b_max = cv2.dilate(bright * outer, np.ones((window_px, window_px), np.uint8))[band]
+    return area_fraction(beta, s_f, bright[band], s_b_max)
 
 
 def third_colour(
@@ -169,8 +219,7 @@ def object_coverage(
         noise = noise_sigma(image_rgb[rows, cols]) * gain
         third = third_colour(img[band] - b - alpha[:, None] * d, dd, max_residual, noise)
     if bright is not None and by_area:  # chromaticity blends weigh colours by brightness
-        s_f, s_b = local_mean(bright, inner, nf), local_mean(bright, outer, nb)
-        alpha = area_fraction(alpha, s_f, s_b, bright[band])
+        alpha = band_area(alpha, bright, inner > 0, outer > 0, band, window_px=window_px)
     if third is not None:
         alpha = np.where(third, 0.0, alpha)
     cov[band] = np.where(ok, alpha, m[band].astype(np.float32))
