@@ -21,9 +21,10 @@ table labelled peg) differs from the peg in chromaticity by far more than in gre
 level. ``inner_band_px`` (default ``band_px``) reaches that far inside the mask, where
 those pixels are. A blend's chromaticity weighs each colour by its brightness
 (``c = a F + (1 - a) B`` has the chromaticity blend ``b = a S_F / (a S_F + (1 - a)
-S_B)``); ``by_area`` maps the unmixed fraction back to the covered area with the local
-mean brightnesses (against a brighter background no further than the pixel's own
-brightness allows; off in the stereo loop, ``unet.BY_AREA``). ``max_residual``: a band
+S_B)``, and the denominator is the pixel's own brightness); ``by_area`` maps the
+unmixed fraction back to the covered area, ``a = b S / S_F``, with the brightness of the
+object pixels nearest to each band pixel (not a window's mix of faces and backgrounds;
+``area_fraction``, ``nearest_mean``). ``max_residual``: a band
 pixel that is no blend of the two local colours (far off the line through them, by more
 than the image's noise there: ``noise_sigma``) is a third colour and not the object's.
 """
@@ -176,9 +177,8 @@ def object_coverage(
     of the object nor of its background (the black of the opening under the peg, between
     the peg's green and the fixture's red), and is not the object's.
     by_area: with ``chroma``, map the unmixed chromaticity fraction back to the
-    covered area by the local brightnesses (``area_fraction``; better on blurred and noisy
-    frames, fragile on a multi-faced peg against grey backgrounds of several brightnesses:
-    off in the stereo loop, ``unet.BY_AREA``)."""
+    covered area by the brightnesses of the pixel and of its nearest object pixels
+    (``band_area``; better on blurred and noisy frames)."""
     if window_px is None:
         window_px = 2 * band_px + 3
     inner_band_px = band_px if inner_band_px is None else inner_band_px

@@ -168,8 +168,125 @@ def test_a_floor_pixel_beside_a_mixed_background_is_not_raised_into_the_object(m
     white = img.min(axis=2) >= 250
     assert np.count_nonzero(seg.segment(img)["peg"] & white) == 0
 
-    def uncapped(beta, s_f, s_b, bright):
-        return beta * s_b / np.maximum((1.0 - beta) * s_f + beta * s_b, 1e-6)
+    def uncapped(beta, s_f, bright, s_b_max):
+        return np.clip(beta * bright / np.maximum(s_f, 1e-6), 0.0, 1.0)
 
     monkeypatch.setattr(ur, "area_fraction", uncapped)
     assert np.count_nonzero(seg.segment(img)["peg"] & white) >= 3
+
+
+def _projected_beta(c: np.ndarray, f: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The chromaticity fraction of colours ``c`` (m, 3) on the line through the
+    chromaticities of ``f`` and ``b`` (3,): least-squares projection."""
+    from qpservo.perception.unet_refine import chromaticity
+
+    cc, cf, cb = (chromaticity(x.reshape(-1, 1, 3)).reshape(-1, 3) for x in (c, f, b))
+    d = cf - cb
+    return (cc - cb) @ d[0] / (d[0] @ d[0])
+
+
+def test_area_fraction_recovers_the_blend_of_any_background_brightness():
+    """Closed form: blends ``c = a F + (1 - a) B`` of a peg face with grey backgrounds of
+    several brightnesses (a dark gap, a finger, the white floor) and of the peg's two
+    faces' brightnesses; the chromaticity fraction is projected independently
+    (``_projected_beta``). ``area_fraction`` recovers ``a`` from the object's and the
+    pixel's brightness alone wherever the pixel is brighter than the object (the brighter
+    background's side); against a darker background it keeps ``beta``, which the
+    darker blend's chromaticity overstates by at most ``a (1 - a) (S_F - S_B) / S``."""
+    from qpservo.perception.unet_refine import area_fraction
+
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0.05, 0.95, 200)
+    for face in ((11.0, 84.0, 17.0), (16.0, 121.0, 24.0)):
+        f = np.array(face)
+        for grey in (32.0, 45.0, 70.0, 150.0, 216.0, 250.0):
+            b = np.array([grey, grey, grey * 0.99])
+            c = a[:, None] * f + (1 - a[:, None]) * b
+            beta = _projected_beta(c, f, b)
+            s_f, s_b, s = f.sum(), b.sum(), c.sum(axis=1)
+            np.testing.assert_allclose(beta, a * s_f / s, atol=1e-3)  # the blend's chromaticity
+            got = area_fraction(beta, np.full_like(a, s_f), s, np.full_like(a, s_b))
+            if s_b > s_f:
+                np.testing.assert_allclose(got, a, atol=2e-3)
+                # a brighter background elsewhere in the window loosens the cap, no more
+                wide = area_fraction(beta, np.full_like(a, s_f), s, np.full_like(a, 765.0))
+                np.testing.assert_allclose(wide, a, atol=2e-3)
+            else:
+                np.testing.assert_allclose(got, beta, atol=1e-6)
+                assert np.all(got - a <= a * (1 - a) * (s_f - s_b) / s + 1e-3)
+
+
+def _gap_image() -> tuple[np.ndarray, np.ndarray]:
+    """The square peg's side face (columns < 20) beside a 2 px dark gap and then the
+    finger's bright grey (from the start frame of square trial 3 rep 5, right view);
+    column 20 a blend of the face and the gap covering ``a`` (0.1 to 0.9 by row)."""
+    face, gap, finger = (
+        np.array(x, np.float32) for x in ((11, 84, 17), (31, 32, 35), (217, 217, 214))
+    )
+    img = np.zeros((40, 40, 3), np.float32)
+    img[:, :20], img[:, 21:23], img[:, 23:] = face, gap, finger
+    a = np.linspace(0.1, 0.9, 40)
+    img[:, 20] = a[:, None] * face + (1 - a[:, None]) * gap
+    return np.round(img).astype(np.uint8), a
+
+
+def _old_band_area(beta, bright, inner, outer, band, *, window_px):
+    """15e's weighting: the window's mean object and background brightnesses."""
+    box = (window_px, window_px)
+
+    def mean(side):
+        w = side.astype(np.float32)
+        n = cv2.boxFilter(w, -1, box, normalize=False)[band]
+        return cv2.boxFilter(bright * w, -1, box, normalize=False)[band] / np.maximum(n, 1e-6)
+
+    s_f, s_b, s = mean(inner), mean(outer), bright[band]
+    area = beta * s_b / np.maximum((1 - beta) * s_f + beta * s_b, 1e-6)
+    by_brightness = np.clip((s_b - s) / np.maximum(s_b - s_f, 1e-6), 0, 1)
+    return np.where(s_b > s_f, np.maximum(beta, np.minimum(area, by_brightness)), area)
+
+
+def test_a_dark_gap_in_the_band_does_not_borrow_the_bright_background(monkeypatch):
+    """The peg's face, a dark gap narrower than the band, then a bright finger: the gap's
+    blends with the face are weighted by the pixel's own brightness, not by the bright
+    finger beyond the band (which took them into the peg: 15e's window means)."""
+    import qpservo.perception.unet_refine as ur
+
+    img, a = _gap_image()
+    mask = np.zeros((40, 40), bool)
+    mask[:, :23] = True  # the network's mask reaches over the gap
+    kw = dict(chroma=True, by_area=True, max_residual=0.2, band_px=3, inner_band_px=5, window_px=17)
+    cov, (rows, cols) = object_coverage(img, mask, **kw)
+    full = np.zeros((40, 40), np.float32)
+    full[rows, cols] = cov
+    inner = slice(8, 32)
+    # beta itself: darker than the face, the blend keeps its chromaticity fraction, which
+    # overstates a by at most a (1 - a) (S_F - S_gap) / S = 0.034 (and the uint8 rounding)
+    assert np.all(np.abs(full[inner, 20] - a[inner]) < 0.05)
+    assert np.all(full[:, 21:23] == 0.0)  # the gap itself
+    monkeypatch.setattr(ur, "band_area", _old_band_area)
+    cov, _ = object_coverage(img, mask, **kw)
+    full[rows, cols] = cov
+    assert np.count_nonzero((full[inner, 20] >= 0.5) & (a[inner] < 0.4)) > 5
+
+
+def test_the_bench_start_frame_keeps_the_peg_edge_off_the_dark_gap(monkeypatch):
+    """A rendered frame: the start of square trial 3 rep 5 (seed 3035078992), right view,
+    where 15e's weighting took the dark gap between the peg's side face and a finger into
+    the peg (and the peg fit failed at selection in both controllers): against the
+    segmentation render, at most 3 wrong peg pixels along that edge (15e: 15)."""
+    import qpservo.perception.unet_refine as ur
+    from qpservo.perception.unet import MODELS_DIR, UNetSegmenter
+
+    img = cv2.cvtColor(cv2.imread(str(DATA / "square_t3r5_start_right.png")), cv2.COLOR_BGR2RGB)
+    truth = cv2.imread(str(DATA / "square_t3r5_start_right_peg.png"), cv2.IMREAD_GRAYSCALE) > 0
+    seg = UNetSegmenter(
+        MODELS_DIR / "unet_stereo.onnx", chroma=("peg",), max_residual=0.2, by_area=True
+    )
+
+    def wrong_on_the_gap_edge() -> int:
+        extra = seg.segment(img)["peg"] & ~truth
+        return int(np.count_nonzero(extra[110:160, 384:392]))
+
+    assert wrong_on_the_gap_edge() <= 3
+    monkeypatch.setattr(ur, "band_area", _old_band_area)
+    assert wrong_on_the_gap_edge() >= 10
