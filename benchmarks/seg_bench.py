@@ -233,7 +233,7 @@ def main() -> int:
     ap.add_argument(
         "--by-area",
         action="store_true",
-        help="with --chroma: the brightness-weighted unmixing (unet_refine.area_fraction)",
+        help="with --chroma: the brightness-weighted unmixing (unet_refine.band_area)",
     )
     ap.add_argument("--time-model", default=None, help="also time this ONNX's network")
     ap.add_argument("--every", type=int, default=1, help="every k-th held-out sample")
