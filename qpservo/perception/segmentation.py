@@ -323,9 +323,10 @@ def learned_masks(image: np.ndarray, settings: PerceptionSettings) -> dict | Non
 def unet_segmenter(model_path: str | None):
     """The learned segmenter of ``perception.segmenter: unet``: the shipped stereo model or
     ``model_path``, with the stereo family's refinement (``unet.CHROMA``,
-    ``unet.MAX_RESIDUAL``). Loaded once per path (the loaded network is read-only; the
-    cache keeps a run from reading the file every frame)."""
+    ``unet.MAX_RESIDUAL``, ``unet.BY_AREA``). Loaded once per path (the loaded network is
+    read-only; the cache keeps a run from reading the file every frame)."""
     from qpservo.perception.unet import (
+        BY_AREA,
         CHROMA,
         FAMILY_MODELS,
         MAX_RESIDUAL,
@@ -334,7 +335,12 @@ def unet_segmenter(model_path: str | None):
     )
 
     path = model_path or MODELS_DIR / f"{FAMILY_MODELS['stereo']}.onnx"
-    return UNetSegmenter(path, chroma=CHROMA["stereo"], max_residual=MAX_RESIDUAL["stereo"])
+    return UNetSegmenter(
+        path,
+        chroma=CHROMA["stereo"],
+        max_residual=MAX_RESIDUAL["stereo"],
+        by_area=BY_AREA["stereo"],
+    )
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -33,9 +33,9 @@ FAMILY_MODELS = {"stereo": "unet_stereo", "port": "unet_port"}
 CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
 #: each family's third-colour test (``UNetSegmenter(max_residual=)``, ``unet_refine``)
 MAX_RESIDUAL: dict[str, float | None] = {"stereo": 0.2, "port": None}
-#: each family's brightness-weighted chromaticity unmixing (``UNetSegmenter(by_area=)``):
-#: off in the stereo loop (it cost 3 of 180 U-Net bench episodes, docs/segmentation.md)
-BY_AREA: dict[str, bool] = {"stereo": False, "port": False}
+#: each family's brightness-weighted chromaticity unmixing (``UNetSegmenter(by_area=)``,
+#: ``unet_refine.area_fraction``; the stereo loop's too, ``segmentation.unet_segmenter``)
+BY_AREA: dict[str, bool] = {"stereo": True, "port": False}
 
 
 class ModelFileError(QPServoError, RuntimeError):
@@ -98,7 +98,7 @@ class UNetSegmenter:
     colours is not the object's (``unet_refine.object_coverage``); the stereo family's is
     0.2 (the black opening under a peg about to enter).
     by_area: the ``chroma`` classes' unmixed fraction mapped back to covered area by the
-    local brightnesses (``unet_refine.area_fraction``); off in the stereo loop.
+    local brightnesses (``unet_refine.area_fraction``).
     """
 
     def __init__(

@@ -290,3 +290,12 @@ def test_the_bench_start_frame_keeps_the_peg_edge_off_the_dark_gap(monkeypatch):
     assert wrong_on_the_gap_edge() <= 3
     monkeypatch.setattr(ur, "band_area", _old_band_area)
     assert wrong_on_the_gap_edge() >= 10
+
+
+def test_the_loop_segmenter_takes_the_stereo_family_by_area():
+    """``perception.segmenter: unet`` builds its segmenter with ``unet.BY_AREA["stereo"]``
+    (on main before 15f it did not read it)."""
+    from qpservo.perception.segmentation import unet_segmenter
+    from qpservo.perception.unet import BY_AREA
+
+    assert unet_segmenter(None).by_area is BY_AREA["stereo"] is True
