@@ -292,10 +292,13 @@ def test_the_bench_start_frame_keeps_the_peg_edge_off_the_dark_gap(monkeypatch):
     assert wrong_on_the_gap_edge() >= 10
 
 
-def test_the_loop_segmenter_takes_the_stereo_family_by_area():
+def test_the_loop_segmenter_takes_the_stereo_family_by_area(monkeypatch):
     """``perception.segmenter: unet`` builds its segmenter with ``unet.BY_AREA["stereo"]``
-    (on main before 15f it did not read it)."""
-    from qpservo.perception.segmentation import unet_segmenter
-    from qpservo.perception.unet import BY_AREA
+    (on main before 15f it did not read it), whichever it is."""
+    from qpservo.perception import segmentation, unet
 
-    assert unet_segmenter(None).by_area is BY_AREA["stereo"] is True
+    for flag in (True, False):
+        monkeypatch.setitem(unet.BY_AREA, "stereo", flag)
+        segmentation.unet_segmenter.cache_clear()
+        assert segmentation.unet_segmenter(None).by_area is flag
+    segmentation.unet_segmenter.cache_clear()
