@@ -166,7 +166,14 @@ def area_edge_points(
     if len(c) < 8:
         return c.copy(), np.zeros(len(c), bool)
     c, step, rgb = _axis_samples(c, image, inward, reach_px)
-    score = rgb @ AREA_SCORES[name]  # (N, K)
+    return _count(c, step, rgb @ AREA_SCORES[name], reach_px)
+
+
+def _count(
+    c: np.ndarray, step: np.ndarray, score: np.ndarray, reach_px: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``area_edge_points``' count from the pixel centres c (N, 2), their axis steps (N, 2)
+    and the score samples (N, 2 reach + 1) across the edge (inside first)."""
     inside, outside = score[:, :2].mean(axis=1), score[:, -2:].mean(axis=1)
     span = inside - outside
     clear = np.abs(span) > MIN_STEP
@@ -184,6 +191,11 @@ def dark_beyond(contour: np.ndarray, image: np.ndarray, *, inward: float, reach_
     image axis nearest the normal, holds a pixel darker (sum of RGB) than
     ``DARK_FRACTION`` of the object's two innermost samples."""
     _, _, rgb = _axis_samples(np.asarray(contour, float), image, inward, reach_px)
+    return _dark(rgb, reach_px)
+
+
+def _dark(rgb: np.ndarray, reach_px: int) -> np.ndarray:
+    """``dark_beyond`` from the RGB samples (N, 2 reach + 1, 3) across the edge."""
     bright = rgb.sum(axis=2)
     return bright[:, reach_px + 1 :].min(axis=1) < DARK_FRACTION * bright[:, :2].mean(axis=1)
 
@@ -199,8 +211,9 @@ def object_edges(contour: np.ndarray, image: np.ndarray, name: str, *, inward: f
     out = refine_contour(contour, image, name, inward=inward)
     if name != "peg" or len(contour) < 8:
         return out
-    pts, ok = area_edge_points(contour, image, name, inward=inward)
-    n = outward_normals(np.asarray(contour, float), inward=inward)
-    ok &= dark_beyond(contour, image, inward=inward) & (n[:, 1] > np.abs(n[:, 0]))
+    reach = 3
+    c, step, rgb = _axis_samples(np.asarray(contour, float), image, inward, reach)
+    pts, ok = _count(c, step, rgb @ AREA_SCORES[name], reach)
+    ok &= _dark(rgb, reach) & (step[:, 1] > 0)  # the step is +v where the normal faces down
     out[ok] = pts[ok]
     return out
