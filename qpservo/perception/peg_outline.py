@@ -80,25 +80,73 @@ def _side_candidates(
     at = _contour_index(contour, poly) if bridge_dents else None
     cu = contour[:, 0].mean()
     cand: dict[str, list[_Edge]] = {"left": [], "right": []}
+    short = []  # near-vertical hull edges dropped as short: (index, p, q)
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
         if at is not None:
             arc = _arc_under(contour, at, i)
             if len(arc) > 2 and np.abs(fit_line(np.array([p, q])).distance(arc)).max() > BRIDGE_PX:
                 p, q = _longest_straight_arc(arc)
-        d = q - p
-        length = np.hypot(*d)
-        tilt = np.degrees(np.arctan2(abs(d[0]), abs(d[1])))
-        if tilt > max_tilt_deg:
+        edge = _long_vertical(contour, p, q, max_tilt_deg=max_tilt_deg, min_len=min_len)
+        if edge is None:
+            if _tilt_deg(q - p) <= max_tilt_deg:
+                short.append(i)
             continue
-        if length < min_len:  # a side shortened by the simplification? (straight_run)
-            run = straight_run(contour, p, q)
-            if run is None or np.hypot(*(run[1] - run[0])) < min_len:
-                continue
-            p, q = run
+        p, q = edge
         side = "left" if (p[0] + q[0]) / 2 < cu else "right"
         cand[side].append((p, q, fit_line(np.array([p, q]))))
+    if at is not None:  # a learned mask: a side split in two by a pixel step (split_side)
+        for i in short:
+            if (i + 1) % n in short:
+                merged = split_side(contour, poly[i], poly[(i + 2) % n], at, i, n)
+                if merged is not None and _long_vertical(
+                    contour, *merged, max_tilt_deg=max_tilt_deg, min_len=min_len
+                ):
+                    p, q = merged
+                    side = "left" if (p[0] + q[0]) / 2 < cu else "right"
+                    cand[side].append((p, q, fit_line(np.array([p, q]))))
     return cand
+
+
+def _tilt_deg(d: np.ndarray) -> float:
+    """The angle [deg] of the direction ``d`` (2,) from the image's vertical."""
+    return float(np.degrees(np.arctan2(abs(d[0]), abs(d[1]))))
+
+
+def _long_vertical(
+    contour: np.ndarray, p: np.ndarray, q: np.ndarray, *, max_tilt_deg: float, min_len: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The hull edge (p, q) as a side candidate's ends, or None: near-vertical (within
+    ``max_tilt_deg``) and at least ``min_len`` long, itself or by the straight contour run
+    it lies on (a side shortened by the hull's simplification, ``straight_run``)."""
+    if _tilt_deg(q - p) > max_tilt_deg:
+        return None
+    if np.hypot(*(q - p)) >= min_len:
+        return p, q
+    run = straight_run(contour, p, q)
+    if run is None or np.hypot(*(run[1] - run[0])) < min_len:
+        return None
+    return run
+
+
+def split_side(
+    contour: np.ndarray, p: np.ndarray, r: np.ndarray, at: np.ndarray, i: int, n: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Two consecutive short near-vertical hull edges (hull vertices ``i``, ``i + 1``,
+    ``i + 2``: ``p`` ... ``r``) that are one side of a learned mask, split by a one-pixel
+    step (a dark gap or a shadow pixel labelled object along part of it): the ends (2,),
+    (2,) of the line fitted to the contour under both, when every contour point there is
+    within ``SPLIT_TOL_PX`` of it; else None."""
+    arc = np.vstack([_arc_under(contour, at, i), _arc_under(contour, at, (i + 1) % n)])
+    if len(arc) < 4:
+        return None
+    line = fit_line(arc)
+    if np.abs(line.distance(arc)).max() > SPLIT_TOL_PX:
+        return None
+    s = (arc - line.point) @ line.direction
+    ends = line.point + s.min() * line.direction, line.point + s.max() * line.direction
+    # in the order of the hull walk (p first), as the other candidates
+    return ends if (ends[0] - p) @ (r - p) <= (ends[1] - p) @ (r - p) else ends[::-1]
 
 
 def straight_run(
@@ -144,6 +192,9 @@ def straight_run(
 BRIDGE_PX = 1.5
 #: tolerance of the straight runs under a bridging hull edge [px]
 RUN_TOL_PX = 1.0
+#: two short hull edges are one side split by a pixel step (``split_side``) when the
+#: contour under both is within this of one line [px]
+SPLIT_TOL_PX = 1.5
 
 
 def _contour_index(contour: np.ndarray, verts: np.ndarray) -> np.ndarray:

@@ -34,10 +34,8 @@ CHROMA: dict[str, tuple[str, ...]] = {"stereo": ("peg",), "port": ()}
 #: each family's third-colour test (``UNetSegmenter(max_residual=)``, ``unet_refine``)
 MAX_RESIDUAL: dict[str, float | None] = {"stereo": 0.2, "port": None}
 #: each family's brightness-weighted chromaticity unmixing (``UNetSegmenter(by_area=)``,
-#: ``unet_refine.area_fraction``; the stereo loop reads it in ``segmentation.unet_segmenter``):
-#: off in the stereo loop, where it lost square trial 2 rep 3 (the peg point lost for 46
-#: frames during the descent) on the 180-episode U-Net bench (docs/segmentation.md)
-BY_AREA: dict[str, bool] = {"stereo": False, "port": False}
+#: ``unet_refine.area_fraction``; the stereo loop reads it in ``segmentation.unet_segmenter``)
+BY_AREA: dict[str, bool] = {"stereo": True, "port": False}
 
 
 class ModelFileError(QPServoError, RuntimeError):

@@ -49,6 +49,11 @@ THIRD_NOISE_SIGMAS = 3.0
 #: ``by_area``'s brightnesses: the mean over the side's pixels within this radius [px]
 #: (a (2 r + 1)^2 box) of the band pixel's nearest pixel on that side (``nearest_mean``)
 LOCAL_RADIUS_PX = 1
+#: ``area_fraction``'s highlight test: a band pixel is brighter than every background pixel
+#: near it (so its brightness is the object's) only by more than this fraction of the
+#: brightest one; less is the shading and rounding of one background (a floor pixel one
+#: grey level brighter than its neighbours is floor)
+HIGHLIGHT_MARGIN = 0.05
 NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
@@ -88,13 +93,16 @@ def area_fraction(
     background that blend implies, ``S_B = S (1 - beta) / (1 - a)``, is no brighter than
     ``s_b_max``: ``a <= 1 - S (1 - beta) / s_b_max`` (a floor pixel beside a background of
     mixed colours is not object however its chromaticity projects), where the pixel is no
-    brighter than ``s_b_max`` itself (brighter than every background pixel near it, its
-    brightness is the object's: a highlight). The fraction is never lowered below
-    ``beta``: a pixel darker than the object's nearest pixels is as likely the object's
-    shading falling toward its silhouette as a blend with a darker background."""
+    brighter than ``s_b_max`` itself, within ``HIGHLIGHT_MARGIN`` (brighter than every
+    background pixel near it by more, its brightness is the object's: a highlight). The
+    fraction is never lowered below ``beta``: a pixel darker than the object's nearest
+    pixels is as likely the object's shading falling toward its silhouette as a blend with
+    a darker background."""
     area = beta * bright / np.maximum(s_f, 1e-6)
     cap = np.where(
-        bright <= s_b_max, 1.0 - (1.0 - beta) * bright / np.maximum(s_b_max, 1e-6), np.inf
+        bright <= s_b_max * (1.0 + HIGHLIGHT_MARGIN),
+        1.0 - (1.0 - beta) * bright / np.maximum(s_b_max, 1e-6),
+        np.inf,
     )
     return np.clip(np.maximum(beta, np.minimum(area, cap)), 0.0, 1.0)
 

@@ -175,6 +175,41 @@ def test_a_floor_pixel_beside_a_mixed_background_is_not_raised_into_the_object(m
     assert np.count_nonzero(seg.segment(img)["peg"] & white) >= 3
 
 
+def test_a_floor_pixel_a_grey_level_brighter_than_its_neighbours_is_no_highlight(monkeypatch):
+    """A rendered frame (square trial 2 rep 3, seed 2246849125, left view, frame 204 of
+    the U-Net bench with ``by_area``): the peg's dark side face (11, 85, 17) meets the
+    floor (224, 224, 221) just above the red fixture. Floor pixels one grey level
+    brighter than the floor beside them (225, 225, 222) passed the highlight test
+    ("brighter than every background pixel near it") and were raised into the peg, the
+    side line bent, and the peg fit failed for 46 frames in a row. With the test's
+    ``HIGHLIGHT_MARGIN`` no floor pixel is peg and the peg point is measured; without
+    the margin the floor pixels come back."""
+    import qpservo.perception.unet_refine as ur
+    from qpservo.perception.measure import measure_semantic
+    from qpservo.perception.segmentation import OBJECTS
+    from qpservo.perception.unet import MODELS_DIR, UNetSegmenter
+    from qpservo.task.spec import Task
+
+    img = cv2.cvtColor(cv2.imread(str(DATA / "square_t2r3_left_204.png")), cv2.COLOR_BGR2RGB)
+    seg = UNetSegmenter(
+        MODELS_DIR / "unet_stereo.onnx", chroma=("peg",), max_residual=0.2, by_area=True
+    )
+    px = img.astype(int)
+    floor = (px.min(axis=2) >= 215) & (px.max(axis=2) - px.min(axis=2) <= 6)
+    masks = seg.segment(img)
+    assert np.count_nonzero(masks["peg"] & floor) == 0
+    task = Task.from_yaml(Path(__file__).parents[2] / "tasks" / "square.yaml")
+    task = task.model_copy(
+        update={"perception": task.perception.model_copy(update={"segmenter": "unet"})}
+    )
+    raw = {n: masks[n].astype(np.uint8) * 255 for n in OBJECTS}
+    uv = measure_semantic(img, "peg", task, raw=raw)
+    assert np.all(np.isfinite(uv))
+
+    monkeypatch.setattr(ur, "HIGHLIGHT_MARGIN", 0.0)
+    assert np.count_nonzero(seg.segment(img)["peg"] & floor) >= 3
+
+
 def _projected_beta(c: np.ndarray, f: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The chromaticity fraction of colours ``c`` (m, 3) on the line through the
     chromaticities of ``f`` and ``b`` (3,): least-squares projection."""
