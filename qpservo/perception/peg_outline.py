@@ -80,7 +80,7 @@ def _side_candidates(
     at = _contour_index(contour, poly) if bridge_dents else None
     cu = contour[:, 0].mean()
     cand: dict[str, list[_Edge]] = {"left": [], "right": []}
-    short = []  # near-vertical hull edges dropped as short: (index, p, q)
+    short = []  # the hull edges (by index) dropped as near-vertical but short
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
         if at is not None:
