@@ -18,6 +18,11 @@ within the mask's box (the whole image when nothing is segmented). The goal is t
 through the same path (the template matched to the taught view), so the goal and the
 frames share the matcher's bias.
 
+``features="mask"`` frames pass a jump gate (``region_jump``): a region whose area or
+centroid moved farther from the last accepted frame's than the arm can move it in a few
+frames (``MASK_AREA_JUMP``, ``MASK_SHIFT_JUMP``) is something else taken for the port
+(an occluder the segmenter labels port, a distractor) and is ``rejected``.
+
 A frame whose port is not segmented, or whose best match scores below ``min_score``, has
 no observation: it is counted (``status`` ``lost`` / ``rejected``) and never learned
 from (the tracking window stays at the last accepted match).
@@ -47,6 +52,37 @@ from qpservo.perception.shape_match import Match, ShapeMatchError, ShapeModel
 VERIFY_MARGIN = 0.005
 
 STATUSES = ("mask", "cold", "tracked", "reacquired", "rejected", "lost")
+
+#: the mask features' jump gate (``region_jump``): the largest relative change of the
+#: region's area from the last accepted frame, and the largest shift of its centroid over
+#: the square root of its area (the region's size). At the task's 0.10 m/s, 15 cm from the
+#: port and 30 frames/s, the arm changes the ring's area by ~4 % and shifts it by ~0.12 of
+#: its size in one frame; the robot holds still on a rejected frame.
+MASK_AREA_JUMP = 0.2
+MASK_SHIFT_JUMP = 0.25
+
+
+def region_jump(obs: RegionObservation, last: RegionObservation | None) -> str | None:
+    """Why the mask region ``obs`` cannot be the port of the last accepted frame ``last``
+    (its area or centroid jumped, ``MASK_AREA_JUMP`` / ``MASK_SHIFT_JUMP``), else None."""
+    if last is None:
+        return None
+    a, a0 = obs.moments.m00, last.moments.m00
+    change = abs(a - a0) / a0
+    if change > MASK_AREA_JUMP:
+        return (
+            f"the region's area changed {100 * change:.0f}% from the last accepted frame "
+            f"(more than {100 * MASK_AREA_JUMP:.0f}%): something else taken for the port"
+        )
+    m, m0 = obs.moments, last.moments
+    shift = float(np.hypot(m.xg - m0.xg, m.yg - m0.yg))
+    size = float(np.sqrt(a0))
+    if shift > MASK_SHIFT_JUMP * size:
+        return (
+            f"the region's centroid moved {shift / size:.2f} of its size from the last "
+            f"accepted frame (more than {MASK_SHIFT_JUMP:g}): something else taken for the port"
+        )
+    return None
 
 
 @dataclass(frozen=True)
@@ -140,6 +176,7 @@ class PortChain:
         self._soft_angle: SoftAngle | None = None
         self.model: ShapeModel | None = None
         self._last: Match | None = None
+        self._last_region: RegionObservation | None = None  # mask features' last accepted
 
     @property
     def reads_angle(self) -> bool:
@@ -208,6 +245,7 @@ class PortChain:
         if self.angle == "grey" and self._last is not None and frame.region is not None:
             self._grey = GreyAngle(rgb, self._last, frame.region)
         self._last = None  # the episode's first frame is a cold search
+        self._last_region = None  # ... and passes the mask's jump gate
         return frame
 
     # ---------------------------------------------------------------- each frame
@@ -225,6 +263,10 @@ class PortChain:
                 obs = observe_region(soft if soft is not None else mask, depth, K)
             except ValueError as exc:
                 return ChainFrame("lost", mask, None, reason=str(exc))
+            why = region_jump(obs, self._last_region)
+            if why is not None:
+                return ChainFrame("rejected", mask, None, reason=why)
+            self._last_region = obs
             return ChainFrame("mask", mask, obs, region=mask)
         cov = mask if self.soft or soft is None else soft
         img = np.round(255.0 * cov).astype(np.uint8)

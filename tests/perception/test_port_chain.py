@@ -154,3 +154,58 @@ def test_segmenter_is_pluggable():
     else:
         with pytest.raises(ModelFileError, match="port"):
             make_segmenter(task)
+
+
+def test_the_mask_features_reject_a_hose_the_unet_takes_for_the_port(monkeypatch):
+    """The U-Net labels part of the passing hose port (seed 1: the mask's centroid up to
+    ~100 px off the port's without a gate): the mask features' jump gate rejects those
+    frames (the robot holds still on them, and a long run of them is a safe stop), and the
+    frames it accepts stay on the port."""
+    import qpservo.perception.port_chain as pc
+
+    task = with_overrides(BASE, (("scene.lighting", "occluder"), ("perception.segmenter", "unet")))
+
+    def worst_and_rejected() -> tuple[float, int]:
+        with port_world.PortWorld(task, seed=1, image_size=SIZE) as w:
+            K, centre = w.intrinsics, _centroid_px(w.region_mask())
+            chain = PortChain(make_segmenter(task), features="mask")
+            chain.teach(*w.desired_view(), K)
+            worst, rejected = 0.0, 0
+            for _ in range(60):
+                w.tick()
+                f = chain.observe(*w.capture_rgbd(), K)
+                if f.observation is None:
+                    assert f.status == "rejected" and "taken for the port" in f.reason
+                    rejected += 1
+                else:
+                    e = np.hypot(*(_obs_centroid_px(f.observation, K) - centre))
+                    worst = max(worst, float(e))
+        return worst, rejected
+
+    worst, rejected = worst_and_rejected()
+    assert rejected >= 20 and worst < 5.0, (worst, rejected)
+    monkeypatch.setattr(pc, "MASK_AREA_JUMP", np.inf)
+    monkeypatch.setattr(pc, "MASK_SHIFT_JUMP", np.inf)
+    worst, rejected = worst_and_rejected()
+    assert rejected == 0 and worst > 30.0, (worst, rejected)
+
+
+def test_region_jump_by_area_and_by_centroid():
+    """The gate's two tests on exact moments of discs: a 10 % larger disc passes, a 30 %
+    larger one or one shifted by 0.3 of its size is rejected, saying which."""
+    from qpservo.control.eye_in_hand import RegionObservation
+    from qpservo.perception.port_chain import region_jump
+
+    def disc(r: float, x: float = 0.0) -> RegionObservation:
+        t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+        return RegionObservation.from_contours(
+            [np.column_stack([x + r * np.cos(t), r * np.sin(t)])]
+        )
+
+    ref = disc(0.1)
+    size = np.sqrt(np.pi) * 0.1
+    assert region_jump(disc(0.1), None) is None
+    assert region_jump(disc(0.1 * np.sqrt(1.1)), ref) is None
+    assert region_jump(disc(0.1, x=0.2 * size), ref) is None
+    assert "area changed 30%" in region_jump(disc(0.1 * np.sqrt(1.3)), ref)
+    assert "centroid moved 0.30" in region_jump(disc(0.1, x=0.3 * size), ref)
