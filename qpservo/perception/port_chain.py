@@ -263,9 +263,9 @@ class PortChain:
                 obs = observe_region(soft if soft is not None else mask, depth, K)
             except ValueError as exc:
                 return ChainFrame("lost", mask, None, reason=str(exc))
-            why = region_jump(obs, self._last_region)
-            if why is not None:
-                return ChainFrame("rejected", mask, None, reason=why)
+            jump = region_jump(obs, self._last_region)
+            if jump is not None:
+                return ChainFrame("rejected", mask, None, reason=jump)
             self._last_region = obs
             return ChainFrame("mask", mask, obs, region=mask)
         cov = mask if self.soft or soft is None else soft
