@@ -24,7 +24,7 @@ class OnnxInitError(RuntimeError):
     """An ONNX file does not fit the U-Net it should initialise (which file, why)."""
 
 
-def _execution_order(model: UNet) -> list[tuple[Any, Any]]:
+def _forward_order(model: UNet) -> list[tuple[Any, Any]]:
     """The model's convolutions in forward order, each with the BatchNorm after it (or
     None)."""
 
@@ -48,7 +48,7 @@ def load_onnx_weights(model: UNet, path: str | Path) -> UNet:
     graph = onnx.load(str(path)).graph
     init = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
     nodes = [n for n in graph.node if n.op_type in ("Conv", "ConvTranspose")]
-    targets = _execution_order(model)
+    targets = _forward_order(model)
     if len(nodes) != len(targets):
         raise OnnxInitError(
             f"{path}: {len(nodes)} convolutions, the U-Net (base "
@@ -77,4 +77,4 @@ def freeze_batchnorm(model: nn.Module) -> None:
     """Put every BatchNorm in eval mode (fixed statistics; scale and shift still learn)."""
     for m in model.modules():
         if isinstance(m, nn.BatchNorm2d):
-            m.eval()
+            m.train(False)  # fixed statistics (nn.Module.eval)

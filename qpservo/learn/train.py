@@ -241,7 +241,7 @@ def export(model: nn.Module, out: str | Path, *, classes, size, seed: int) -> Pa
     """ONNX (fixed size, opset 17), the JSON sidecar and the PyTorch reference outputs."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    model.eval()
+    model.train(False)  # inference mode (nn.Module.eval)
     w, h = size
     dummy = torch.zeros(1, 3, h, w)
     torch.onnx.export(
