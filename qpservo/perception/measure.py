@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
 from qpservo.perception.area_edges import area_rim
@@ -29,29 +28,6 @@ def _roi(center: np.ndarray, shape: tuple[int, int], half: int) -> tuple[int, in
     h, w = shape[:2]
     u, v = int(round(center[0])), int(round(center[1]))
     return max(0, u - half), max(0, v - half), min(w, u + half), min(h, v + half)
-
-
-#: a peg point farther outside the convex hull of the peg's silhouette than this fraction
-#: of the silhouette's width (and at least ``HULL_MIN_PX``) is a failed fit (``_check_inside``)
-HULL_FRACTION = 0.1
-HULL_MIN_PX = 3.0
-
-
-def _check_inside(point: np.ndarray, outer: np.ndarray) -> None:
-    """Raise SemanticError when the fitted peg point (2,) lies outside the convex hull of
-    the peg's silhouette outline ``outer`` (N, 2) by more than the tolerance
-    (``HULL_FRACTION``): the bottom face's centre is a point of the convex peg, so its
-    image lies inside the image of the peg, which is the silhouette's hull (a fit that
-    extrapolates the centre far off the silhouette picked the wrong corners or plane)."""
-    hull = cv2.convexHull(np.asarray(outer, np.float32).reshape(-1, 1, 2))
-    inside = cv2.pointPolygonTest(hull, (float(point[0]), float(point[1])), True)
-    tol = max(HULL_FRACTION * float(np.ptp(outer[:, 0])), HULL_MIN_PX)
-    if inside < -tol:
-        raise SemanticError(
-            f"the fitted peg point ({point[0]:.1f}, {point[1]:.1f}) px lies {-inside:.1f} px "
-            f"outside the peg's silhouette (tolerance {tol:.1f} px): the bottom-outline fit "
-            "failed on this frame"
-        )
 
 
 def _check_peg_bottom_visible(outer: np.ndarray, rim: np.ndarray | None) -> None:
@@ -119,11 +95,9 @@ def measure_semantic(
             face_hint=hint,
             learned_mask=rw.get("peg") is not None,
         )
-        point = geo.points["peg_bottom_center"]
-        _check_inside(point, m.outer + off)
         if memo is not None:
             memo["face"] = geo.face
-        return point
+        return geo.points["peg_bottom_center"]
     horizon = None if plane is None else _shifted_line(plane.horizon, off)
     return _hole_center(img, task, raw=rw, horizon=horizon) + off
 

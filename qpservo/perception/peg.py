@@ -11,6 +11,7 @@ s along the axis) the bottom ellipse is ``s = s_c + b sqrt(1 - (t / w)^2)``, lin
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from qpservo.perception.geometry import Line, pole_center
@@ -28,6 +29,29 @@ from qpservo.perception.points import CONTOUR_SIGMA_PX, SemanticError
 
 PRIOR_REL_SIGMA = 0.02  # bottom-face vs opening foreshortening mismatch (relative)
 CIRCLE_SIDES = 48  # a circle as a regular polygon in the projective fit (0.2 % off round)
+
+
+#: a peg point farther outside the convex hull of the peg's silhouette than this fraction
+#: of the silhouette's width (and at least ``HULL_MIN_PX``) is a failed fit (``check_inside``)
+HULL_FRACTION = 0.1
+HULL_MIN_PX = 3.0
+
+
+def check_inside(point: np.ndarray, outer: np.ndarray) -> None:
+    """Raise SemanticError when the fitted peg point (2,) lies outside the convex hull of
+    the peg's silhouette outline ``outer`` (N, 2) by more than the tolerance
+    (``HULL_FRACTION``): the bottom face's centre is a point of the convex peg, so its
+    image lies inside the image of the peg, which is the silhouette's hull (a fit that
+    extrapolates the centre far off the silhouette picked the wrong corners or plane)."""
+    hull = cv2.convexHull(np.asarray(outer, np.float32).reshape(-1, 1, 2))
+    inside = cv2.pointPolygonTest(hull, (float(point[0]), float(point[1])), True)
+    tol = max(HULL_FRACTION * float(np.ptp(outer[:, 0])), HULL_MIN_PX)
+    if inside < -tol:
+        raise SemanticError(
+            f"the fitted peg point ({point[0]:.1f}, {point[1]:.1f}) px lies {-inside:.1f} px "
+            f"outside the peg's silhouette (tolerance {tol:.1f} px): the bottom-outline fit "
+            "failed on this frame"
+        )
 
 
 def peg_geometry(
@@ -75,6 +99,7 @@ def peg_geometry(
     else:
         sides = ((left, left_low), (right, right_low))
         pts, face = _polygon_points(contour, shape, chain, s, t, sides, axis, plane, face_hint)
+    check_inside(pts["peg_bottom_center"], contour)
     s_all = (contour - axis.point) @ axis.direction
     pts["peg_axis_top"] = axis.point + s_all.min() * axis.direction
     return PegGeometry(left=left, right=right, axis=axis, points=pts, face=face)

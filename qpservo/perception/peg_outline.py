@@ -80,7 +80,12 @@ def _side_candidates(
     at = _contour_index(contour, poly) if bridge_dents else None
     cu = contour[:, 0].mean()
     cand: dict[str, list[_Edge]] = {"left": [], "right": []}
-    short = []  # the hull edges (by index) dropped as near-vertical but short
+
+    def add(p: np.ndarray, q: np.ndarray) -> None:
+        side = "left" if (p[0] + q[0]) / 2 < cu else "right"
+        cand[side].append((p, q, fit_line(np.array([p, q]))))
+
+    short: set[int] = set()  # the hull edges (by index) dropped as near-vertical but short
     for i in range(n):
         p, q = poly[i], poly[(i + 1) % n]
         if at is not None:
@@ -88,23 +93,19 @@ def _side_candidates(
             if len(arc) > 2 and np.abs(fit_line(np.array([p, q])).distance(arc)).max() > BRIDGE_PX:
                 p, q = _longest_straight_arc(arc)
         edge = _long_vertical(contour, p, q, max_tilt_deg=max_tilt_deg, min_len=min_len)
-        if edge is None:
-            if _tilt_deg(q - p) <= max_tilt_deg:
-                short.append(i)
-            continue
-        p, q = edge
-        side = "left" if (p[0] + q[0]) / 2 < cu else "right"
-        cand[side].append((p, q, fit_line(np.array([p, q]))))
+        if edge is not None:
+            add(*edge)
+        elif _tilt_deg(q - p) <= max_tilt_deg:
+            short.add(i)
     if at is not None:  # a learned mask: a side split in two by a pixel step (split_side)
-        for i in short:
-            if (i + 1) % n in short:
-                merged = split_side(contour, poly[i], poly[(i + 2) % n], at, i, n)
-                if merged is not None and _long_vertical(
-                    contour, *merged, max_tilt_deg=max_tilt_deg, min_len=min_len
-                ):
-                    p, q = merged
-                    side = "left" if (p[0] + q[0]) / 2 < cu else "right"
-                    cand[side].append((p, q, fit_line(np.array([p, q]))))
+        for i in sorted(short):
+            if (i + 1) % n not in short:
+                continue
+            merged = split_side(contour, poly, at, i)
+            if merged is not None and _long_vertical(
+                contour, *merged, max_tilt_deg=max_tilt_deg, min_len=min_len
+            ):
+                add(*merged)
     return cand
 
 
@@ -130,13 +131,15 @@ def _long_vertical(
 
 
 def split_side(
-    contour: np.ndarray, p: np.ndarray, r: np.ndarray, at: np.ndarray, i: int, n: int
+    contour: np.ndarray, poly: np.ndarray, at: np.ndarray, i: int
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Two consecutive short near-vertical hull edges (hull vertices ``i``, ``i + 1``,
-    ``i + 2``: ``p`` ... ``r``) that are one side of a learned mask, split by a one-pixel
-    step (a dark gap or a shadow pixel labelled object along part of it): the ends (2,),
-    (2,) of the line fitted to the contour under both, when every contour point there is
-    within ``SPLIT_TOL_PX`` of it; else None."""
+    """Two consecutive short near-vertical edges of the simplified hull ``poly`` (K, 2)
+    (vertices ``i``, ``i + 1``, ``i + 2``; ``at`` their contour indices) that are one side
+    of a learned mask, split by a one-pixel step (a dark gap or a shadow pixel labelled
+    object along part of it): the ends (2,), (2,) of the line fitted to the contour under
+    both, in the hull's order, when every contour point there is within ``SPLIT_TOL_PX``
+    of it; else None."""
+    n = len(poly)
     arc = np.vstack([_arc_under(contour, at, i), _arc_under(contour, at, (i + 1) % n)])
     if len(arc) < 4:
         return None
@@ -145,7 +148,7 @@ def split_side(
         return None
     s = (arc - line.point) @ line.direction
     ends = line.point + s.min() * line.direction, line.point + s.max() * line.direction
-    # in the order of the hull walk (p first), as the other candidates
+    p, r = poly[i], poly[(i + 2) % n]
     return ends if (ends[0] - p) @ (r - p) <= (ends[1] - p) @ (r - p) else ends[::-1]
 
 

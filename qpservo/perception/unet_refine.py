@@ -162,6 +162,38 @@ def _box(ys: np.ndarray, xs: np.ndarray, shape: tuple[int, ...], pad: int) -> tu
     return rows, slice(max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, w))
 
 
+def _unmix(
+    img: np.ndarray,
+    inner: np.ndarray,
+    outer: np.ndarray,
+    band: np.ndarray,
+    window_px: int,
+    min_contrast: float,
+) -> tuple[np.ndarray, ...]:
+    """``object_coverage``'s unmixing of the band's pixels (``band`` (h, w) bool, m of them)
+    of ``img`` (h, w, k) between the mean colours ``f`` of the object's pixels (``inner``,
+    (h, w) float 0/1) and ``b`` of the background's (``outer``) in a ``window_px`` box:
+    (alpha (m,) clipped to [0, 1], d = f - b (m, k), |d|^2 (m,), b (m, k), ok (m,): both
+    sides present and ``|d|`` over ``min_contrast``)."""
+    size = (window_px, window_px)
+
+    def local_mean(values: np.ndarray, weight: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """Mean of ``values`` ((h, w) or (h, w, k)) over the window's pixels of ``weight``
+        ((h, w), ``n`` of them) at the band's pixels: (m,) or (m, k)."""
+        if values.ndim == 3:
+            weight, n = weight[..., None], n[:, None]
+        return cv2.boxFilter(values * weight, -1, size, normalize=False)[band] / np.maximum(n, 1e-6)
+
+    nf = cv2.boxFilter(inner, -1, size, normalize=False)[band]
+    nb = cv2.boxFilter(outer, -1, size, normalize=False)[band]
+    f, b = local_mean(img, inner, nf), local_mean(img, outer, nb)
+    d = f - b
+    dd = np.einsum("ij,ij->i", d, d)
+    alpha = np.clip(np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6), 0.0, 1.0)
+    ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
+    return alpha, d, dd, b, ok
+
+
 def object_coverage(
     image_rgb: np.ndarray,
     mask: np.ndarray,
@@ -205,22 +237,7 @@ def object_coverage(
     band = (inner == 0) & (outer == 0)
     if not band.any():
         return cov, (rows, cols)
-    size = (window_px, window_px)
-
-    def local_mean(values: np.ndarray, weight: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """Mean of ``values`` ((h, w) or (h, w, k)) over the window's pixels of ``weight``
-        ((h, w), ``n`` of them) at the band's pixels: (m,) or (m, k)."""
-        if values.ndim == 3:
-            weight, n = weight[..., None], n[:, None]
-        return cv2.boxFilter(values * weight, -1, size, normalize=False)[band] / np.maximum(n, 1e-6)
-
-    nf = cv2.boxFilter(inner, -1, size, normalize=False)[band]
-    nb = cv2.boxFilter(outer, -1, size, normalize=False)[band]
-    f, b = local_mean(img, inner, nf), local_mean(img, outer, nb)
-    d = f - b
-    dd = np.einsum("ij,ij->i", d, d)
-    alpha = np.clip(np.einsum("ij,ij->i", img[band] - b, d) / np.maximum(dd, 1e-6), 0.0, 1.0)
-    ok = (nf > 0) & (nb > 0) & (dd > min_contrast**2)
+    alpha, d, dd, b, ok = _unmix(img, inner, outer, band, window_px, min_contrast)
     third = None
     if max_residual is not None:  # a third colour, neither object nor background: not object
         gain = 300.0 / bright[band] if bright is not None else 1.0  # chromaticity's

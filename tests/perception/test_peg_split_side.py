@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from qpservo.perception import peg_outline
-from qpservo.perception.measure import _check_inside, measure_semantic
+from qpservo.perception.measure import measure_semantic
+from qpservo.perception.peg import check_inside
 from qpservo.perception.points import SemanticError
 from qpservo.perception.segmentation import learned_masks
 from qpservo.task.spec import Task
@@ -73,7 +74,7 @@ def test_a_peg_point_off_the_silhouette_is_a_failed_fit():
         ]
     )
     for ok in ((330, 150), (330, 199), (330, 205.5), (295, 150)):
-        _check_inside(np.array(ok, float), outline)
+        check_inside(np.array(ok, float), outline)
     for bad in ((330, 207), (330, 400), (290, 150)):
         with pytest.raises(SemanticError, match=r"px outside the peg's silhouette"):
-            _check_inside(np.array(bad, float), outline)
+            check_inside(np.array(bad, float), outline)
